@@ -66,27 +66,35 @@ class Expert:
 
 @njit(cache=True)
 def rbf_features(q, centres, inv_two_sigma2, out):
-    """y_i = exp(-sum_d (q_d - c_id)^2 / (2 sigma_d^2)) on the 5^4 grid (separable product)."""
-    n = centres.shape[1]
+    """y_i = exp(-sum_d (q_d - c_id)^2 / (2 sigma_d^2)) on the 5^4 grid (separable product).
+
+    The grid size is the module constant, so the compiler unrolls the short inner loops.
+    """
+    n = RBF_PER_DIM
+    if centres.shape[1] != n or out.shape[0] != n ** 4:
+        raise ValueError("rbf_features needs RBF_PER_DIM centres per joint and an output "
+                         "of RBF_PER_DIM ** 4 features")
     act = np.empty((4, n))
     for d in range(4):
         for k in range(n):
             diff = q[d] - centres[d, k]
             act[d, k] = math.exp(-diff * diff * inv_two_sigma2[d])
+    a0, a1, a2, a3 = act[0], act[1], act[2], act[3]
     i = 0
     for a in range(n):
         for b in range(n):
-            ab = act[0, a] * act[1, b]
+            ab = a0[a] * a1[b]
             for c in range(n):
-                abc = ab * act[2, c]
+                abc = ab * a2[c]
                 for e in range(n):
-                    out[i] = abc * act[3, e]
-                    i += 1
+                    out[i + e] = abc * a3[e]
+                i += n
     return out
 
 
 @njit(cache=True)
 def critic_value(y, critic_w, critic_b):
+    """V = b_V + sum_i u_i y_i."""
     v = critic_b[0]
     for i in range(y.shape[0]):
         v += critic_w[i] * y[i]
@@ -94,14 +102,28 @@ def critic_value(y, critic_w, critic_b):
 
 
 @njit(cache=True)
-def actor_output(y, actor_w, actor_b, out):
-    """o_j = logistic(b_j + sum_i u_ji y_i)."""
-    for j in range(actor_w.shape[0]):
-        s = actor_b[j]
-        for i in range(y.shape[0]):
-            s += actor_w[j, i] * y[i]
-        out[j] = 1.0 / (1.0 + math.exp(-s))
-    return out
+def value_and_action(y, actor_w, actor_b, critic_w, critic_b, o):
+    """The critic's V and the actor's o_j = logistic(b_j + sum_i w_ji y_i), one pass over y.
+
+    Writes ``o``, returns V. Each sum is accumulated in feature order, exactly as
+    :func:`critic_value` does it; walking the features once keeps the five running sums
+    independent, so the CPU overlaps them instead of waiting on one sum at a time.
+    """
+    w0, w1, w2, w3 = actor_w[0], actor_w[1], actor_w[2], actor_w[3]
+    v = critic_b[0]
+    s0, s1, s2, s3 = actor_b[0], actor_b[1], actor_b[2], actor_b[3]
+    for i in range(y.shape[0]):
+        yi = y[i]
+        v += critic_w[i] * yi
+        s0 += w0[i] * yi
+        s1 += w1[i] * yi
+        s2 += w2[i] * yi
+        s3 += w3[i] * yi
+    o[0] = 1.0 / (1.0 + math.exp(-s0))
+    o[1] = 1.0 / (1.0 + math.exp(-s1))
+    o[2] = 1.0 / (1.0 + math.exp(-s2))
+    o[3] = 1.0 / (1.0 + math.exp(-s3))
+    return v
 
 
 @njit(cache=True)
@@ -119,8 +141,9 @@ def td_update(y, o, command, v_prev, v_next, reward, gamma, lr_critic, lr_actor,
     critic_b[0] += step_c
     for j in range(actor_w.shape[0]):
         step_a = lr_actor * delta * (command[j] - o[j]) * o[j] * (1.0 - o[j])
+        w = actor_w[j]
         for i in range(y.shape[0]):
-            actor_w[j, i] += step_a * y[i]
+            w[i] += step_a * y[i]
         actor_b[j] += step_a
     return delta
 
@@ -146,15 +169,13 @@ def run_steps(q, rotations, translations, axes, tip, lower, upper,
     n_steps = normals.shape[0]
     points = np.empty((5, 3))
     noise = np.zeros(4)
-    y_next = np.empty(y.shape[0])
+    y_start, y_next = y, np.empty(y.shape[0])   # two buffers, swapped each step
     q_log[0] = q
     arm_points(rotations, translations, axes, tip, q, points)
     p_prev = points[4].copy()
     rbf_features(q, rbf_centres, inv_two_sigma2, y)
-    v_prev = 0.0
-    for t in range(n_steps):                                          # Alg.1 L8, L21
-        v_prev = critic_value(y, critic_w, critic_b)
-        actor_output(y, actor_w, actor_b, o)                          # Alg.1 L22
+    v_prev = value_and_action(y, actor_w, actor_b, critic_w, critic_b, o)
+    for t in range(n_steps):                                          # Alg.1 L8, L21, L22
         for j in range(4):
             noise[j] += noise_smoothing * (noise_sd * normals[t, j] - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)
@@ -163,10 +184,13 @@ def run_steps(q, rotations, translations, axes, tip, lower, upper,
                        lower, upper, centres, radius, box_lo, box_hi, present, points, p_prev)
         q_log[t + 1] = q                                              # Alg.1 L24
         if hit != NO_CONTACT or t == n_steps - 1:
+            if y is not y_start:
+                y_start[:] = y
             return t + 1, hit, v_prev     # the last transition is learnt by the caller
         rbf_features(q, rbf_centres, inv_two_sigma2, y_next)
         if learn:                                                     # Alg.1 L25-L26 (r = 0)
             td_update(y, o, command, v_prev, critic_value(y_next, critic_w, critic_b), 0.0,
                       gamma, lr_critic, lr_actor, actor_w, actor_b, critic_w, critic_b)
-        y[:] = y_next
+        y, y_next = y_next, y
+        v_prev = value_and_action(y, actor_w, actor_b, critic_w, critic_b, o)  # next step's V, o
     return n_steps, NO_CONTACT, v_prev

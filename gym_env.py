@@ -86,7 +86,7 @@ class ICubReachEnv(gym.Env):
         context = options.get("context")
         if context is None:
             context = self.scene.sample_context(self.np_random)
-        self.context = check_context(context)
+        self.context = check_context(context).copy()
         self.goal, self.arm = int(goal), arm
         self.chain = kin.arm_chain(arm)
         self.q = kin.HOME_ANGLES.copy()

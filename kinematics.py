@@ -176,12 +176,11 @@ def arm_chain(arm: str) -> ArmChain:
 
 
 @njit(cache=True)
-def _axis_rotation(axis, angle):
-    """Rodrigues' formula: rotation matrix of ``angle`` about the unit ``axis``."""
+def _axis_rotation(axis, angle, out):
+    """Rodrigues' formula: ``out`` = rotation matrix of ``angle`` about the unit ``axis``."""
     x, y, z = axis[0], axis[1], axis[2]
     c, s = math.cos(angle), math.sin(angle)
     t = 1.0 - c
-    out = np.empty((3, 3))
     out[0, 0] = t * x * x + c
     out[0, 1] = t * x * y - s * z
     out[0, 2] = t * x * z + s * y
@@ -191,25 +190,15 @@ def _axis_rotation(axis, angle):
     out[2, 0] = t * x * z - s * y
     out[2, 1] = t * y * z + s * x
     out[2, 2] = t * z * z + c
-    return out
 
 
 @njit(cache=True)
-def _matmul3(a, b):
-    """3x3 product written out: no BLAS, so jitted and plain Python round alike."""
-    out = np.empty((3, 3))
+def _matmul3(a, b, out):
+    """``out`` = a b for 3x3 matrices, written out: no BLAS, so jitted and plain Python
+    round alike. ``out`` must not be ``a`` or ``b``."""
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
-    return out
-
-
-@njit(cache=True)
-def _matvec3(a, v):
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = a[i, 0] * v[0] + a[i, 1] * v[1] + a[i, 2] * v[2]
-    return out
 
 
 @njit(cache=True)
@@ -218,15 +207,26 @@ def arm_points(rotations, translations, axes, tip, q, out):
 
     Writes ``out[0..3]`` (joint origins) and ``out[4]`` (scoop point) in place.
     Same arithmetic as ``pin.forwardKinematics`` on the reduced model: each joint's
-    placement in its parent, then the rotation about its axis.
+    placement in its parent, then the rotation about its axis. One scratch allocation per
+    call (the hot loop runs this every step).
     """
-    rot = np.eye(3)
-    pos = np.zeros(3)
-    for i in range(4):
-        pos = pos + _matvec3(rot, translations[i])
-        rot = _matmul3(_matmul3(rot, rotations[i]), _axis_rotation(axes[i], q[i]))
-        out[i] = pos
-    out[4] = pos + _matvec3(rot, tip)
+    work = np.empty((3, 3, 3))
+    rot, placed, turn = work[0], work[1], work[2]
+    for i in range(3):
+        for j in range(3):
+            rot[i, j] = 1.0 if i == j else 0.0
+    px = py = pz = 0.0
+    for k in range(4):
+        t = translations[k]                                  # pos += rot @ t
+        px += rot[0, 0] * t[0] + rot[0, 1] * t[1] + rot[0, 2] * t[2]
+        py += rot[1, 0] * t[0] + rot[1, 1] * t[1] + rot[1, 2] * t[2]
+        pz += rot[2, 0] * t[0] + rot[2, 1] * t[1] + rot[2, 2] * t[2]
+        _matmul3(rot, rotations[k], placed)                  # rot = rot @ R_k @ R(axis_k, q_k)
+        _axis_rotation(axes[k], q[k], turn)
+        _matmul3(placed, turn, rot)
+        out[k, 0], out[k, 1], out[k, 2] = px, py, pz
+    for i in range(3):
+        out[4, i] = out[3, i] + (rot[i, 0] * tip[0] + rot[i, 1] * tip[1] + rot[i, 2] * tip[2])
 
 
 def scoop_point(arm: str, q) -> np.ndarray:
@@ -265,9 +265,9 @@ def command_to_velocity(command, max_speed):
 
 
 @njit(cache=True)
-def integrate(q, qdot, dt, lower, upper):
-    """One Euler step of the joint angles, clipped to the joint limits (in place)."""
+def integrate(q, command, max_speed, dt, lower, upper):
+    """One Euler step of the joint angles under velocity commands, clipped to the limits
+    (in place)."""
     for i in range(q.shape[0]):
-        v = q[i] + qdot[i] * dt
+        v = q[i] + command_to_velocity(command[i], max_speed) * dt
         q[i] = min(max(v, lower[i]), upper[i])
-    return q

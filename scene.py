@@ -36,7 +36,7 @@ import math
 import numpy as np
 from numba import njit
 
-from kinematics import arm_points, command_to_velocity, integrate
+from kinematics import arm_points, integrate
 
 N_TARGETS = 3
 SIDES = ("left", "middle", "right")
@@ -104,6 +104,12 @@ class Scene:
         self.box_lo = np.array(lo)
         self.box_hi = np.array(hi)
         self._pixel_xy = _pixel_centres(c.camera_x_range, c.camera_y_range)
+        # Painter's order: the top-down camera sees the highest surface.
+        tops = [(self.box_hi[k, 2], "box", k) for k in range(N_OBSTACLES)]
+        tops += [(self.target_centres[t, 2] + self.target_radius, "target", t)
+                 for t in range(N_TARGETS)]
+        self._painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
+                                        for _, kind, k in sorted(tops)])   # object ids
 
     def _box(self, centre: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:
         """Centre and (x, y, z) size of the ``side`` obstacle of the target at ``centre``."""
@@ -139,24 +145,11 @@ class Scene:
         targets_on = np.asarray(targets_on, dtype=bool)
         if targets_on.shape != (N_TARGETS,):
             raise ValueError(f"targets_on must have {N_TARGETS} entries, got {targets_on.shape}")
-        px, py = self._pixel_xy
+        arms = np.array(arm_points_list, dtype=float).reshape(-1, 5, 3)
         image = np.empty((IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
-        image[:] = BACKGROUND
-        # Painter's order: the top-down camera sees the highest surface.
-        layers = [(self.box_hi[k, 2], "box", k) for k in range(N_OBSTACLES) if context[k]]
-        layers += [(self.target_centres[t, 2] + self.target_radius, "target", t)
-                   for t in range(N_TARGETS)]
-        for _, kind, k in sorted(layers):
-            if kind == "box":
-                mask = ((px >= self.box_lo[k, 0]) & (px <= self.box_hi[k, 0])
-                        & (py >= self.box_lo[k, 1]) & (py <= self.box_hi[k, 1]))
-                image[mask] = OBSTACLE_COLOUR
-            else:
-                cx, cy = self.target_centres[k, :2]
-                mask = (px - cx) ** 2 + (py - cy) ** 2 <= self.target_radius ** 2
-                image[mask] = TARGET_ON if targets_on[k] else TARGET_OFF
-        for points in arm_points_list:
-            image[_arm_mask(px, py, np.asarray(points))] = ARM_BLUE
+        xs, ys = self._pixel_xy
+        _rasterise(image, xs, ys, self._painter_order, context, targets_on, self.box_lo,
+                   self.box_hi, self.target_centres, self.target_radius ** 2, arms)
         return image
 
 
@@ -177,26 +170,94 @@ class Scene:
 
 ARM_HALF_WIDTH = 0.012   # m, half width of the drawn arm links
 SCOOP_RADIUS = 0.018     # m, radius of the drawn scoop
+ARM_HALF_WIDTH2, SCOOP_RADIUS2 = ARM_HALF_WIDTH ** 2, SCOOP_RADIUS ** 2
 
 
 def _pixel_centres(x_range, y_range):
-    """World (x, y) of each pixel centre: rows run along -x (front at the top), columns +y."""
+    """World x of each pixel row and y of each column (the centres): rows run along -x
+    (front at the top), columns along +y."""
     rows = np.linspace(x_range[0], x_range[1], IMAGE_HEIGHT, endpoint=False)
     rows += 0.5 * (x_range[1] - x_range[0]) / IMAGE_HEIGHT
     cols = np.linspace(y_range[0], y_range[1], IMAGE_WIDTH, endpoint=False)
     cols += 0.5 * (y_range[1] - y_range[0]) / IMAGE_WIDTH
-    return np.meshgrid(rows, cols, indexing="ij")
+    return rows, cols
 
 
-def _arm_mask(px, py, points):
-    mask = (px - points[-1, 0]) ** 2 + (py - points[-1, 1]) ** 2 <= SCOOP_RADIUS ** 2
-    for a, b in zip(points[:-1], points[1:]):
-        d = b[:2] - a[:2]
-        length2 = float(d @ d)
-        t = np.zeros_like(px) if length2 == 0 else np.clip(
-            ((px - a[0]) * d[0] + (py - a[1]) * d[1]) / length2, 0.0, 1.0)
-        mask |= (px - a[0] - t * d[0]) ** 2 + (py - a[1] - t * d[1]) ** 2 <= ARM_HALF_WIDTH ** 2
-    return mask
+@njit(cache=True)
+def _rasterise(image, xs, ys, painter_order, context, targets_on, box_lo, box_hi, centres,
+               radius2, arms):
+    """Paint the frame: background, objects from the lowest top surface up, the arms last."""
+    for r in range(image.shape[0]):
+        for k in range(image.shape[1]):
+            _paint(image, r, k, BACKGROUND)
+    for obj in painter_order:
+        if obj >= FIRST_OBSTACLE_ID:
+            if context[obj - FIRST_OBSTACLE_ID]:
+                _paint_box(image, xs, ys, box_lo[obj - FIRST_OBSTACLE_ID],
+                           box_hi[obj - FIRST_OBSTACLE_ID], OBSTACLE_COLOUR)
+        else:
+            _paint_disc(image, xs, ys, centres[obj, 0], centres[obj, 1], radius2,
+                        TARGET_ON if targets_on[obj] else TARGET_OFF)
+    for arm in range(arms.shape[0]):
+        _paint_arm(image, xs, ys, arms[arm], ARM_BLUE)
+
+
+@njit(cache=True)
+def _paint(image, r, k, colour):
+    image[r, k, 0], image[r, k, 1], image[r, k, 2] = colour[0], colour[1], colour[2]
+
+
+@njit(cache=True)
+def _paint_box(image, xs, ys, lo, hi, colour):
+    """Pixels whose centre lies inside the box's (x, y) footprint."""
+    for r in range(xs.shape[0]):
+        if lo[0] <= xs[r] <= hi[0]:
+            for k in range(ys.shape[0]):
+                if lo[1] <= ys[k] <= hi[1]:
+                    _paint(image, r, k, colour)
+
+
+@njit(cache=True)
+def _paint_disc(image, xs, ys, cx, cy, radius2, colour):
+    """Pixels whose centre lies within the disc (a sphere seen from above)."""
+    for r in range(xs.shape[0]):
+        dx = xs[r] - cx
+        if dx * dx > radius2:           # the whole row is outside
+            continue
+        for k in range(ys.shape[0]):
+            dy = ys[k] - cy
+            if dx * dx + dy * dy <= radius2:
+                _paint(image, r, k, colour)
+
+
+@njit(cache=True)
+def _paint_arm(image, xs, ys, points, colour):
+    """One arm seen from above: its 4 links as thick segments and the scoop as a disc."""
+    reach = max(ARM_HALF_WIDTH, SCOOP_RADIUS) + 0.01      # generous: rounding cannot matter
+    x_lo, x_hi = points[:, 0].min() - reach, points[:, 0].max() + reach
+    y_lo, y_hi = points[:, 1].min() - reach, points[:, 1].max() + reach
+    for r in range(xs.shape[0]):
+        x = xs[r]
+        if x < x_lo or x > x_hi:
+            continue
+        for k in range(ys.shape[0]):
+            y = ys[k]
+            if y < y_lo or y > y_hi:
+                continue
+            dx, dy = x - points[4, 0], y - points[4, 1]
+            inside = dx * dx + dy * dy <= SCOOP_RADIUS2
+            for s in range(4):
+                if inside:
+                    break
+                ax, ay = points[s, 0], points[s, 1]
+                d0, d1 = points[s + 1, 0] - ax, points[s + 1, 1] - ay
+                length2 = d0 * d0 + d1 * d1
+                t = 0.0 if length2 == 0.0 else min(max(((x - ax) * d0 + (y - ay) * d1) / length2,
+                                                       0.0), 1.0)
+                ex, ey = x - ax - t * d0, y - ay - t * d1    # pixel to its nearest link point
+                inside = ex * ex + ey * ey <= ARM_HALF_WIDTH2
+            if inside:
+                _paint(image, r, k, colour)
 
 
 def is_blue(image: np.ndarray) -> np.ndarray:
@@ -206,12 +267,35 @@ def is_blue(image: np.ndarray) -> np.ndarray:
 
 def change_map(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """Binary difference of two consecutive frames, ignoring pixels blue in either."""
-    changed = np.any(before != after, axis=-1)
-    return changed & ~is_blue(before) & ~is_blue(after)
+    if before.shape != after.shape or before.ndim != 3 or before.shape[2] != 3:
+        raise ValueError(f"frames must be two equal (H, W, 3) images, got {before.shape} "
+                         f"and {after.shape}")
+    out = np.empty(before.shape[:2], dtype=bool)
+    _change_map(np.ascontiguousarray(before, np.uint8), np.ascontiguousarray(after, np.uint8),
+                ARM_BLUE, out)
+    return out
+
+
+@njit(cache=True)
+def _change_map(before, after, blue, out):
+    for r in range(before.shape[0]):
+        for k in range(before.shape[1]):
+            changed = b_blue = a_blue = False
+            for ch in range(3):
+                changed |= before[r, k, ch] != after[r, k, ch]
+            if changed:
+                b_blue = (before[r, k, 0] == blue[0] and before[r, k, 1] == blue[1]
+                          and before[r, k, 2] == blue[2])
+                a_blue = (after[r, k, 0] == blue[0] and after[r, k, 1] == blue[1]
+                          and after[r, k, 2] == blue[2])
+            out[r, k] = changed and not (b_blue or a_blue)
 
 
 def check_context(context) -> np.ndarray:
     """The 9 presence bits as uint8; ValueError naming ``context`` for anything else."""
+    if isinstance(context, np.ndarray) and context.dtype == np.uint8 and context.shape == (
+            N_OBSTACLES,) and context.max() <= 1:
+        return context                  # already checked (the per-trial fast path)
     arr = np.asarray(context)
     if arr.shape != (N_OBSTACLES,):
         raise ValueError(f"context must have {N_OBSTACLES} bits (one per obstacle), "
@@ -291,10 +375,7 @@ def move_arm(q, command, max_speed, dt, rotations, translations, axes, tip, lowe
     scoop point). Updates ``q``, ``points`` and ``p_prev`` in place; returns the id of the
     object touched on the way, or -1.
     """
-    qdot = np.empty(4)
-    for j in range(4):
-        qdot[j] = command_to_velocity(command[j], max_speed)
-    integrate(q, qdot, dt, lower, upper)
+    integrate(q, command, max_speed, dt, lower, upper)
     arm_points(rotations, translations, axes, tip, q, points)
     hit = first_contact(p_prev, points[4], centres, radius, box_lo, box_hi, present)
     p_prev[:] = points[4]

@@ -79,9 +79,8 @@ def test_integration_never_leaves_the_limits(start, commands, arm):
     c = kin.arm_chain(arm)
     q = c.lower + np.array(start) * (c.upper - c.lower)
     for command in commands:
-        qdot = np.array([kin.command_to_velocity(x, kin.MAX_JOINT_SPEED) for x in command])
         before = q.copy()
-        kin.integrate(q, qdot, kin.DT, c.lower, c.upper)
+        kin.integrate(q, np.array(command), kin.MAX_JOINT_SPEED, kin.DT, c.lower, c.upper)
         assert np.all(q >= c.lower) and np.all(q <= c.upper)
         assert np.all(np.abs(q - before) <= kin.MAX_JOINT_SPEED * kin.DT + 1e-12)
 

@@ -193,3 +193,51 @@ def test_moving_arm_without_contact_makes_no_event():
         events, touched, _ = events_rendering_every_step(arm, np.array(qs), ALL)
         moved = np.abs(kin.scoop_point(arm, qs[0]) - kin.scoop_point(arm, qs[-1])).max()
         assert touched == NO_CONTACT and events == [] and moved > 0.02
+
+
+# -- the compiled camera against a plain numpy rasteriser (the oracle) -------------------
+def numpy_render(scene, context, targets_on, arms):
+    """Whole-image numpy masks, the painter's order sorted here: the reference picture."""
+    from scene import (ARM_BLUE, ARM_HALF_WIDTH, BACKGROUND, OBSTACLE_COLOUR, SCOOP_RADIUS,
+                       TARGET_OFF, TARGET_ON)
+    px, py = np.meshgrid(*scene._pixel_xy, indexing="ij")
+    image = np.empty(px.shape + (3,), np.uint8)
+    image[:] = BACKGROUND
+    layers = [(scene.box_hi[k, 2], 1, k) for k in range(N_OBSTACLES) if context[k]]
+    layers += [(scene.target_centres[t, 2] + scene.target_radius, 0, t) for t in range(N_TARGETS)]
+    for _, is_box, k in sorted(layers):
+        if is_box:
+            lo, hi = scene.box_lo[k], scene.box_hi[k]
+            image[(px >= lo[0]) & (px <= hi[0]) & (py >= lo[1]) & (py <= hi[1])] = OBSTACLE_COLOUR
+        else:
+            cx, cy = scene.target_centres[k, :2]
+            disc = (px - cx) ** 2 + (py - cy) ** 2 <= scene.target_radius ** 2
+            image[disc] = TARGET_ON if targets_on[k] else TARGET_OFF
+    for p in arms:
+        mask = (px - p[4, 0]) ** 2 + (py - p[4, 1]) ** 2 <= SCOOP_RADIUS ** 2
+        for a, b in zip(p[:-1], p[1:]):
+            d = b[:2] - a[:2]
+            length2 = d[0] * d[0] + d[1] * d[1]
+            t = np.zeros_like(px) if length2 == 0 else np.clip(
+                ((px - a[0]) * d[0] + (py - a[1]) * d[1]) / length2, 0.0, 1.0)
+            mask |= (px - a[0] - t * d[0]) ** 2 + (py - a[1] - t * d[1]) ** 2 <= ARM_HALF_WIDTH ** 2
+        image[mask] = ARM_BLUE
+    return image
+
+
+@settings(max_examples=300, deadline=None)
+@given(bits=st.lists(st.integers(0, 1), min_size=9, max_size=9),
+       on=st.lists(st.booleans(), min_size=3, max_size=3),
+       arm=st.integers(0, 1), u=st.lists(st.floats(0, 1), min_size=4, max_size=4),
+       du=st.lists(st.floats(-0.05, 0.05), min_size=4, max_size=4))
+def test_compiled_camera_equals_the_numpy_rasteriser(bits, on, arm, u, du):
+    c = kin.arm_chain(kin.ARMS[arm])
+    q = c.lower + np.array(u) * (c.upper - c.lower)
+    context, on = np.array(bits, np.uint8), np.array(on)
+    before, after = kin.both_arms_points(arm, q), kin.both_arms_points(arm, q + np.array(du))
+    frame = SCENE.render(context, on, before)
+    np.testing.assert_array_equal(frame, numpy_render(SCENE, context, on, before))
+    later = SCENE.render(context, ~on, after)
+    reference = np.any(frame != later, axis=-1) & ~is_blue(frame) & ~is_blue(later)
+    np.testing.assert_array_equal(change_map(frame, later), reference)
+    assert is_blue(frame).any()
