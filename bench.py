@@ -1,13 +1,20 @@
 """Speed of the project, measured (never asserted): ``python bench.py`` (``--quick`` for less).
 
-Prints, as medians over repeats with their spread:
-- the compiled time-step loop (``expert.run_steps``) in us per step, the same source run as
-  plain Python (``NUMBA_DISABLE_JIT=1``, in a subprocess) and their ratio;
-- per preset, end to end from a fresh agent: trials per second, us per step, the share of a
-  trial's time spent outside the compiled loop, the mean steps per trial, and the peak memory
-  of the process (a subprocess per preset);
-- the projected wall time of the full protocol (4 x 10 x 50,000 trials) on this machine's
-  cores, from those rates.
+Prints, as medians over repeats with their spread (min, max):
+- the compiled time-step loop (``expert.run_steps``) in us per step, and the very same source
+  run as plain Python (``NUMBA_DISABLE_JIT=1``, in a subprocess), interleaved in the same run,
+  and their ratio;
+- per preset, end to end from a fresh agent (a subprocess each): trials per second and us per
+  step, the time per trial spent outside the compiled loop (goal and expert selection, the
+  camera, competence bookkeeping, the trial's Gaussian draws) and its share, and the peak
+  memory of the process;
+- the same shares at the realistic mix of trial lengths: the mean steps per trial of each
+  system over a whole 50,000-trial run, read from ``results/paper/summary.json`` (early trials
+  are long, ~400 steps, learnt ones short, 20-60);
+- the memory of C-Transfer's worst case, all 3 x 512 x 2 experts allocated;
+- the projected wall time of the full protocol (4 x 10 x 50,000 trials plus the held-out
+  evaluations) on this machine's cores, from the measured per-step and per-trial costs at the
+  real runs' mean trial lengths.
 """
 from __future__ import annotations
 
@@ -21,11 +28,13 @@ import time
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+SYSTEMS = ("bandit", "c_transfer", "smart_c_bandit", "c_grail")
+REFERENCE_SUMMARY = os.path.join(HERE, "results", "paper", "summary.json")
+PROTOCOL = dict(seeds=10, trials=50_000, eval_every=1_000, eval_trials=20, goals=3)
 
 
 def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
-    """us per step of run_steps on full-length trials (nothing reachable is touched)."""
-    import kinematics as kin
+    """us per step of run_steps on full-length learning trials (nothing reachable is touched)."""
     from cgrail import Agent, Config
     from expert import Expert
     from scene import Scene, SceneConfig
@@ -36,10 +45,7 @@ def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
     phi = np.zeros(9, np.uint8)
     agent.act(expert, phi, learn=True)                    # compile outside the timing
     start = time.perf_counter()
-    total = 0
-    for _ in range(n_trials):
-        total += agent.act(expert, phi, learn=True).steps
-    assert kin.DT > 0
+    total = sum(agent.act(expert, phi, learn=True).steps for _ in range(n_trials))
     return (time.perf_counter() - start) / total * 1e6
 
 
@@ -61,12 +67,26 @@ def preset_run(system: str, trials: int, seed: int = 0) -> dict:
     agent.run_trial()
     inside[0] = 0.0
     start = time.perf_counter()
-    steps = 0
-    for _ in range(trials):
-        steps += agent.run_trial().steps
+    steps = sum(agent.run_trial().steps for _ in range(trials))
     elapsed = time.perf_counter() - start
     return {"system": system, "trials_per_s": trials / elapsed, "us_per_step": elapsed / steps * 1e6,
+            "loop_us_per_step": inside[0] / steps * 1e6,
+            "outside_us_per_trial": (elapsed - inside[0]) / trials * 1e6,
             "outside_share": 1 - inside[0] / elapsed, "steps_per_trial": steps / trials,
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def all_experts_peak_mb() -> dict:
+    """Peak memory of a process holding C-Transfer's worst case: 3 x 512 x 2 experts."""
+    import resource
+    from cgrail import Agent, Config
+    from expert import Expert
+    agent = Agent(Config.preset("c_transfer"), np.random.default_rng(0))
+    for _ in range(50):
+        agent.run_trial()
+    experts = [Expert(arm, i) for i in range(3 * 512) for arm in range(2)]
+    mb = sum(e.actor_w.nbytes + e.critic_w.nbytes for e in experts) / 2 ** 20
+    return {"experts": len(experts), "weights_mb": mb,
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
@@ -76,41 +96,86 @@ def _subprocess(code: str, env=None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def median_spread(values):
+def _call(expr: str, env=None) -> dict:
+    return _subprocess(f"import bench, json; print(json.dumps(bench.{expr}))", env)
+
+
+def median_spread(values, fmt="8.2f") -> str:
     v = np.asarray(values, float)
-    return f"{np.median(v):8.2f} (min {v.min():.2f}, max {v.max():.2f})"
+    return f"{np.median(v):{fmt}} (min {v.min():.2f}, max {v.max():.2f})"
+
+
+def real_mean_steps(path: str = REFERENCE_SUMMARY) -> dict | None:
+    """Mean steps per trial of each system over whole runs (the committed reference)."""
+    try:
+        with open(path) as f:
+            systems = json.load(f)["systems"]
+        return {s: float(systems[s]["mean_steps_per_trial"]) for s in SYSTEMS}
+    except (OSError, KeyError, ValueError):
+        return None
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer repeats and trials")
-    p.add_argument("--repeats", type=int, default=None)
+    p.add_argument("--repeats", type=int, default=None, help="repeats per measurement")
     args = p.parse_args(argv)
-    repeats = args.repeats or (2 if args.quick else 5)
+    if args.repeats is not None and args.repeats < 1:
+        p.error("--repeats must be at least 1")
+    repeats = args.repeats or (3 if args.quick else 5)
     trials = 600 if args.quick else 2000
 
-    jit = [step_loop_us(20, 700, seed=k) for k in range(repeats)]
-    plain = [_subprocess(f"import bench, json; print(json.dumps(bench.step_loop_us(1, 300, {k})))",
-                         env={"NUMBA_DISABLE_JIT": "1"}) for k in range(max(1, repeats // 2))]
+    print("== the compiled time-step loop (expert.run_steps) vs the same source un-jitted")
+    jit, plain = [], []
+    for k in range(repeats):                       # interleaved, so both see the same machine
+        jit.append(step_loop_us(20, 700, seed=k))
+        plain.append(_call(f"step_loop_us(1, 300, {k})", env={"NUMBA_DISABLE_JIT": "1"}))
+    ratios = np.array(plain) / np.array(jit)
     print("compiled step loop      us/step", median_spread(jit))
     print("plain Python (no JIT)   us/step", median_spread(plain))
-    print(f"speed-up                        {np.median(plain) / np.median(jit):8.1f}x")
-    print()
-    rates = {}
-    for system in ("bandit", "c_transfer", "smart_c_bandit", "c_grail"):
-        runs = [_subprocess(f"import bench, json; print(json.dumps(bench.preset_run({system!r}, {trials}, {k})))")
-                for k in range(max(1, repeats // 2))]
-        rates[system] = np.median([r["trials_per_s"] for r in runs])
+    print("speed-up (per repeat)          ", median_spread(ratios, "8.1f"), "x")
+
+    print(f"\n== end to end, {trials} trials of a fresh agent per preset "
+          f"({max(1, repeats // 2)} runs each, one process per run)")
+    measured = {}
+    for system in SYSTEMS:
+        runs = [_call(f"preset_run({system!r}, {trials}, {k})") for k in range(max(1, repeats // 2))]
+        measured[system] = {key: float(np.median([r[key] for r in runs])) for key in runs[0]
+                            if key != "system"}
+        m = measured[system]
         print(f"{system:15s} trials/s {median_spread([r['trials_per_s'] for r in runs])}"
-              f"  us/step {np.median([r['us_per_step'] for r in runs]):6.2f}"
-              f"  outside loop {np.median([r['outside_share'] for r in runs]):5.1%}"
-              f"  steps/trial {np.median([r['steps_per_trial'] for r in runs]):5.0f}"
-              f"  peak {np.median([r['peak_mb'] for r in runs]):5.0f} MB")
+              f"  us/step {m['us_per_step']:5.2f} (loop {m['loop_us_per_step']:4.2f})"
+              f"  outside loop {m['outside_us_per_trial']:4.0f} us/trial = {m['outside_share']:5.1%}"
+              f"  steps/trial {m['steps_per_trial']:4.0f}  peak {m['peak_mb']:4.0f} MB")
+
+    real = real_mean_steps()
+    if real is None:
+        print(f"\n(no {os.path.relpath(REFERENCE_SUMMARY, HERE)}: using the trial lengths measured "
+              "above, which are those of early, long trials)")
+        real = {s: measured[s]["steps_per_trial"] for s in SYSTEMS}
+    print("\n== at the mean trial length of whole 50,000-trial runs (results/paper/summary.json)")
+    per_trial = {}
+    for system in SYSTEMS:
+        m = measured[system]
+        loop = m["loop_us_per_step"] * real[system]
+        per_trial[system] = loop + m["outside_us_per_trial"]
+        print(f"{system:15s} steps/trial {real[system]:5.0f}  trial {per_trial[system]:6.0f} us"
+              f"  outside loop {m['outside_us_per_trial'] / per_trial[system]:5.1%}")
+    total = sum(per_trial.values())
+    share = sum(measured[s]["outside_us_per_trial"] for s in SYSTEMS) / total
+    print(f"{'all four':15s} outside loop {share:5.1%} of the protocol's trial time")
+
+    worst = _call("all_experts_peak_mb()")
+    print(f"\nC-Transfer worst case: {worst['experts']} experts, {worst['weights_mb']:.0f} MB of "
+          f"weights, process peak {worst['peak_mb']:.0f} MB")
+
     cores = os.cpu_count() or 1
-    hours = sum(10 * 50000 / r for r in rates.values()) / cores / 3600
-    print(f"\nprojected full protocol (4 x 10 x 50,000) on {cores} cores at the rates of these "
-          f"first {trials} trials: {hours * 60:.0f} min (runs that learn get shorter trials, "
-          "runs that do not stay at these rates; checkpoints and evaluations come on top)")
+    pr = PROTOCOL
+    trials_per_run = pr["trials"] * (1 + pr["goals"] * pr["eval_trials"] / pr["eval_every"])
+    seconds = sum(pr["seeds"] * trials_per_run * per_trial[s] * 1e-6 for s in SYSTEMS) / cores
+    print(f"\nprojected full protocol (4 x {pr['seeds']} x {pr['trials']:,} trials, with the held-out "
+          f"evaluations) on {cores} cores: {seconds / 60:.0f} min (checkpoints, figures and "
+          "compilation come on top)")
     return 0
 
 
