@@ -116,8 +116,19 @@ SYSTEMS = tuple(PRESETS)
 def softmax(values, tau: float) -> np.ndarray:
     """Softmax of values / tau, computed stably (max subtracted: tau = 0.01 overflows exp)."""
     z = np.asarray(values, dtype=float) / tau
-    z = np.exp(z - z.max())
-    return z / z.sum()
+    z = np.exp(z - np.maximum.reduce(z))
+    return z / np.add.reduce(z)     # the ufunc reductions: z.max(), z.sum() minus their wrappers
+
+
+def draw_index(rng: np.random.Generator, p: np.ndarray) -> int:
+    """An index drawn with probabilities ``p``: one uniform through the cumulative sum.
+
+    The very draw ``rng.choice(len(p), p=p)`` makes (same uniform, same result), without its
+    argument checks, which cost more than the rest of a short trial's bookkeeping.
+    """
+    cdf = np.add.accumulate(p)      # np.cumsum
+    cdf /= cdf[-1]
+    return int(cdf.searchsorted(rng.random(), side="right"))
 
 
 def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
@@ -126,7 +137,8 @@ def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
     Returns phi restricted to ucf_g as a tuple of (feature index, bit) pairs, so that contexts
     built from different ucf_g of the same goal never collide.
     """
-    return tuple((int(k), int(phi[k])) for k in sorted(ucf))
+    bits = phi.tolist()
+    return tuple((int(k), bits[k]) for k in sorted(ucf))
 
 
 def normalised_event(change: np.ndarray) -> np.ndarray | None:
@@ -168,9 +180,9 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     half = n // 2
     if half == 0:
         return 0.0, 0.0, 0.0
-    recent = list(cp_history)[-n:]
-    prior = float(np.mean(recent[-2 * half:-half]))
-    posterior = float(np.mean(recent[-half:]))
+    recent = np.array(cp_history)[-n:]
+    prior = float(np.add.reduce(recent[-2 * half:-half]) / half)   # np.mean, minus its wrapper
+    posterior = float(np.add.reduce(recent[-half:]) / half)
     return prior, posterior, posterior - prior
 
 
@@ -183,6 +195,15 @@ class ContextRecord:
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
     experts: list = field(default_factory=lambda: [None, None])   # allocated lazily
     attempts: int = 0
+    competence: float = 0.0  # chi(g|phi_g) of the outcomes, kept for transfer's scan
+
+    def add_outcome(self, gm: int, pt: int) -> float:
+        """Append GM to chi's window of PT attempts; returns the new chi(g|phi_g)."""
+        self.outcomes.append(gm)
+        if len(self.outcomes) > pt:
+            self.outcomes.popleft()
+        self.competence = chi(self.outcomes, pt)
+        return self.competence
 
 
 @dataclass
@@ -301,7 +322,7 @@ class Agent:
         posterior_prob, delta_c = self.update_competence(record, gm)  # Alg.1 L33-L35
         return TrialRecord(
             trial=self.trial, goal=g, goal_target=self.known_goals[g].target,
-            context="".join(map(str, phi)),
+            context="".join(map(str, phi.tolist())),
             phi_g=phi_to_str(phi_g[g]), arm=kin.ARMS[acting.arm], expert_id=acting.expert_id,
             steps=attempt.steps, outcome=outcome, gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
@@ -328,7 +349,7 @@ class Agent:
     def select_goal(self, phi_g: list[tuple]) -> int:
         """Goal selector Pi: softmax (tau) over the known goals' Q(g|phi_g)."""
         q = [goal.contexts[c].q_value for goal, c in zip(self.known_goals, phi_g)]
-        return int(self.rng.choice(len(q), p=softmax(q, self.config.goal_tau)))  # Alg.1 L19
+        return draw_index(self.rng, softmax(q, self.config.goal_tau))  # Alg.1 L19
 
     def transfer_source(self, g: int, context: tuple, prior_prob: float) -> Expert | None:
         """Transfer, first half: pick a competent expert of the same goal in another context.
@@ -341,7 +362,7 @@ class Agent:
         if not c.transfer or prior_prob >= c.learning_threshold:
             return None
         candidates = [rec for ctx, rec in self.known_goals[g].contexts.items()
-                      if ctx != context and chi(rec.outcomes, c.pt) > c.transfer_threshold]
+                      if ctx != context and rec.competence > c.transfer_threshold]
         if not candidates or self.rng.random() >= c.transfer_prob:
             return None
         source = candidates[int(self.rng.integers(len(candidates)))]
@@ -350,7 +371,7 @@ class Agent:
 
     def select_expert(self, record: ContextRecord) -> Expert:
         """Expert selector: softmax (tau) over the arms' success EMAs for (g, phi_g)."""
-        arm = int(self.rng.choice(2, p=softmax(record.expert_values, self.config.expert_tau)))
+        arm = draw_index(self.rng, softmax(record.expert_values, self.config.expert_tau))
         return self._expert_of(record, arm)
 
     def act(self, expert: Expert, phi: np.ndarray, learn: bool,
@@ -460,10 +481,7 @@ class Agent:
         """chi from GM, posterior_prob, Delta C, and the goal selector's Q(g|phi_g)."""
         c = self.config
         record.attempts += 1
-        record.outcomes.append(gm)                                    # Alg.1 L33
-        if len(record.outcomes) > c.pt:
-            record.outcomes.popleft()
-        posterior_prob = chi(record.outcomes, c.pt)                   # Alg.1 L34
+        posterior_prob = record.add_outcome(gm, c.pt)                 # Alg.1 L33, L34
         record.cp_history.append(posterior_prob)
         if len(record.cp_history) > 2 * c.pt:
             record.cp_history.popleft()
@@ -478,7 +496,7 @@ class Agent:
         attempt = self.act(expert, phi, learn=False)
         outcome, _, new_goal = self.observe_outcome(attempt, phi, -1)
         return TrialRecord(
-            trial=self.trial, goal=-1, goal_target=-1, context="".join(map(str, phi)), phi_g="",
+            trial=self.trial, goal=-1, goal_target=-1, context="".join(map(str, phi.tolist())), phi_g="",
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,
             outcome=outcome, gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
             transfer_attempted=False, transfer_done=False, feature_added=-1,

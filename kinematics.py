@@ -67,7 +67,7 @@ def check_q(q, name: str = "q") -> np.ndarray:
     if arr.shape != (N_JOINTS,):
         raise ValueError(f"{name} must have shape ({N_JOINTS},) (one arm's joint angles), "
                          f"got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr}")
     return arr
 
@@ -240,13 +240,24 @@ def scoop_point(arm: str, q) -> np.ndarray:
 def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
     """(5, 3) FK points of each arm (for the camera): ``acting_arm`` at q, the other at home."""
     out = []
-    for arm in ARMS:
+    for index, arm in enumerate(ARMS):
+        if index != acting_arm:
+            out.append(_home_points(arm))
+            continue
         c = arm_chain(arm)
-        angles = check_q(q) if ARMS.index(arm) == acting_arm else HOME_ANGLES
         points = np.empty((5, 3))
-        arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(angles, float), points)
+        arm_points(c.rotations, c.translations, c.axes, c.tip, check_q(q), points)
         out.append(points)
     return out
+
+
+@lru_cache(maxsize=None)
+def _home_points(arm: str) -> np.ndarray:
+    c = arm_chain(arm)
+    points = np.empty((5, 3))
+    arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(HOME_ANGLES, float), points)
+    points.setflags(write=False)                # shared by every caller
+    return points
 
 
 def pinocchio_scoop_point(arm: str, q) -> np.ndarray:

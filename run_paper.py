@@ -4,9 +4,9 @@
     python run_paper.py --quick              # 2 seeds x 3,000 trials into results/run-quick
     python run_paper.py --systems c_grail,bandit --seeds 3 --trials 20000 --out results/x
 
-Each run (system, seed) advances in chunks of ``--checkpoint-every`` trials; after each
-chunk its whole state (agent with its Generator, the log so far, the held-out evaluations)
-is written atomically (write, then rename). Running the same command again resumes every
+Each run (system, seed) is one task that keeps its state in memory; every
+``--checkpoint-every`` trials its whole state (agent with its Generator, the log so far, the
+held-out evaluations) is written atomically (write, then rename). Running the same command again resumes every
 unfinished run and ends with results identical to an uninterrupted run. The outputs of one
 invocation live in one folder: ``experiment.json`` (what was asked), ``runs/<system>-seed<k>/``
 (``log.csv.gz``, ``evaluation.json``), ``summary.json``, ``comparison.md`` and the figures.
@@ -33,6 +33,7 @@ from cgrail import SYSTEMS, Agent, Config, TrialRecord
 from scene import SceneConfig
 
 FORMAT_VERSION = 1
+PROGRESS_EVERY = 100        # trials between updates of a run's progress file
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 
 
@@ -152,18 +153,20 @@ def read_log(path: str) -> list[dict]:
 
 
 def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
-    """Run one chunk of trials of (system, seed) from its checkpoint; save; report.
+    """Run (system, seed) from its checkpoint to the end, saving a checkpoint every
+    ``exp.checkpoint_every`` trials and the trials done every ``PROGRESS_EVERY``.
 
-    Returns (system, seed, trials done, finished). A finished run writes its log and
-    evaluation files and keeps its checkpoint (which holds the final agent, for replay).
+    The state stays in memory between checkpoints: a checkpoint is only written, never read
+    back, except when a run starts (resume). Returns (system, seed, trials done). A finished
+    run writes its log and ``final.json`` and keeps its checkpoint (the final agent, for
+    replay).
     """
     folder = run_dir(out, system, seed)
     os.makedirs(folder, exist_ok=True)
     ckpt = os.path.join(folder, "checkpoint.pkl")
     state = load_checkpoint(ckpt, system, seed) if os.path.exists(ckpt) else _fresh_state(system, seed)
     agent, log = state["agent"], state["log"]
-    stop = min(exp.trials, agent.trial + exp.checkpoint_every)
-    while agent.trial < stop:
+    while agent.trial < exp.trials:
         record = agent.run_trial()
         log.append(dataclasses.astuple(record))
         if exp.eval_every and agent.trial % exp.eval_every == 0:
@@ -172,14 +175,30 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
                 {"trial": agent.trial,
                  "targets": [g.target for g in agent.known_goals],
                  "success": held_out_evaluation(agent, rng, exp.eval_trials)})
-    save_atomically(ckpt, lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
-    finished = agent.trial >= exp.trials
-    if finished:
-        write_log(os.path.join(folder, "log.csv.gz"), log)
-        final = {"evaluation": state["evaluation"], "goals": goal_summaries(agent)}
-        save_atomically(os.path.join(folder, "final.json"),
-                        lambda f: f.write(json.dumps(final, indent=1).encode()))
-    return system, seed, agent.trial, finished
+        if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
+            save_atomically(ckpt, lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
+        if agent.trial % PROGRESS_EVERY == 0:
+            write_progress(folder, agent.trial)
+    write_log(os.path.join(folder, "log.csv.gz"), log)
+    final = {"evaluation": state["evaluation"], "goals": goal_summaries(agent)}
+    save_atomically(os.path.join(folder, "final.json"),
+                    lambda f: f.write(json.dumps(final, indent=1).encode()))
+    write_progress(folder, agent.trial)
+    return system, seed, agent.trial
+
+
+def write_progress(folder: str, trials: int) -> None:
+    """A run's trials done, for the progress bar (may lag its checkpoint, never leads it
+    by more than PROGRESS_EVERY)."""
+    save_atomically(os.path.join(folder, "progress.txt"), lambda f: f.write(b"%d" % trials))
+
+
+def read_progress(out: str, system: str, seed: int) -> int:
+    try:
+        with open(os.path.join(run_dir(out, system, seed), "progress.txt")) as f:
+            return int(f.read() or 0)
+    except (OSError, ValueError):
+        return 0
 
 
 def goal_summaries(agent: Agent) -> list[dict]:
@@ -197,13 +216,8 @@ def goal_summaries(agent: Agent) -> list[dict]:
     return out
 
 
-def run_status(out: str, system: str, seed: int) -> int:
-    """Trials already done by a run (0 if it has not started)."""
-    folder = run_dir(out, system, seed)
-    if os.path.exists(os.path.join(folder, "final.json")):
-        return -1
-    ckpt = os.path.join(folder, "checkpoint.pkl")
-    return load_checkpoint(ckpt, system, seed)["agent"].trial if os.path.exists(ckpt) else 0
+def run_finished(out: str, system: str, seed: int) -> bool:
+    return os.path.exists(os.path.join(run_dir(out, system, seed), "final.json"))
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -250,33 +264,39 @@ class _closing:
 
 def run_sweep(out: str, exp: Experiment, jobs: int = -1, backend: str = "loky",
               scheduler: str | None = None, progress: bool = True) -> None:
-    """Advance every unfinished run chunk by chunk until all are done."""
+    """Run every unfinished run, one task per run; the bar polls the runs' progress files."""
+    import threading
     from joblib import delayed
     from tqdm import tqdm
     runs = [(s, k) for s in exp.systems for k in exp.seeds]
-    done = {run: run_status(out, *run) for run in runs}
-    total = exp.trials * len(runs)
-    start = sum(exp.trials if d < 0 else d for d in done.values())
-    bar = tqdm(total=total, initial=start, unit="trial", disable=not progress,
-               dynamic_ncols=True, smoothing=0.05)
-    finished = sum(d < 0 for d in done.values())
-    bar.set_postfix_str(f"runs {finished}/{len(runs)}")
-    parallel, ctx = _parallel(backend, jobs, scheduler)
-    with ctx:
-        pending = [run for run in runs if done[run] >= 0]
-        while pending:
-            after = []
-            for system, seed, trials, fin in parallel(
-                    delayed(advance_run)(out, s, k, exp) for s, k in pending):
-                bar.update(trials - done[(system, seed)])
-                done[(system, seed)] = trials
-                if fin:
-                    finished += 1
-                else:
-                    after.append((system, seed))
-                bar.set_postfix_str(f"runs {finished}/{len(runs)}")
-            pending = sorted(after, key=runs.index)
+    pending = [run for run in runs if not run_finished(out, *run)]
+    finished = [len(runs) - len(pending)]
+    outcome: dict = {}
+
+    def sweep():
+        try:
+            parallel, ctx = _parallel(backend, jobs, scheduler)
+            with ctx:
+                for _ in parallel(delayed(advance_run)(out, s, k, exp) for s, k in pending):
+                    finished[0] += 1
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
+            outcome["error"] = exc
+
+    def trials_done():
+        return sum(exp.trials if run_finished(out, *run) else read_progress(out, *run)
+                   for run in runs)
+
+    bar = tqdm(total=exp.trials * len(runs), initial=trials_done(), unit="trial",
+               disable=not progress, dynamic_ncols=True, smoothing=0.05)
+    worker = threading.Thread(target=sweep, daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(timeout=1.0)
+        bar.n = trials_done()
+        bar.set_postfix_str(f"runs {finished[0]}/{len(runs)}")   # refreshes the bar
     bar.close()
+    if "error" in outcome:
+        raise outcome["error"]
 
 
 # --------------------------------------------------------------------------- CLI
@@ -308,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="results folder (default results/run-paper; results/run-quick "
                    "with --quick); results/paper holds the committed reference run")
     p.add_argument("--quick", action="store_true", help="2 seeds x 3,000 trials, for CI and a first look")
-    p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default 1,000; 500 with --quick)")
+    p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default 5,000; 1,000 with --quick)")
     p.add_argument("--eval-every", type=int, help="trials between held-out evaluations (default 1,000; 500 with --quick; 0 = none)")
     p.add_argument("--eval-trials", type=int, default=20, help="held-out attempts per goal (default 20)")
     p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
@@ -327,7 +347,7 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
         seeds=tuple(range(first, first + seeds)),
         trials=positive("--trials", args.trials if args.trials is not None else (3000 if quick else 50000)),
         checkpoint_every=positive("--checkpoint-every", args.checkpoint_every
-                                  if args.checkpoint_every is not None else (500 if quick else 1000)),
+                                  if args.checkpoint_every is not None else (1000 if quick else 5000)),
         eval_every=positive("--eval-every", args.eval_every if args.eval_every is not None
                             else (500 if quick else 1000), allow_zero=True),
         eval_trials=positive("--eval-trials", args.eval_trials))

@@ -159,13 +159,19 @@ class Scene:
         Frames are rendered only where the scene's object state changes: between any other
         two consecutive frames only the arms move, and blue pixels are excluded from change
         detection, so their change maps are empty (tests/test_scene.py checks this against
-        rendering every step).
+        rendering every step). Between the two frames of the touch only the touched disc
+        changes colour, so the map is computed on that disc alone: its pixels not covered by
+        a higher object nor blue in either frame (equal to ``change_map`` of the two
+        rendered frames, tested).
         """
-        off = np.zeros(N_TARGETS, dtype=bool)
-        on = off.copy()
-        on[touched] = True
-        return change_map(self.render(context, off, arms_before),
-                          self.render(context, on, arms_after))
+        context = check_context(context)
+        out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
+        xs, ys = self._pixel_xy
+        _touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
+                      self.target_centres, self.target_radius ** 2, int(touched),
+                      np.array(arms_before, dtype=float).reshape(-1, 5, 3),
+                      np.array(arms_after, dtype=float).reshape(-1, 5, 3), out)
+        return out
 
 
 ARM_HALF_WIDTH = 0.012   # m, half width of the drawn arm links
@@ -183,18 +189,21 @@ def _pixel_centres(x_range, y_range):
     return rows, cols
 
 
+# The compiled camera. Helpers take scalars and tuples, not arrays: a numba call with an
+# array argument costs a reference count update, which per pixel dominated the rendering.
 @njit(cache=True)
 def _rasterise(image, xs, ys, painter_order, context, targets_on, box_lo, box_hi, centres,
                radius2, arms):
     """Paint the frame: background, objects from the lowest top surface up, the arms last."""
     for r in range(image.shape[0]):
         for k in range(image.shape[1]):
-            _paint(image, r, k, BACKGROUND)
+            for ch in range(3):
+                image[r, k, ch] = BACKGROUND[ch]
     for obj in painter_order:
         if obj >= FIRST_OBSTACLE_ID:
-            if context[obj - FIRST_OBSTACLE_ID]:
-                _paint_box(image, xs, ys, box_lo[obj - FIRST_OBSTACLE_ID],
-                           box_hi[obj - FIRST_OBSTACLE_ID], OBSTACLE_COLOUR)
+            b = obj - FIRST_OBSTACLE_ID
+            if context[b]:
+                _paint_box(image, xs, ys, box_lo[b], box_hi[b], OBSTACLE_COLOUR)
         else:
             _paint_disc(image, xs, ys, centres[obj, 0], centres[obj, 1], radius2,
                         TARGET_ON if targets_on[obj] else TARGET_OFF)
@@ -203,61 +212,107 @@ def _rasterise(image, xs, ys, painter_order, context, targets_on, box_lo, box_hi
 
 
 @njit(cache=True)
-def _paint(image, r, k, colour):
-    image[r, k, 0], image[r, k, 1], image[r, k, 2] = colour[0], colour[1], colour[2]
+def _in_box(x, y, lo0, lo1, hi0, hi1):
+    """The (x, y) footprint of a box contains the point."""
+    return lo0 <= x <= hi0 and lo1 <= y <= hi1
+
+
+@njit(cache=True)
+def _in_disc(x, y, cx, cy, radius2):
+    """The disc (a sphere seen from above) contains the point."""
+    dx, dy = x - cx, y - cy
+    return dx * dx + dy * dy <= radius2
+
+
+@njit(cache=True)
+def _arm_outline(points):
+    """The arm's 5 points seen from above, as two tuples (x's, y's)."""
+    return ((points[0, 0], points[1, 0], points[2, 0], points[3, 0], points[4, 0]),
+            (points[0, 1], points[1, 1], points[2, 1], points[3, 1], points[4, 1]))
+
+
+@njit(cache=True)
+def _on_arm(x, y, px, py):
+    """The arm covers the point: its scoop disc, or one of its 4 links drawn thick."""
+    if _in_disc(x, y, px[4], py[4], SCOOP_RADIUS2):
+        return True
+    for s in range(4):
+        ax, ay = px[s], py[s]
+        d0, d1 = px[s + 1] - ax, py[s + 1] - ay
+        length2 = d0 * d0 + d1 * d1
+        t = 0.0 if length2 == 0.0 else min(max(((x - ax) * d0 + (y - ay) * d1) / length2,
+                                               0.0), 1.0)
+        ex, ey = x - ax - t * d0, y - ay - t * d1    # the point to its nearest link point
+        if ex * ex + ey * ey <= ARM_HALF_WIDTH2:
+            return True
+    return False
 
 
 @njit(cache=True)
 def _paint_box(image, xs, ys, lo, hi, colour):
-    """Pixels whose centre lies inside the box's (x, y) footprint."""
     for r in range(xs.shape[0]):
-        if lo[0] <= xs[r] <= hi[0]:
-            for k in range(ys.shape[0]):
-                if lo[1] <= ys[k] <= hi[1]:
-                    _paint(image, r, k, colour)
+        if not lo[0] <= xs[r] <= hi[0]:          # the whole row is outside
+            continue
+        for k in range(ys.shape[0]):
+            if _in_box(xs[r], ys[k], lo[0], lo[1], hi[0], hi[1]):
+                for ch in range(3):
+                    image[r, k, ch] = colour[ch]
 
 
 @njit(cache=True)
 def _paint_disc(image, xs, ys, cx, cy, radius2, colour):
-    """Pixels whose centre lies within the disc (a sphere seen from above)."""
     for r in range(xs.shape[0]):
-        dx = xs[r] - cx
-        if dx * dx > radius2:           # the whole row is outside
+        if (xs[r] - cx) * (xs[r] - cx) > radius2:  # the whole row is outside
             continue
         for k in range(ys.shape[0]):
-            dy = ys[k] - cy
-            if dx * dx + dy * dy <= radius2:
-                _paint(image, r, k, colour)
+            if _in_disc(xs[r], ys[k], cx, cy, radius2):
+                for ch in range(3):
+                    image[r, k, ch] = colour[ch]
 
 
 @njit(cache=True)
 def _paint_arm(image, xs, ys, points, colour):
-    """One arm seen from above: its 4 links as thick segments and the scoop as a disc."""
+    px, py = _arm_outline(points)
     reach = max(ARM_HALF_WIDTH, SCOOP_RADIUS) + 0.01      # generous: rounding cannot matter
-    x_lo, x_hi = points[:, 0].min() - reach, points[:, 0].max() + reach
-    y_lo, y_hi = points[:, 1].min() - reach, points[:, 1].max() + reach
     for r in range(xs.shape[0]):
-        x = xs[r]
-        if x < x_lo or x > x_hi:
+        if not min(px) - reach <= xs[r] <= max(px) + reach:
             continue
         for k in range(ys.shape[0]):
-            y = ys[k]
-            if y < y_lo or y > y_hi:
+            if min(py) - reach <= ys[k] <= max(py) + reach and _on_arm(xs[r], ys[k], px, py):
+                for ch in range(3):
+                    image[r, k, ch] = colour[ch]
+
+
+@njit(cache=True)
+def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
+                  arms_before, arms_after, out):
+    """The touch's change map: the touched disc where it is the top object and no arm is."""
+    cx, cy = centres[touched, 0], centres[touched, 1]
+    above = 1
+    while painter_order[above - 1] != touched:
+        above += 1                      # painter_order[above:] is painted over the target
+    for r in range(xs.shape[0]):
+        if (xs[r] - cx) * (xs[r] - cx) > radius2:  # the whole row is outside
+            continue
+        for k in range(ys.shape[0]):
+            x, y = xs[r], ys[k]
+            if not _in_disc(x, y, cx, cy, radius2):
                 continue
-            dx, dy = x - points[4, 0], y - points[4, 1]
-            inside = dx * dx + dy * dy <= SCOOP_RADIUS2
-            for s in range(4):
-                if inside:
-                    break
-                ax, ay = points[s, 0], points[s, 1]
-                d0, d1 = points[s + 1, 0] - ax, points[s + 1, 1] - ay
-                length2 = d0 * d0 + d1 * d1
-                t = 0.0 if length2 == 0.0 else min(max(((x - ax) * d0 + (y - ay) * d1) / length2,
-                                                       0.0), 1.0)
-                ex, ey = x - ax - t * d0, y - ay - t * d1    # pixel to its nearest link point
-                inside = ex * ex + ey * ey <= ARM_HALF_WIDTH2
-            if inside:
-                _paint(image, r, k, colour)
+            visible = True
+            for obj in painter_order[above:]:
+                if obj >= FIRST_OBSTACLE_ID:
+                    b = obj - FIRST_OBSTACLE_ID
+                    covered = context[b] != 0 and _in_box(x, y, box_lo[b, 0], box_lo[b, 1],
+                                                          box_hi[b, 0], box_hi[b, 1])
+                else:
+                    covered = _in_disc(x, y, centres[obj, 0], centres[obj, 1], radius2)
+                visible = visible and not covered
+            for arms in (arms_before, arms_after):
+                for a in range(arms.shape[0]):
+                    if visible:
+                        px, py = _arm_outline(arms[a])
+                        visible = not _on_arm(x, y, px, py)
+            out[r, k] = visible
 
 
 def is_blue(image: np.ndarray) -> np.ndarray:

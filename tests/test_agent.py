@@ -139,7 +139,8 @@ def agent_with_competent_source(system="c_grail"):
     agent = Agent(Config.preset(system), np.random.default_rng(5))
     goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[1])
     source, target = ContextRecord(), ContextRecord()
-    source.outcomes.extend([1] * 20)
+    for _ in range(20):
+        source.add_outcome(1, 20)
     source.expert_values[:] = [0.2, 0.9]                  # the right arm's expert is best
     for arm in range(2):
         expert = agent._expert_of(source, arm)

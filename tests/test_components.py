@@ -143,3 +143,12 @@ def test_presets_and_unknown_system():
         Config.preset("grail")
     with pytest.raises(ValueError, match="unknown config field"):
         Config.preset("c_grail", temperature=3)
+
+
+def test_draw_index_is_the_draw_of_generator_choice():
+    from cgrail import draw_index, softmax
+    for seed in range(200):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        p = softmax(np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4), 0.01)
+        assert [int(a.choice(len(p), p=p)) for _ in range(30)] == [draw_index(b, p) for _ in range(30)]
+        assert a.bit_generator.state == b.bit_generator.state

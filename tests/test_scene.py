@@ -241,3 +241,12 @@ def test_compiled_camera_equals_the_numpy_rasteriser(bits, on, arm, u, du):
     reference = np.any(frame != later, axis=-1) & ~is_blue(frame) & ~is_blue(later)
     np.testing.assert_array_equal(change_map(frame, later), reference)
     assert is_blue(frame).any()
+    # The touch event, computed on the touched disc alone, equals the two rendered frames'
+    # change map.
+    for touched in range(N_TARGETS):
+        lit = np.zeros(N_TARGETS, bool)
+        lit[touched] = True
+        frames = (numpy_render(SCENE, context, np.zeros(N_TARGETS, bool), before),
+                  numpy_render(SCENE, context, lit, after))
+        np.testing.assert_array_equal(SCENE.touch_event(context, touched, before, after),
+                                      change_map(*frames))
