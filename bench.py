@@ -4,17 +4,18 @@ Prints, as medians over repeats with their spread (min, max):
 - the compiled time-step loop (``expert.run_steps``) in us per step, and the very same source
   run as plain Python (``NUMBA_DISABLE_JIT=1``, in a subprocess), interleaved in the same run,
   and their ratio;
-- per preset, end to end from a fresh agent (a subprocess each): trials per second and us per
-  step, the time per trial spent outside the compiled loop (goal and expert selection, the
-  camera, competence bookkeeping, the trial's Gaussian draws) and its share, and the peak
-  memory of the process;
+- per preset, end to end from a fresh agent (a subprocess each), over its first trials (long
+  ones, goals being discovered) and over a later stretch: trials per second and us per step,
+  the time per trial spent outside the compiled loop (goal and expert selection, the camera,
+  competence bookkeeping, the trial's Gaussian draws) and its share, and the peak memory of
+  the process;
 - the same shares at the realistic mix of trial lengths: the mean steps per trial of each
   system over a whole 50,000-trial run, read from ``results/paper/summary.json`` (early trials
   are long, ~400 steps, learnt ones short, 20-60);
 - the memory of C-Transfer's worst case, all 3 x 512 x 2 experts allocated;
 - the projected wall time of the full protocol (4 x 10 x 50,000 trials plus the held-out
-  evaluations) on this machine's cores, from the measured per-step and per-trial costs at the
-  real runs' mean trial lengths.
+  evaluations) on this machine's cores, from the later stretch's per-step and per-trial costs
+  at the real runs' mean trial lengths.
 """
 from __future__ import annotations
 
@@ -49,8 +50,9 @@ def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
     return (time.perf_counter() - start) / total * 1e6
 
 
-def preset_run(system: str, trials: int, seed: int = 0) -> dict:
-    """One agent from scratch: rates, time outside the compiled loop, peak memory."""
+def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
+    """One agent from scratch, timed over ``trials`` trials after ``skip`` untimed ones:
+    rates, time outside the compiled loop, peak memory."""
     import resource
     import cgrail
     from cgrail import Agent, Config
@@ -64,7 +66,8 @@ def preset_run(system: str, trials: int, seed: int = 0) -> dict:
         return out
     cgrail.run_steps = timed
     agent = Agent(Config.preset(system), np.random.default_rng(seed))
-    agent.run_trial()
+    for _ in range(max(1, skip)):
+        agent.run_trial()
     inside[0] = 0.0
     start = time.perf_counter()
     steps = sum(agent.run_trial().steps for _ in range(trials))
@@ -135,25 +138,28 @@ def main(argv=None) -> int:
     print("plain Python (no JIT)   us/step", median_spread(plain))
     print("speed-up (per repeat)          ", median_spread(ratios, "8.1f"), "x")
 
-    print(f"\n== end to end, {trials} trials of a fresh agent per preset "
-          f"({max(1, repeats // 2)} runs each, one process per run)")
+    skip = 2400 if args.quick else 8000
     measured = {}
-    for system in SYSTEMS:
-        runs = [_call(f"preset_run({system!r}, {trials}, {k})") for k in range(max(1, repeats // 2))]
-        measured[system] = {key: float(np.median([r[key] for r in runs])) for key in runs[0]
-                            if key != "system"}
-        m = measured[system]
-        print(f"{system:15s} trials/s {median_spread([r['trials_per_s'] for r in runs])}"
-              f"  us/step {m['us_per_step']:5.2f} (loop {m['loop_us_per_step']:4.2f})"
-              f"  outside loop {m['outside_us_per_trial']:4.0f} us/trial = {m['outside_share']:5.1%}"
-              f"  steps/trial {m['steps_per_trial']:4.0f}  peak {m['peak_mb']:4.0f} MB")
+    for phase, offset in (("first", 0), ("later", skip)):
+        print(f"\n== end to end, {phase} {trials} trials of a fresh agent per preset (trials "
+              f"{offset + 1}-{offset + trials}; {max(1, repeats // 2)} runs each, one process per run)")
+        for system in SYSTEMS:
+            runs = [_call(f"preset_run({system!r}, {trials}, {k}, {offset})")
+                    for k in range(max(1, repeats // 2))]
+            m = {key: float(np.median([r[key] for r in runs])) for key in runs[0] if key != "system"}
+            measured[system] = m          # the later stretch stays for the projection
+            print(f"{system:15s} trials/s {median_spread([r['trials_per_s'] for r in runs])}"
+                  f"  us/step {m['us_per_step']:5.2f} (loop {m['loop_us_per_step']:4.2f})"
+                  f"  outside loop {m['outside_us_per_trial']:4.0f} us/trial = {m['outside_share']:5.1%}"
+                  f"  steps/trial {m['steps_per_trial']:4.0f}  peak {m['peak_mb']:4.0f} MB")
 
     real = real_mean_steps()
     if real is None:
         print(f"\n(no {os.path.relpath(REFERENCE_SUMMARY, HERE)}: using the trial lengths measured "
               "above, which are those of early, long trials)")
         real = {s: measured[s]["steps_per_trial"] for s in SYSTEMS}
-    print("\n== at the mean trial length of whole 50,000-trial runs (results/paper/summary.json)")
+    print("\n== the later stretch's costs at the mean trial length of whole 50,000-trial runs "
+          "(results/paper/summary.json)")
     per_trial = {}
     for system in SYSTEMS:
         m = measured[system]
