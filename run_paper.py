@@ -34,6 +34,8 @@ from scene import SceneConfig
 
 FORMAT_VERSION = 1
 PROGRESS_EVERY = 100        # trials between updates of a run's progress file
+# Scheduling order: mean steps per trial over whole reference runs 393, 326, 299 and 53.
+LONGEST_FIRST = ("smart_c_bandit", "c_transfer", "c_grail", "bandit")
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 
 
@@ -269,7 +271,9 @@ def run_sweep(out: str, exp: Experiment, jobs: int = -1, backend: str = "loky",
     from joblib import delayed
     from tqdm import tqdm
     runs = [(s, k) for s in exp.systems for k in exp.seeds]
-    pending = [run for run in runs if not run_finished(out, *run)]
+    # Longest runs first, so that no core idles through a long run at the end.
+    pending = sorted((run for run in runs if not run_finished(out, *run)),
+                     key=lambda run: LONGEST_FIRST.index(run[0]))
     finished = [len(runs) - len(pending)]
     outcome: dict = {}
 

@@ -135,3 +135,8 @@ def test_dask_backend_gives_results_identical_to_loky(tmp_path):
     assert result.returncode == 0, result.stderr
     for system in ("bandit", "smart_c_bandit"):
         assert log_text(dask, system) == log_text(loky, system)
+
+
+def test_the_scheduling_order_names_every_system_once():
+    from cgrail import SYSTEMS
+    assert sorted(run_paper.LONGEST_FIRST) == sorted(SYSTEMS)
