@@ -195,15 +195,14 @@ class ContextRecord:
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
     experts: list = field(default_factory=lambda: [None, None])   # allocated lazily
     attempts: int = 0
-    competence: float = 0.0  # chi(g|phi_g) of the outcomes, kept for transfer's scan
+    serial: int = 0          # creation order within Phi_g
 
     def add_outcome(self, gm: int, pt: int) -> float:
         """Append GM to chi's window of PT attempts; returns the new chi(g|phi_g)."""
         self.outcomes.append(gm)
         if len(self.outcomes) > pt:
             self.outcomes.popleft()
-        self.competence = chi(self.outcomes, pt)
-        return self.competence
+        return chi(self.outcomes, pt)
 
 
 @dataclass
@@ -214,6 +213,9 @@ class Goal:
     target: int                    # the sphere touched at discovery: for reports only
     ucf: list = field(default_factory=list)
     contexts: dict = field(default_factory=dict)             # phi_g -> ContextRecord
+    # The contexts whose chi is above the transfer threshold (transfer's sources), so that a
+    # trial does not scan all of Phi_g (C-Transfer's has up to 512 contexts).
+    competent: dict = field(default_factory=dict)            # phi_g -> ContextRecord
 
 
 @dataclass
@@ -319,7 +321,7 @@ class Agent:
         added = self.smart_context_detector(g, outcome, attempt.steps, prior_prob)  # Alg.1 L27-L31
         done = self.transfer(source, record, gm)                      # Alg.1 L17
         self.update_expert_selector(record, acting, gm, trained=source is None)
-        posterior_prob, delta_c = self.update_competence(record, gm)  # Alg.1 L33-L35
+        posterior_prob, delta_c = self.update_competence(g, phi_g[g], gm)  # Alg.1 L33-L35
         return TrialRecord(
             trial=self.trial, goal=g, goal_target=self.known_goals[g].target,
             context="".join(map(str, phi.tolist())),
@@ -341,7 +343,7 @@ class Agent:
         for goal in self.known_goals:                                 # Alg.1 L11
             context = CM(phi, goal.ucf)                               # Alg.1 L12
             if context not in goal.contexts:                          # Alg.1 L13
-                goal.contexts[context] = ContextRecord()              # Alg.1 L14, L15 (experts lazily)
+                goal.contexts[context] = ContextRecord(serial=len(goal.contexts))  # Alg.1 L14, L15 (experts lazily)
                 created += 1
             phi_g.append(context)
         return phi_g, created
@@ -361,8 +363,8 @@ class Agent:
         c = self.config
         if not c.transfer or prior_prob >= c.learning_threshold:
             return None
-        candidates = [rec for ctx, rec in self.known_goals[g].contexts.items()
-                      if ctx != context and rec.competence > c.transfer_threshold]
+        candidates = sorted((rec for ctx, rec in self.known_goals[g].competent.items()
+                             if ctx != context), key=lambda rec: rec.serial)  # Phi_g's order
         if not candidates or self.rng.random() >= c.transfer_prob:
             return None
         source = candidates[int(self.rng.integers(len(candidates)))]
@@ -477,11 +479,17 @@ class Agent:
         if trained:
             acting.noise_decrease += c.noise_decrease_smoothing * (gm - acting.noise_decrease)
 
-    def update_competence(self, record: ContextRecord, gm: int) -> tuple[float, float]:
+    def update_competence(self, g: int, context: tuple, gm: int) -> tuple[float, float]:
         """chi from GM, posterior_prob, Delta C, and the goal selector's Q(g|phi_g)."""
         c = self.config
+        goal = self.known_goals[g]
+        record = goal.contexts[context]
         record.attempts += 1
         posterior_prob = record.add_outcome(gm, c.pt)                 # Alg.1 L33, L34
+        if posterior_prob > c.transfer_threshold:
+            goal.competent[context] = record
+        else:
+            goal.competent.pop(context, None)
         record.cp_history.append(posterior_prob)
         if len(record.cp_history) > 2 * c.pt:
             record.cp_history.popleft()

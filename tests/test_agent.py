@@ -138,16 +138,16 @@ def agent_with_competent_source(system="c_grail"):
     """One goal with a competent context (chi = 1) and a new one, hand-made."""
     agent = Agent(Config.preset(system), np.random.default_rng(5))
     goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[1])
-    source, target = ContextRecord(), ContextRecord()
+    source, target = ContextRecord(serial=0), ContextRecord(serial=1)
+    goal.contexts = {((1, 0),): source, ((1, 1),): target}
+    agent.known_goals.append(goal)
     for _ in range(20):
-        source.add_outcome(1, 20)
+        agent.update_competence(0, ((1, 0),), 1)          # chi = 1: a transfer source
     source.expert_values[:] = [0.2, 0.9]                  # the right arm's expert is best
     for arm in range(2):
         expert = agent._expert_of(source, arm)
         expert.actor_w[:] = agent.rng.normal(size=expert.actor_w.shape)
         expert.critic_w[:] = agent.rng.normal(size=expert.critic_w.shape)
-    goal.contexts = {((1, 0),): source, ((1, 1),): target}
-    agent.known_goals.append(goal)
     return agent, source, target
 
 
