@@ -4,8 +4,9 @@ Prints, as medians over repeats with their spread (min, max):
 - the compiled time-step loop (``expert.run_steps``) in us per step, and the very same source
   run as plain Python (``NUMBA_DISABLE_JIT=1``, in a subprocess), interleaved in the same run,
   and their ratio;
-- per preset, end to end from a fresh agent (a subprocess each), over its first trials (long
-  ones, goals being discovered) and over a later stretch: trials per second and us per step,
+- per preset, end to end from a fresh agent (one process per core, all at once, so that the
+  cores share the machine as in the sweep), over its first trials (long ones, goals being
+  discovered) and over a later stretch: trials per second and us per step,
   the time per trial spent outside the compiled loop (goal and expert selection, the camera,
   competence bookkeeping, the trial's Gaussian draws) and its share, and the peak memory of
   the process;
@@ -103,6 +104,17 @@ def _call(expr: str, env=None) -> dict:
     return _subprocess(f"import bench, json; print(json.dumps(bench.{expr}))", env)
 
 
+def _call_together(exprs: list[str]) -> list[dict]:
+    """Each expression in its own process, all at once (the cores loaded as in a sweep)."""
+    procs = [subprocess.Popen([sys.executable, "-c",
+                               f"import bench, json; print(json.dumps(bench.{e}))"],
+                              cwd=HERE, stdout=subprocess.PIPE, text=True) for e in exprs]
+    outs = [p.communicate()[0] for p in procs]
+    if any(p.returncode for p in procs):
+        raise RuntimeError(f"a benchmark process failed: {exprs}")
+    return [json.loads(o.strip().splitlines()[-1]) for o in outs]
+
+
 def median_spread(values, fmt="8.2f") -> str:
     v = np.asarray(values, float)
     return f"{np.median(v):{fmt}} (min {v.min():.2f}, max {v.max():.2f})"
@@ -139,13 +151,15 @@ def main(argv=None) -> int:
     print("speed-up (per repeat)          ", median_spread(ratios, "8.1f"), "x")
 
     skip = 2400 if args.quick else 8000
+    cores = os.cpu_count() or 1
     measured = {}
     for phase, offset in (("first", 0), ("later", skip)):
         print(f"\n== end to end, {phase} {trials} trials of a fresh agent per preset (trials "
-              f"{offset + 1}-{offset + trials}; {max(1, repeats // 2)} runs each, one process per run)")
+              f"{offset + 1}-{offset + trials}; {cores} runs at once, one process per core, "
+              "as in the sweep)")
         for system in SYSTEMS:
-            runs = [_call(f"preset_run({system!r}, {trials}, {k}, {offset})")
-                    for k in range(max(1, repeats // 2))]
+            runs = _call_together([f"preset_run({system!r}, {trials}, {k}, {offset})"
+                                   for k in range(cores)])
             m = {key: float(np.median([r[key] for r in runs])) for key in runs[0] if key != "system"}
             measured[system] = m          # the later stretch stays for the projection
             print(f"{system:15s} trials/s {median_spread([r['trials_per_s'] for r in runs])}"
@@ -175,7 +189,6 @@ def main(argv=None) -> int:
     print(f"\nC-Transfer worst case: {worst['experts']} experts, {worst['weights_mb']:.0f} MB of "
           f"weights, process peak {worst['peak_mb']:.0f} MB")
 
-    cores = os.cpu_count() or 1
     pr = PROTOCOL
     trials_per_run = pr["trials"] * (1 + pr["goals"] * pr["eval_trials"] / pr["eval_every"])
     seconds = sum(pr["seeds"] * trials_per_run * per_trial[s] * 1e-6 for s in SYSTEMS) / cores
