@@ -165,6 +165,8 @@ class Scene:
         rendered frames, tested).
         """
         context = check_context(context)
+        if not 0 <= touched < N_TARGETS:
+            raise ValueError(f"touched must be a target id 0..{N_TARGETS - 1}, got {touched!r}")
         out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
         xs, ys = self._pixel_xy
         _touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
@@ -189,8 +191,8 @@ def _pixel_centres(x_range, y_range):
     return rows, cols
 
 
-# The compiled camera. Helpers take scalars and tuples, not arrays: a numba call with an
-# array argument costs a reference count update, which per pixel dominated the rendering.
+# The compiled camera. The per-pixel helpers take scalars and tuples, not arrays: a numba
+# call with an array argument costs a reference count update, which per pixel dominated.
 @njit(cache=True)
 def _rasterise(image, xs, ys, painter_order, context, targets_on, box_lo, box_hi, centres,
                radius2, arms):
@@ -274,11 +276,12 @@ def _paint_disc(image, xs, ys, cx, cy, radius2, colour):
 def _paint_arm(image, xs, ys, points, colour):
     px, py = _arm_outline(points)
     reach = max(ARM_HALF_WIDTH, SCOOP_RADIUS) + 0.01      # generous: rounding cannot matter
+    x_lo, x_hi, y_lo, y_hi = min(px) - reach, max(px) + reach, min(py) - reach, max(py) + reach
     for r in range(xs.shape[0]):
-        if not min(px) - reach <= xs[r] <= max(px) + reach:
+        if not x_lo <= xs[r] <= x_hi:
             continue
         for k in range(ys.shape[0]):
-            if min(py) - reach <= ys[k] <= max(py) + reach and _on_arm(xs[r], ys[k], px, py):
+            if y_lo <= ys[k] <= y_hi and _on_arm(xs[r], ys[k], px, py):
                 for ch in range(3):
                     image[r, k, ch] = colour[ch]
 
@@ -325,25 +328,8 @@ def change_map(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     if before.shape != after.shape or before.ndim != 3 or before.shape[2] != 3:
         raise ValueError(f"frames must be two equal (H, W, 3) images, got {before.shape} "
                          f"and {after.shape}")
-    out = np.empty(before.shape[:2], dtype=bool)
-    _change_map(np.ascontiguousarray(before, np.uint8), np.ascontiguousarray(after, np.uint8),
-                ARM_BLUE, out)
-    return out
-
-
-@njit(cache=True)
-def _change_map(before, after, blue, out):
-    for r in range(before.shape[0]):
-        for k in range(before.shape[1]):
-            changed = b_blue = a_blue = False
-            for ch in range(3):
-                changed |= before[r, k, ch] != after[r, k, ch]
-            if changed:
-                b_blue = (before[r, k, 0] == blue[0] and before[r, k, 1] == blue[1]
-                          and before[r, k, 2] == blue[2])
-                a_blue = (after[r, k, 0] == blue[0] and after[r, k, 1] == blue[1]
-                          and after[r, k, 2] == blue[2])
-            out[r, k] = changed and not (b_blue or a_blue)
+    changed = np.any(before != after, axis=-1)
+    return changed & ~is_blue(before) & ~is_blue(after)
 
 
 def check_context(context) -> np.ndarray:

@@ -36,6 +36,9 @@ def test_bad_context_and_config_raise_clear_errors():
         SceneConfig(obstacle_prob=1.5)
     with pytest.raises(ValueError, match="context must have 9 bits"):
         SCENE.render([1] * 8, np.zeros(3, bool), [])
+    home = kin.both_arms_points(0, kin.HOME_ANGLES)
+    with pytest.raises(ValueError, match="touched must be a target id"):
+        SCENE.touch_event(ALL, FIRST_OBSTACLE_ID, home, home)
 
 
 def test_objects_are_disjoint():
