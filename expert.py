@@ -13,8 +13,14 @@ EMA ``d`` grows. Learning is TD(0):
 
 :func:`run_steps` is the inner loop (act, integrate, observe, update) compiled with numba;
 with ``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python, which is the
-readable reference the tests compare it with. All sums are written out (no BLAS calls), so
-the jitted and the plain run round identically.
+readable reference the tests compare it with. All sums are written out (no BLAS calls).
+
+The 625-term sums of the critic and the actor are compiled with ``fastmath={"reassoc"}``:
+summed in one running total they are chains of 625 dependent additions, the floor of the
+whole loop; reassociated, the compiler splits them into vector lanes (2.4x faster). Their
+last bits then differ from the plain run's in-order sums (about 1e-15, and the difference
+does not grow: tested), and the per-trial logs are identical: the golden log, and every line
+of the reference protocol (README "Performance").
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ from scene import NO_CONTACT, move_arm
 
 N_JOINTS = 4
 RBF_PER_DIM = 5
+SUMS = {"reassoc"}       # fastmath flags of the 625-term sums (see the module docstring)
 N_FEATURES = RBF_PER_DIM ** N_JOINTS   # 625
 
 
@@ -92,7 +99,7 @@ def rbf_features(q, centres, inv_two_sigma2, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=SUMS)
 def critic_value(y, critic_w, critic_b):
     """V = b_V + sum_i u_i y_i."""
     v = critic_b[0]
@@ -101,13 +108,13 @@ def critic_value(y, critic_w, critic_b):
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=SUMS)
 def value_and_action(y, actor_w, actor_b, critic_w, critic_b, o):
     """The critic's V and the actor's o_j = logistic(b_j + sum_i w_ji y_i), one pass over y.
 
-    Writes ``o``, returns V. Each sum is accumulated in feature order, exactly as
-    :func:`critic_value` does it; walking the features once keeps the five running sums
-    independent, so the CPU overlaps them instead of waiting on one sum at a time.
+    Writes ``o``, returns V. Walking the features once keeps the five sums independent, so
+    the CPU overlaps them; each is reassociated into vector lanes like :func:`critic_value`'s
+    (as plain Python, each sum runs in feature order).
     """
     w0, w1, w2, w3 = actor_w[0], actor_w[1], actor_w[2], actor_w[3]
     v = critic_b[0]

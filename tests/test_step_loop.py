@@ -1,4 +1,9 @@
-"""The compiled step loop equals its own source run as plain Python (NUMBA_DISABLE_JIT=1)."""
+"""The compiled step loop equals its own source run as plain Python (NUMBA_DISABLE_JIT=1).
+
+The compiled 625-term sums are reassociated into vector lanes (``expert.SUMS``), the plain
+ones run in feature order: steps and contacts must agree exactly, angles, values and weights
+to the last few bits.
+"""
 import os
 import subprocess
 import sys
@@ -11,7 +16,7 @@ from step_loop_probe import probe
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def test_jitted_and_plain_python_step_loop_give_identical_trajectories_and_weights(tmp_path):
+def test_jitted_and_plain_python_step_loop_agree_on_contacts_trajectories_and_weights(tmp_path):
     assert hasattr(expert.run_steps, "py_func")          # it really is compiled here
     jitted, plain = tmp_path / "jit.npz", tmp_path / "plain.npz"
     probe(jitted)
@@ -22,7 +27,9 @@ def test_jitted_and_plain_python_step_loop_give_identical_trajectories_and_weigh
     a, b = np.load(jitted), np.load(plain)
     assert sorted(a.files) == sorted(b.files)
     for name in a.files:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+        if name.startswith("end_"):                      # steps, object touched: exact
+            np.testing.assert_array_equal(a[name][:2], b[name][:2], err_msg=name)
+        np.testing.assert_allclose(a[name], b[name], rtol=1e-12, atol=1e-14, err_msg=name)
     # The probe really learnt something and moved the arm.
     assert np.abs(a["actor_w_0"]).max() > 0 and np.abs(a["critic_w_1"]).max() > 0
     assert np.ptp(a["q_0_0"], axis=0).max() > 0.05
