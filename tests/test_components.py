@@ -6,7 +6,8 @@ from hypothesis import given, strategies as st
 import kinematics as kin
 from cgrail import CM, GM, Config, chi, competence_improvement, is_new_goal, \
     normalised_event, softmax
-from expert import N_FEATURES, rbf_features, rbf_grid, td_update
+from expert import (N_FEATURES, rbf_features, rbf_grid, td_update, td_update_and_act,
+                    value_and_action)
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
@@ -152,3 +153,24 @@ def test_draw_index_is_the_draw_of_generator_choice():
         p = softmax(np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4), 0.01)
         assert [int(a.choice(len(p), p=p)) for _ in range(30)] == [draw_index(b, p) for _ in range(30)]
         assert a.bit_generator.state == b.bit_generator.state
+
+
+def test_fused_td_update_and_act_equals_td_update_then_value_and_action():
+    rng = np.random.default_rng(5)
+    y, y_next = rng.random(N_FEATURES), rng.random(N_FEATURES)
+    o, command = rng.random(4), rng.random(4)
+    weights = [rng.normal(size=(4, N_FEATURES)), rng.normal(size=4),
+               rng.normal(size=N_FEATURES), rng.normal(size=1)]
+    fused = [w.copy() for w in weights]
+    separate = [w.copy() for w in weights]
+    o_fused, o_separate = o.copy(), np.empty(4)
+    args = (0.3, -0.2, 0.0, 0.99, 0.02, 0.4)          # v_prev, v_next, r, gamma, eta_c, eta_a
+    v_fused = td_update_and_act(y, y_next, o_fused, command, *args, *fused)
+    td_update(y, o, command, *args, *separate)
+    v_separate = value_and_action(y_next, *separate, o_separate)
+    for a, b in zip(fused, separate):                  # the same updated weights, bit for bit
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(fused[0] - weights[0]).max() > 0     # and they did move
+    # the sums may be reassociated differently (expert.SUMS): equal to the last bits
+    assert v_fused == pytest.approx(v_separate, rel=1e-12)
+    np.testing.assert_allclose(o_fused, o_separate, rtol=1e-12)
