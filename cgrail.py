@@ -380,20 +380,19 @@ class Agent:
             rng: np.random.Generator | None = None) -> _Attempt:
         """The time-step loop (Alg.1 L21-L26) for ``expert``'s arm, compiled in expert.py.
 
-        The trial's Gaussian draws are taken up front from ``rng`` (the run's by default),
-        so the compiled loop itself is deterministic.
+        The noise is drawn inside the loop from ``rng`` (the run's by default), n_steps x 4
+        draws whatever the trial's length.
         """
         c, chain = self.config, self.chains[expert.arm]
         y, o, command, q_log, command_log = self._buffers
         q = kin.HOME_ANGLES.copy()
-        normals = (rng or self.rng).standard_normal((c.max_steps, 4))
         noise_sd = c.noise_sd * (1.0 - expert.noise_decrease)          # S = sd (1 - d)
         steps, touched, v_prev = run_steps(
             q, chain.rotations, chain.translations, chain.axes, chain.tip, chain.lower,
             chain.upper, self.scene.target_centres, self.scene.target_radius,
             self.scene.box_lo, self.scene.box_hi, phi, *self.rbf[expert.arm],
             expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b,
-            normals, noise_sd, c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT,
+            rng or self.rng, c.max_steps, noise_sd, c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT,
             c.gamma, c.lr_critic, c.lr_actor, learn, y, o, command, q_log, command_log)
         return _Attempt(arm=expert.arm, steps=steps, touched=touched,
                         q_trajectory=q_log[:steps + 1].copy(),

@@ -213,10 +213,10 @@ def td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_c
 def run_steps(q, rotations, translations, axes, tip, lower, upper,
               centres, radius, box_lo, box_hi, present,
               rbf_centres, inv_two_sigma2, actor_w, actor_b, critic_w, critic_b,
-              normals, noise_sd, noise_smoothing, max_speed, dt,
+              rng, n_steps, noise_sd, noise_smoothing, max_speed, dt,
               gamma, lr_critic, lr_actor, learn,
               y, o, command, q_log, command_log):
-    """Algorithm 1's time-step loop for one trial, up to ``normals.shape[0]`` steps.
+    """Algorithm 1's time-step loop for one trial, up to ``n_steps`` steps.
 
     Runs every step until the scoop touches an object or the time is up. Each step that
     does not end the trial is learnt from at once (reward 0). The last step's transition is
@@ -225,9 +225,13 @@ def run_steps(q, rotations, translations, axes, tip, lower, upper,
     and the value V_{t-1} of its start state is returned. ``q`` ends at the final posture;
     ``q_log[t]`` is the posture after t steps, ``command_log[t]`` the command of step t + 1.
 
+    The noise's Gaussian draws come from ``rng`` (numba draws exactly as NumPy does), 4 per
+    step; a trial that ends early still draws its remaining steps' (and discards them), so
+    every trial takes n_steps x 4 draws and the run's random stream does not depend on
+    where trials end.
+
     Returns (steps taken, id of the object touched or -1, V of the last step's start state).
     """
-    n_steps = normals.shape[0]
     points = np.empty((5, 3))
     noise = np.zeros(4)
     y_start, y_next = y, np.empty(y.shape[0])   # two buffers, swapped each step
@@ -238,7 +242,7 @@ def run_steps(q, rotations, translations, axes, tip, lower, upper,
     v_prev = value_and_action(y, actor_w, actor_b, critic_w, critic_b, o)
     for t in range(n_steps):                                          # Alg.1 L8, L21, L22
         for j in range(4):
-            noise[j] += noise_smoothing * (noise_sd * normals[t, j] - noise[j])
+            noise[j] += noise_smoothing * (noise_sd * rng.standard_normal() - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)
         command_log[t] = command
         hit = move_arm(q, command, max_speed, dt, rotations, translations, axes, tip,  # Alg.1 L23
@@ -247,6 +251,8 @@ def run_steps(q, rotations, translations, axes, tip, lower, upper,
         if hit != NO_CONTACT or t == n_steps - 1:
             if y is not y_start:
                 y_start[:] = y
+            for _ in range(4 * (n_steps - t - 1)):
+                rng.standard_normal()
             return t + 1, hit, v_prev     # the last transition is learnt by the caller
         rbf_features(q, rbf_centres, inv_two_sigma2, y_next)
         if learn:                           # Alg.1 L25-L26 (r = 0), then next step's V and o

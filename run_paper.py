@@ -22,6 +22,7 @@ import dataclasses
 import gzip
 import io
 import json
+import operator
 import os
 import pickle
 import sys
@@ -37,6 +38,7 @@ PROGRESS_EVERY = 100        # trials between updates of a run's progress file
 # Scheduling order: mean steps per trial over whole reference runs 393, 326, 299 and 53.
 LONGEST_FIRST = ("smart_c_bandit", "c_transfer", "c_grail", "bandit")
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
+log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
 
 
 class UsageError(Exception):
@@ -170,7 +172,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
     agent, log = state["agent"], state["log"]
     while agent.trial < exp.trials:
         record = agent.run_trial()
-        log.append(dataclasses.astuple(record))
+        log.append(log_row(record))
         if exp.eval_every and agent.trial % exp.eval_every == 0:
             rng = np.random.default_rng([seed, agent.trial, 1])   # its own stream
             state["evaluation"].append(

@@ -1,4 +1,5 @@
 """The experiment harness: bad input, outputs, checkpoints, kill-and-resume, dask."""
+import dataclasses
 import gzip
 import json
 import os
@@ -140,3 +141,10 @@ def test_dask_backend_gives_results_identical_to_loky(tmp_path):
 def test_the_scheduling_order_names_every_system_once():
     from cgrail import SYSTEMS
     assert sorted(run_paper.LONGEST_FIRST) == sorted(SYSTEMS)
+
+
+def test_a_log_row_is_the_record_as_a_tuple():
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(2))
+    for _ in range(30):
+        record = agent.run_trial()
+        assert run_paper.log_row(record) == dataclasses.astuple(record)

@@ -33,3 +33,24 @@ def test_jitted_and_plain_python_step_loop_agree_on_contacts_trajectories_and_we
     # The probe really learnt something and moved the arm.
     assert np.abs(a["actor_w_0"]).max() > 0 and np.abs(a["critic_w_1"]).max() > 0
     assert np.ptp(a["q_0_0"], axis=0).max() > 0.05
+
+
+def test_every_trial_draws_its_full_noise_budget_as_numpy_would():
+    """The loop draws 4 normals per step from the run's Generator (numba's draws are
+    NumPy's), and a trial ending early discards the rest: max_steps x 4 draws per trial."""
+    from cgrail import Agent, Config
+    from scene import NO_CONTACT
+    config = Config(max_steps=300)
+    agent = Agent(config, np.random.default_rng(3))
+    phi = np.zeros(9, dtype=np.uint8)
+    lengths = set()
+    for trial in range(6):
+        rng, twin = np.random.default_rng(trial), np.random.default_rng(trial)
+        attempt = agent.act(agent.explorers[trial % 2], phi, learn=False, rng=rng)
+        lengths.add("early" if attempt.touched != NO_CONTACT else "full")
+        normals = twin.standard_normal((config.max_steps, 4))
+        assert rng.bit_generator.state == twin.bit_generator.state
+        # the first command is o + the first filtered draw (o = 0.5 for an untrained expert)
+        first = np.clip(0.5 + config.noise_smoothing * config.noise_sd * normals[0], 0, 1)
+        np.testing.assert_allclose(attempt.commands[0], first, rtol=1e-12)
+    assert lengths == {"early", "full"}      # both kinds of trial were checked
