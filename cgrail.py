@@ -15,6 +15,7 @@ logging, checkpoints and plots live in ``run_paper.py``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -143,8 +144,8 @@ def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
 
 def normalised_event(change: np.ndarray) -> np.ndarray | None:
     """An event's binary change map with unit norm, or None when nothing changed."""
-    n = int(change.sum())
-    return None if n == 0 else change.astype(float) / np.sqrt(n)
+    n = int(np.count_nonzero(change))
+    return None if n == 0 else change * (1.0 / math.sqrt(n))      # = change / sqrt(n), bit for bit
 
 
 def GM(event: np.ndarray | None, goal_map: np.ndarray) -> int:
