@@ -8,8 +8,8 @@ Prints, as medians over repeats with their spread (min, max):
   cores share the machine as in the sweep), over its first trials (long ones, goals being
   discovered) and over a later stretch: trials per second and us per step,
   the time per trial spent outside the compiled loop (goal and expert selection, the camera,
-  competence bookkeeping, the trial's Gaussian draws) and its share, and the peak memory of
-  the process;
+  competence bookkeeping; the noise's Gaussian draws are taken inside the loop) and its
+  share, and the peak memory of the process;
 - the same shares at the realistic mix of trial lengths: the mean steps per trial of each
   system over a whole 50,000-trial run, read from ``results/paper/summary.json`` (early trials
   are long, ~400 steps, learnt ones short, 20-60);
