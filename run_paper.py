@@ -73,14 +73,26 @@ class Experiment:
         }
 
 
-def code_hash() -> str:
-    """Hash of the simulation and algorithm sources: results of other code never mix."""
+def code_hash(here: str | None = None) -> str:
+    """Hash of the simulation and algorithm sources: results of other code never mix.
+
+    The hash is of the code's syntax tree without docstrings, so comments, docstrings and
+    layout can be edited without making the committed results look like another experiment's.
+    """
+    import ast
     import hashlib
-    here = os.path.dirname(os.path.abspath(__file__))
+    here = here or os.path.dirname(os.path.abspath(__file__))
     h = hashlib.sha256()
     for name in ("cgrail.py", "expert.py", "kinematics.py", "scene.py"):
-        with open(os.path.join(here, name), "rb") as f:
-            h.update(f.read())
+        with open(os.path.join(here, name), encoding="utf-8") as f:
+            tree = ast.parse(f.read())
+        for node in ast.walk(tree):
+            body = getattr(node, "body", None)
+            if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                    and isinstance(body[0].value, ast.Constant)
+                    and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+        h.update(ast.dump(tree).encode())
     return h.hexdigest()[:16]
 
 

@@ -148,3 +148,20 @@ def test_a_log_row_is_the_record_as_a_tuple():
     for _ in range(30):
         record = agent.run_trial()
         assert run_paper.log_row(record) == dataclasses.astuple(record)
+
+
+def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
+    import shutil
+    here = os.path.dirname(os.path.abspath(run_paper.__file__))
+    for name in ("cgrail.py", "expert.py", "kinematics.py", "scene.py"):
+        shutil.copy(os.path.join(here, name), tmp_path / name)
+    original = run_paper.code_hash(str(tmp_path))
+    assert original == run_paper.code_hash()
+    source = (tmp_path / "expert.py").read_text()
+    edited = source.replace('"""Actor-critic experts', '"""Edited. Actor-critic experts', 1)
+    edited = edited.replace("\nN_JOINTS = 4\n", "\n# a comment\nN_JOINTS = 4\n", 1)
+    assert edited != source
+    (tmp_path / "expert.py").write_text(edited)
+    assert run_paper.code_hash(str(tmp_path)) == original
+    (tmp_path / "expert.py").write_text(source.replace("RBF_PER_DIM = 5", "RBF_PER_DIM = 6", 1))
+    assert run_paper.code_hash(str(tmp_path)) != original
