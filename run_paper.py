@@ -76,24 +76,40 @@ class Experiment:
 def code_hash(here: str | None = None) -> str:
     """Hash of the simulation and algorithm sources: results of other code never mix.
 
-    The hash is of the code's syntax tree without docstrings, so comments, docstrings and
-    layout can be edited without making the committed results look like another experiment's.
+    Docstrings, comments and blank lines are left out (:func:`code_text`), so that editing
+    them does not make the committed results look like another experiment's.
     """
-    import ast
     import hashlib
     here = here or os.path.dirname(os.path.abspath(__file__))
     h = hashlib.sha256()
     for name in ("cgrail.py", "expert.py", "kinematics.py", "scene.py"):
         with open(os.path.join(here, name), encoding="utf-8") as f:
-            tree = ast.parse(f.read())
-        for node in ast.walk(tree):
-            body = getattr(node, "body", None)
-            if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
-                    and isinstance(body[0].value, ast.Constant)
-                    and isinstance(body[0].value.value, str)):
-                node.body = body[1:] or [ast.Pass()]
-        h.update(ast.dump(tree).encode())
+            h.update(code_text(f.read()).encode())
     return h.hexdigest()[:16]
+
+
+def code_text(source: str) -> str:
+    """``source`` without its docstrings, comments, trailing spaces and blank lines.
+
+    Cut by position from the text (docstrings found with ``ast``, comments with ``tokenize``),
+    so the result does not depend on the Python version's syntax-tree layout.
+    """
+    import ast
+    import tokenize
+    cuts = []                                     # (line, col, end line, end col), lines from 1
+    for node in ast.walk(ast.parse(source)):
+        body = getattr(node, "body", None)
+        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+            doc = body[0]
+            cuts.append((doc.lineno, doc.col_offset, doc.end_lineno, doc.end_col_offset))
+    for token in tokenize.generate_tokens(io.StringIO(source).readline):
+        if token.type == tokenize.COMMENT:
+            cuts.append((*token.start, *token.end))
+    lines = source.splitlines()
+    for line, col, end_line, end_col in sorted(cuts, reverse=True):
+        lines[line - 1:end_line] = [lines[line - 1][:col] + lines[end_line - 1][end_col:]]
+    return "\n".join(text.rstrip() for text in lines if text.strip())
 
 
 def run_dir(out: str, system: str, seed: int) -> str:
