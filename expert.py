@@ -18,10 +18,10 @@ readable reference the tests compare it with. All sums are written out (no BLAS 
 The 625-term sums of the critic and the actor are compiled with ``fastmath={"reassoc"}``:
 summed in one running total they are chains of 625 dependent additions, which bounded the
 whole loop; reassociated, the compiler splits them into vector lanes (the five sums of a
-step: 0.73 -> 0.26 us). Their last bits then differ from the plain run's in-order sums, by
-about 1e-15, a difference that stayed at that size over 10,000 trials of C-GRAIL, and the
-per-trial logs are identical: the golden log test, and every line of the reference protocol
-(README "Performance").
+step: 0.73 -> 0.26 us). Their last bits then differ from the plain run's in-order sums: after
+10,000 trials of C-GRAIL every expert's weights agree with the in-order code's to 1e-14 of
+their size, and the per-trial logs are identical: the golden log test, and every line of the
+reference protocol (README "Performance").
 """
 from __future__ import annotations
 
