@@ -102,6 +102,7 @@ def rbf_features(q, centres, inv_two_sigma2, out):
 
 @njit(cache=True)
 def logistic(s):
+    """The actor's squashing function 1 / (1 + e^-s)."""
     return 1.0 / (1.0 + math.exp(-s))
 
 
