@@ -1,4 +1,4 @@
-"""The compiled step loop equals its own source run as plain Python (NUMBA_DISABLE_JIT=1).
+"""The compiled step loop agrees with its own source run as plain Python (NUMBA_DISABLE_JIT=1).
 
 The compiled 625-term sums are reassociated into vector lanes (``expert.SUMS``), the plain
 ones run in feature order: steps and contacts must agree exactly, angles, values and weights
