@@ -16,6 +16,7 @@ from scene import N_TARGETS, TARGET_NAMES
 
 PAPER_GOAL_NAMES = [f"goal {t + 1} ({TARGET_NAMES[t]})" for t in range(N_TARGETS)]
 LOCAL = [0, 1, 2]          # the three obstacles around goal 1 (the left target)
+COMPETENT = 0.4            # the smart detector's competence threshold (Config's default)
 
 
 def load_run(out: str, system: str, seed: int) -> dict:
@@ -32,7 +33,7 @@ def load_run(out: str, system: str, seed: int) -> dict:
         "transfer_done": col("transfer_done", lambda v: v == "True"),
         "transfer_attempted": col("transfer_attempted", lambda v: v == "True"),
         "feature_added": col("feature_added"), "outcome": [r["outcome"] for r in rows],
-        "prior": col("prior", float),
+        "prior": col("prior", float), "hit_px": col("hit_px", float),
         "final": final,
     }
 
@@ -103,6 +104,8 @@ def summarise(out: str, exp) -> dict:
                                        for r in runs],
                 "discovered_in": sum(bool(g) for g in goals),
                 "context_discoveries": discoveries(runs, t),
+                "split": split_effect(runs, t),
+                "held_out_final": held_out_final(runs, t),
             }
         evaluation = [r["final"]["evaluation"] for r in runs]
         summary["systems"][system] = {
@@ -111,6 +114,49 @@ def summarise(out: str, exp) -> dict:
             "held_out": held_out_curves(evaluation),
         }
     return summary
+
+
+def held_out_final(runs: list, target: int) -> dict | None:
+    """The final agents' held-out evaluation of the goal of ``target``: the mean success
+    over seeds with its 95% bootstrap interval, per seed, and pooled over seeds by the
+    combination of the target's own boxes present (a goal never discovered scores 0)."""
+    finals = [r["final"].get("final_evaluation") for r in runs]
+    if not all(finals) or not finals[0]["trials_per_goal"]:
+        return None
+    per_seed, by_boxes = [], {}
+    for final in finals:
+        rates = dict(zip(final["targets"], final["goals"]))
+        goal = rates.get(target)
+        per_seed.append(goal["success"] if goal else 0.0)
+        for combo, (n, wins) in (goal["by_own_boxes"] if goal else {}).items():
+            tally = by_boxes.setdefault(combo, [0, 0])
+            tally[0] += n
+            tally[1] += wins
+    mean, lo, hi = bootstrap_band(np.array(per_seed)[:, None])
+    return {"trials_per_goal": finals[0]["trials_per_goal"], "mean": float(mean[0]),
+            "ci95": [float(lo[0]), float(hi[0])], "per_seed": [round(v, 4) for v in per_seed],
+            "by_own_boxes": {c: {"attempts": n, "success": round(w / n, 4)}
+                             for c, (n, w) in sorted(by_boxes.items())}}
+
+
+SPLIT_WINDOW = 200         # attempts before and after a split in :func:`split_effect`
+
+
+def split_effect(runs: list, target: int) -> dict:
+    """Success of the goal's 200 attempts before and the 200 after each feature the smart
+    detector added (a split of its contexts), pooled over splits and seeds: the paper's
+    "no drop in performance when new contexts are identified"."""
+    before, after = [], []
+    for r in runs:
+        sel = r["target"] == target
+        gm, added = r["gm"][sel], r["feature_added"][sel]
+        for i in np.nonzero(added >= 0)[0]:
+            if i >= SPLIT_WINDOW and i + 1 + SPLIT_WINDOW <= gm.size:
+                before.append(gm[i - SPLIT_WINDOW:i].mean())
+                after.append(gm[i + 1:i + 1 + SPLIT_WINDOW].mean())
+    return {"splits": len(before),
+            "before": float(np.mean(before)) if before else None,
+            "after": float(np.mean(after)) if after else None}
 
 
 def discoveries(runs: list, target: int) -> dict:
@@ -122,7 +168,14 @@ def discoveries(runs: list, target: int) -> dict:
                        zip(r["trial"][sel], r["feature_added"][sel], r["prior"][sel])])
     flat = [e for run in events for e in run]
     own = [k // 3 == target for _, k, _ in flat]
+    hits = {"own": [], "other": []}       # obstacle hits of competent attempts, by owner
+    for r in runs:
+        sel = (r["target"] == target) & (r["hit_px"] >= 0) & (r["prior"] > COMPETENT)
+        for outcome, px in zip(np.array(r["outcome"])[sel], r["hit_px"][sel]):
+            hits["own" if int(outcome.split(":")[1]) // 3 == target else "other"].append(px)
     return {
+        "median_hit_px": {k: float(np.median(v)) if v else None for k, v in hits.items()},
+        "competent_hits": {k: len(v) for k, v in hits.items()},
         "features_per_seed": [len(run) for run in events],
         "own_obstacle_fraction": float(np.mean(own)) if flat else None,
         "median_prior_at_addition": float(np.median([p for _, _, p in flat])) if flat else None,
@@ -156,11 +209,30 @@ def _median(values):
     return (float(np.median(vals)) if vals else None), len(vals), len(values)
 
 
+def _verdict(ok: bool, detail: str) -> str:
+    return f"{'matches' if ok else 'differs'} ({detail})"
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{x:.0%}"
+
+
+def _held(summary, system, t):
+    return summary["systems"][system]["goals"][PAPER_GOAL_NAMES[t]]["held_out_final"]
+
+
+def _held_mean(summary, system, t) -> float:
+    held = _held(summary, system, t)
+    return held["mean"] if held else float("nan")
+
+
 def comparison_rows(summary: dict) -> list[tuple]:
-    """(claim of the paper, ours, verdict) row by row (SPEC section 5)."""
+    """(claim of the paper, ours, verdict) row by row. The paper's performance claims are
+    read on its measure (attempt-weighted success); the comparisons between systems on the
+    final agents' held-out evaluation (random contexts, learning off)."""
     rows = []
     systems = summary["systems"]
-    trials = summary["trials"]
+    ceilings = summary.get("ceilings")
 
     def goal(system, t):
         return systems[system]["goals"][PAPER_GOAL_NAMES[t]]
@@ -186,6 +258,22 @@ def comparison_rows(summary: dict) -> list[tuple]:
         ctx = goal("c_grail", 0)["live_contexts_per_seed"]
         rows.append(("C-GRAIL: 4 contexts for goal 1", f"mean {np.mean(ctx):.1f} (per seed {ctx})",
                      _verdict(2 <= np.mean(ctx) <= 8, f"{np.mean(ctx):.1f} vs 4")))
+        found = [goal("c_grail", t)["context_discoveries"] for t in range(N_TARGETS)]
+        own = [d["own_obstacle_fraction"] for d in found if d["own_obstacle_fraction"] is not None]
+        per_goal = [np.mean(d["features_per_seed"]) for d in found]
+        rows.append(("C-GRAIL discovers only task-related obstacles",
+                     f"{np.mean(own):.0%} of its features are the goal's own; "
+                     f"{', '.join(f'{x:.1f}' for x in per_goal)} features per goal" if own else "none",
+                     _verdict(bool(own) and np.mean(own) >= 0.9,
+                              f"{np.mean(own):.0%} own" if own else "no features")))
+        split = goal("c_grail", 0)["split"]
+        if split["splits"]:
+            rows.append(("C-GRAIL: no drop in performance when new contexts are identified",
+                         f"goal 1, {SPLIT_WINDOW} attempts before / after each of {split['splits']} "
+                         f"splits: {split['before']:.0%} / {split['after']:.0%}",
+                         _verdict(split["after"] >= split["before"] - 0.05,
+                                  f"{split['after'] - split['before']:+.0%}")))
+
     def performance_and_contexts(system, claim, low, high, paper, ctx_claim, ctx_ok, ctx_paper):
         f = final(system)
         rows.append((claim, f"final {fmt(f)}",
@@ -201,32 +289,101 @@ def comparison_rows(summary: dict) -> list[tuple]:
         performance_and_contexts("smart_c_bandit", "Smart C-Bandit: 45-75% (goal 2 ~75%, goal 3 ~45%)",
                                  0.4, 0.8, "45-75%", "Smart C-Bandit: 16 contexts for goal 1",
                                  lambda c: 4 <= c <= 32, "16")
-    if "bandit" in systems:
-        f = final("bandit")
-        rows.append(("Bandit fails (insufficient performance)", f"final {fmt(f)}",
-                     _verdict(np.mean(f) < 0.6, f"mean {np.mean(f):.0%}")))
-    if {"c_grail", "c_transfer", "smart_c_bandit", "bandit"} <= set(systems):
-        order = sorted(systems, key=lambda s: -np.mean(final(s)))
-        rows.append(("Ranking: C-GRAIL > C-Transfer > Smart C-Bandit > Bandit (final)",
-                     " > ".join(order),
+    held_ok = all(_held(summary, s, 0) for s in systems)
+    if {"bandit", "c_grail"} <= set(systems) and held_ok:
+        gaps = []
+        for t in range(N_TARGETS):
+            b, c = _held(summary, "bandit", t), _held(summary, "c_grail", t)
+            gaps.append(c["ci95"][0] > b["ci95"][1])
+        worse = [PAPER_GOAL_NAMES[t] for t in range(N_TARGETS) if gaps[t]]
+        ours = "held-out " + ", ".join(f"{_held_mean(summary, 'bandit', t):.1%}" for t in range(N_TARGETS))
+        if ceilings:
+            ours += " (context-blind ceilings " + ", ".join(f"{c['context_blind']:.1%}" for c in ceilings) + ")"
+        rows.append(("Bandit fails (insufficient performance)", ours,
+                     _verdict(bool(worse), "below C-GRAIL beyond the 95% intervals on "
+                              + (", ".join(worse) if worse else "no goal"))))
+    if {"c_grail", "c_transfer", "smart_c_bandit"} <= set(systems) and held_ok:
+        beaten = [all(_held_mean(summary, "c_grail", t) > _held_mean(summary, s, t)
+                      for s in ("c_transfer", "smart_c_bandit")) for t in range(N_TARGETS)]
+        rows.append(("C-GRAIL above C-Transfer and Smart C-Bandit on every goal",
+                     "held-out: " + "; ".join(
+                         f"{PAPER_GOAL_NAMES[t]} " + " / ".join(
+                             f"{_held_mean(summary, s, t):.0%}" for s in ("c_grail", "c_transfer", "smart_c_bandit"))
+                         for t in range(N_TARGETS)) + " (C-GRAIL / C-Transfer / Smart C-Bandit)",
+                     _verdict(all(beaten), f"{sum(beaten)} of 3 goals")))
+    if {"c_grail", "c_transfer", "smart_c_bandit", "bandit"} <= set(systems) and held_ok:
+        mean = {s: np.mean([_held_mean(summary, s, t) for t in range(N_TARGETS)]) for s in systems}
+        order = sorted(systems, key=lambda s: -mean[s])
+        rows.append(("Ranking: C-GRAIL > C-Transfer > Smart C-Bandit > Bandit",
+                     " > ".join(f"{s} ({mean[s]:.1%})" for s in order) + " (held-out, mean of the goals)",
                      _verdict(order == ["c_grail", "c_transfer", "smart_c_bandit", "bandit"],
-                              "same order" if order[0] == "c_grail" else "C-GRAIL not first")))
-    rows.append(("(protocol) 50,000 trials, 10 seeds", f"{trials} trials, {len(summary['seeds'])} seeds",
-                 "matches" if trials == 50000 and len(summary["seeds"]) == 10 else "differs: shorter run"))
+                              "same order" if order == ["c_grail", "c_transfer", "smart_c_bandit", "bandit"]
+                              else ("C-GRAIL first, the others in another order" if order[0] == "c_grail"
+                                    else "C-GRAIL not first"))))
+    rows.append(("(protocol) 50,000 trials, 10 seeds", f"{summary['trials']} trials, {len(summary['seeds'])} seeds",
+                 "matches" if summary["trials"] == 50000 and len(summary["seeds"]) == 10
+                 else "differs: shorter run"))
     return rows
 
 
-def _verdict(ok: bool, detail: str) -> str:
-    return f"{'matches' if ok else 'differs'} ({detail})"
+def systems_table(summary: dict) -> list[str]:
+    """Markdown rows: per system and goal, the held-out success of the final agents (mean
+    over seeds, 95% interval) and the attempt-weighted success at the end of training."""
+    lines = ["| system | " + " | ".join(PAPER_GOAL_NAMES) + " |", "|---|---|---|---|"]
+    ceilings = summary.get("ceilings")
+    if ceilings:
+        lines.append("| *ceiling: context-blind / context-aware* | " + " | ".join(
+            f"*{c['context_blind']:.1%} / {c['context_aware']:.1%}*" for c in ceilings) + " |")
+    for system, result in summary["systems"].items():
+        cells = []
+        for name in PAPER_GOAL_NAMES:
+            g = result["goals"][name]
+            held = g["held_out_final"]
+            text = (f"**{held['mean']:.1%}** [{held['ci95'][0]:.1%}, {held['ci95'][1]:.1%}]"
+                    if held else "-")
+            cells.append(f"{text}; training {g['final_performance']:.0%}")
+        lines.append(f"| {SYSTEM_TITLES.get(system, system)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def boxes_table(summary: dict, t: int) -> list[str]:
+    """Markdown rows: held-out success of goal ``t`` by which of its own boxes are present."""
+    combos = ["000", "100", "010", "001", "110", "101", "011", "111"]
+    names = ["none", "L", "M", "R", "L+M", "L+R", "M+R", "L+M+R"]
+    lines = ["| system | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for system in summary["systems"]:
+        held = _held(summary, system, t)
+        if not held:
+            continue
+        by = held["by_own_boxes"]
+        lines.append(f"| {SYSTEM_TITLES.get(system, system)} | " + " | ".join(
+            f"{by[c]['success']:.0%} ({by[c]['attempts']})" if c in by else "-" for c in combos) + " |")
+    return lines
+
+
+SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
+                 "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
 
 
 def comparison_markdown(summary: dict) -> str:
-    lines = ["# The paper's numbers beside ours", "",
-             f"{summary['trials']} trials per run, seeds {summary['seeds']}; performance = success "
-             f"rate of the last {ATTEMPTS_WINDOW} attempts at a goal, read every {summary['window']} "
-             "trials; final = its mean over the last 10% of the run; contexts = those met through "
-             "the final ucf_g.", "",
-             "| paper | ours | verdict |", "|---|---|---|"]
+    held = next((g["held_out_final"] for s in summary["systems"].values()
+                 for g in s["goals"].values() if g["held_out_final"]), None)
+    lines = [f"# The paper's numbers beside ours: the {summary.get('scene', 'default')!r} scene", "",
+             f"{summary['trials']} trials per run, seeds {summary['seeds']}. *Training* = the paper's "
+             f"performance: success rate of the last {ATTEMPTS_WINDOW} attempts at a goal, read every "
+             f"{summary['window']} trials; final = its mean over the last 10% of the run. *Held-out* "
+             + (f"= the final agent's success in {held['trials_per_goal']} attempts per goal in contexts "
+                "drawn at the scene's presence probability, learning off: mean over seeds [95% "
+                "bootstrap interval]. " if held else "evaluation: not run. ")
+             + "Contexts = those met through the final ucf_g. Ceilings from the scene's reachability "
+             "analysis (`reachability.py`).", "",
+             "## The four systems", ""] + systems_table(summary)
+    if held:
+        for t in range(N_TARGETS):
+            lines += ["", f"Held-out success on {PAPER_GOAL_NAMES[t]} by its own boxes present "
+                      "(L, M, R = left, middle, right; pooled over seeds, attempts in brackets):", ""]
+            lines += boxes_table(summary, t)
+    lines += ["", "## The paper's claims", "", "| paper | ours | verdict |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in comparison_rows(summary)]
     return "\n".join(lines) + "\n"
 
@@ -236,11 +393,33 @@ def write_outputs(out: str, exp) -> list[str]:
     import plots
     from run_paper import save_atomically
     summary = summarise(out, exp)
+    summary["scene"] = exp.scene
+    summary["ceilings"] = scene_ceilings(out, exp)
     paths = [os.path.join(out, "summary.json"), os.path.join(out, "comparison.md")]
     save_atomically(paths[0], lambda f: f.write(json.dumps(summary, indent=1).encode()))
     save_atomically(paths[1], lambda f: f.write(comparison_markdown(summary).encode()))
     paths += plots.results_figures(out, exp, summary)
     return paths
+
+
+def scene_ceilings(out: str, exp) -> list[dict]:
+    """The scene's ceilings (``reachability.ceilings``, about a minute), kept in
+    ``reachability.json`` beside the results so that a re-analysis reuses them."""
+    import dataclasses
+    import reachability
+    from run_paper import save_atomically
+    from scene import Scene
+    path = os.path.join(out, "reachability.json")
+    scene_config = json.loads(json.dumps(dataclasses.asdict(exp.scene_config())))
+    if os.path.exists(path):
+        with open(path) as f:
+            held = json.load(f)
+        if held.get("scene") == scene_config and held.get("grid_step") == reachability.GRID_STEP:
+            return held["ceilings"]
+    found = reachability.ceilings(Scene(exp.scene_config()))
+    record = {"scene": scene_config, "grid_step": reachability.GRID_STEP, "ceilings": found}
+    save_atomically(path, lambda f: f.write(json.dumps(record, indent=1).encode()))
+    return found
 
 
 def experiment_of(out: str):
@@ -250,7 +429,9 @@ def experiment_of(out: str):
         held = json.load(f)
     return Experiment(systems=tuple(held["systems"]), seeds=tuple(held["seeds"]),
                       trials=held["trials"], checkpoint_every=held["checkpoint_every"],
-                      eval_every=held["eval_every"], eval_trials=held["eval_trials"])
+                      eval_every=held["eval_every"], eval_trials=held["eval_trials"],
+                      final_eval_trials=held["final_eval_trials"], scene=held["scene_name"],
+                      overrides=tuple(tuple(o) for o in held["overrides"]))
 
 
 def main(argv=None) -> int:

@@ -46,6 +46,10 @@ class Config:
                                        # (README "Deviations": signed starves goals for good)
     # -- smart context detector (section IV-B.3) --
     competence_threshold: float = 0.4  # prior_prob must exceed it to add f_fail to ucf_g
+    detector_proximity: float = 11.5   # D (pixels): f_fail counts only if the hit is within D of
+                                       # the goal's position in the camera image (section III:
+                                       # "a contacted object in proximity of the target"); about
+                                       # 2.5 target radii; math.inf = no proximity rule
     # -- expert selector (section IV-B.4) --
     expert_tau: float = 0.05           # softmax temperature over the arms' experts
     expert_value_smoothing: float = 0.3  # EMA of GM success of each expert
@@ -63,6 +67,9 @@ class Config:
     learning_threshold: float = 0.4    # chi(g|phi_g) below it: try transfer
     transfer_threshold: float = 0.7    # a source context needs chi(g|phi_k) above it
     transfer_prob: float = 0.5         # probability of a transfer attempt
+    inherit_at_split: bool = True      # a new phi_g starts from the experts of its parent, the
+                                       # known context of g without the newest feature (section
+                                       # III, "the context most similar"; Alg.1 L15-L17)
     # -- trial (section V-A) --
     max_steps: int = 700               # T, steps per trial
 
@@ -82,7 +89,7 @@ class Config:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability/rate in [0, 1], got {value!r}")
-        for name in ("goal_tau", "expert_tau"):
+        for name in ("goal_tau", "expert_tau", "detector_proximity"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
         for name in ("noise_sd", "lr_critic", "lr_actor"):
@@ -100,12 +107,12 @@ class Config:
         return cls(system=system, **{**PRESETS[system], **overrides})
 
 
-# The four systems of section V-B: one agent, two switches.
+# The four systems of section V-B: one agent, three switches.
 PRESETS = {
-    "bandit": dict(context_detection="none", transfer=False),
-    "c_transfer": dict(context_detection="all", transfer=True),
-    "smart_c_bandit": dict(context_detection="smart", transfer=False),
-    "c_grail": dict(context_detection="smart", transfer=True),
+    "bandit": dict(context_detection="none", transfer=False, inherit_at_split=False),
+    "c_transfer": dict(context_detection="all", transfer=True, inherit_at_split=False),  # no splits
+    "smart_c_bandit": dict(context_detection="smart", transfer=False, inherit_at_split=False),
+    "c_grail": dict(context_detection="smart", transfer=True, inherit_at_split=True),
 }
 SYSTEMS = tuple(PRESETS)
 
@@ -151,6 +158,12 @@ def normalised_event(change: np.ndarray) -> np.ndarray | None:
 def GM(event: np.ndarray | None, goal_map: np.ndarray) -> int:
     """Goal matching: 1 if the event's map overlaps the goal's map, else 0."""
     return int(event is not None and float(np.vdot(event, goal_map)) > 0.0)
+
+
+def image_centroid(goal_map: np.ndarray) -> tuple[float, float]:
+    """Where a goal is in the camera image: the (row, column) centroid of its map's pixels."""
+    rows, cols = np.nonzero(goal_map)
+    return float(rows.mean()), float(cols.mean())
 
 
 def is_new_goal(event: np.ndarray, goal_maps: list[np.ndarray]) -> bool:
@@ -212,6 +225,7 @@ class Goal:
     index: int
     goal_map: np.ndarray
     target: int                    # the sphere touched at discovery: for reports only
+    centroid: tuple = (0.0, 0.0)   # (row, column) of goal_map's centroid: where the goal is seen
     ucf: list = field(default_factory=list)
     contexts: dict = field(default_factory=dict)             # phi_g -> ContextRecord
     # The contexts whose chi is above the transfer threshold (transfer's sources), so that a
@@ -238,6 +252,7 @@ class TrialRecord:
     transfer_attempted: bool
     transfer_done: bool
     feature_added: int        # obstacle added to ucf_g, -1 if none
+    hit_px: float             # an obstacle hit's distance to the goal in the image (px), -1 if none
     contexts_created: int     # new (g, phi_g) pairs this trial
     new_goal: int             # goal discovered this trial, -1 if none
 
@@ -252,6 +267,18 @@ def trial_reward(config: Config, touched: int, goal_matched: bool) -> float:
     if touched == NO_CONTACT:
         return config.reward_timeout
     return 0.0
+
+
+def parent_context(goal: "Goal", context: tuple) -> ContextRecord | None:
+    """The record of the known context of ``goal`` that ``context`` refines: the context
+    without the newest feature of ucf_g, or without the two newest, ... (None if none)."""
+    features = dict(context)
+    for k in reversed(goal.ucf):
+        features.pop(k, None)
+        record = goal.contexts.get(tuple(sorted(features.items())))
+        if record is not None:
+            return record
+    return None
 
 
 def phi_to_str(phi_g: tuple) -> str:
@@ -319,7 +346,7 @@ class Agent:
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
         outcome, gm, new_goal = self.observe_outcome(attempt, phi, g)  # Alg.1 L25
         self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26
-        added = self.smart_context_detector(g, outcome, attempt.steps, prior_prob)  # Alg.1 L27-L31
+        added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
         done = self.transfer(source, record, gm)                      # Alg.1 L17
         self.update_expert_selector(record, acting, gm, trained=source is None)
         posterior_prob, delta_c = self.update_competence(g, phi_g[g], gm)  # Alg.1 L33-L35
@@ -329,7 +356,7 @@ class Agent:
             phi_g=phi_to_str(phi_g[g]), arm=kin.ARMS[acting.arm], expert_id=acting.expert_id,
             steps=attempt.steps, outcome=outcome, gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
-            transfer_done=done, feature_added=added, contexts_created=created,
+            transfer_done=done, feature_added=added, hit_px=hit_px, contexts_created=created,
             new_goal=new_goal)
 
     # ---------------------------------------------------------------- blocks of Algorithm 1
@@ -344,10 +371,32 @@ class Agent:
         for goal in self.known_goals:                                 # Alg.1 L11
             context = CM(phi, goal.ucf)                               # Alg.1 L12
             if context not in goal.contexts:                          # Alg.1 L13
-                goal.contexts[context] = ContextRecord(serial=len(goal.contexts))  # Alg.1 L14, L15 (experts lazily)
+                goal.contexts[context] = self.new_context(goal, context)  # Alg.1 L14-L17
                 created += 1
             phi_g.append(context)
         return phi_g, created
+
+    def new_context(self, goal: "Goal", context: tuple) -> ContextRecord:
+        """A new (g, phi_g): its record, and its policies: new ones (allocated when first
+        used), or, after a split, copies of its parent context's experts.
+
+        The parent is the context most similar to the new one (section III): the known
+        context of g seen without the newest feature of ucf_g (without the next newest if
+        that one was never met, and so on). The copy takes each arm's actor, critic and
+        noise state d, and the expert selector's values; chi, CP and Q start empty, so the
+        new context's competence is measured afresh. It is what removes the drop in
+        performance at a split (README "Deviations": Algorithm 1 L16-L17 read literally,
+        a copy of a policy already above the transfer threshold, almost never fires then).
+        """
+        record = ContextRecord(serial=len(goal.contexts))             # Alg.1 L14
+        parent = parent_context(goal, context) if self.config.inherit_at_split else None
+        if parent is not None:                                        # Alg.1 L16-L17
+            record.expert_values[:] = parent.expert_values
+            for arm, source in enumerate(parent.experts):
+                if source is not None:
+                    record.experts[arm] = self._new_expert(arm)
+                    record.experts[arm].copy_policy_from(source, with_noise=True)
+        return record                                                 # Alg.1 L15: else, lazily
 
     def select_goal(self, phi_g: list[tuple]) -> int:
         """Goal selector Pi: softmax (tau) over the known goals' Q(g|phi_g)."""
@@ -427,7 +476,8 @@ class Agent:
         maps = [goal.goal_map for goal in self.known_goals]
         if event is None or len(maps) >= self.config.max_goals or not is_new_goal(event, maps):
             return -1
-        goal = Goal(index=len(self.known_goals), goal_map=event, target=touched)
+        goal = Goal(index=len(self.known_goals), goal_map=event, target=touched,
+                    centroid=image_centroid(event))
         goal.ucf = list(range(N_OBSTACLES)) if self.config.context_detection == "all" else []  # Alg.1 L3
         goal.contexts = {}                                            # Alg.1 L4
         self.known_goals.append(goal)                                 # Alg.1 L2
@@ -443,24 +493,30 @@ class Agent:
                   c.gamma, c.lr_critic, c.lr_actor, expert.actor_w, expert.actor_b,
                   expert.critic_w, expert.critic_b)
 
-    def smart_context_detector(self, g: int, outcome: str, steps: int,
-                               prior_prob: float) -> int:
-        """SCD: an obstacle hit while competent adds that obstacle to ucf_g.
+    def smart_context_detector(self, g: int, attempt: _Attempt,
+                               prior_prob: float) -> tuple[int, float]:
+        """SCD: an obstacle hit while competent, near the goal, adds that obstacle to ucf_g.
 
-        Only the obstacle at the scoop's position when the trial failed is considered
-        (the law of parsimony of section IV-B.3). Returns the feature added, or -1.
+        Only the obstacle at the scoop's position when the trial failed is considered (the
+        law of parsimony of section IV-B.3), and only if that position, seen by the camera,
+        lies within D pixels of where goal g is seen (section III: "a contacted object in
+        proximity of the target"; a missed reach that wanders into another target's
+        obstacles is not this goal's context). Returns (feature added or -1, the hit's
+        distance to the goal in pixels or -1 when no obstacle was hit).
         """
         c = self.config
-        failure = outcome.startswith("obstacle")
-        if (c.context_detection == "smart" and failure and steps < c.max_steps   # Alg.1 L27
-                and prior_prob > c.competence_threshold):
-            phi_at_failure = int(outcome.split(":")[1])               # Alg.1 L28
-            f_fail = phi_at_failure                                   # Alg.1 L29
-            ucf = self.known_goals[g].ucf
-            if f_fail not in ucf:                                     # Alg.1 L30
-                ucf.append(f_fail)                                    # Alg.1 L31
-                return f_fail
-        return -1
+        if attempt.touched < FIRST_OBSTACLE_ID:
+            return -1, -1.0
+        goal = self.known_goals[g]
+        hit_px = self.scene.image_distance(kin.scoop_point(kin.ARMS[attempt.arm],   # Alg.1 L28
+                                                           attempt.q_trajectory[-1]), goal.centroid)
+        if (c.context_detection == "smart" and attempt.steps < c.max_steps           # Alg.1 L27
+                and prior_prob > c.competence_threshold and hit_px <= c.detector_proximity):
+            f_fail = attempt.touched - FIRST_OBSTACLE_ID              # Alg.1 L29
+            if f_fail not in goal.ucf:                                # Alg.1 L30
+                goal.ucf.append(f_fail)                               # Alg.1 L31
+                return f_fail, hit_px
+        return -1, hit_px
 
     def transfer(self, source: Expert | None, record: ContextRecord, gm: int) -> bool:
         """Transfer, second half: after a successful source trial copy it into phi_g."""
@@ -507,7 +563,7 @@ class Agent:
             trial=self.trial, goal=-1, goal_target=-1, context="".join(map(str, phi.tolist())), phi_g="",
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,
             outcome=outcome, gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
-            transfer_attempted=False, transfer_done=False, feature_added=-1,
+            transfer_attempted=False, transfer_done=False, feature_added=-1, hit_px=-1.0,
             contexts_created=0, new_goal=new_goal)
 
     # ---------------------------------------------------------------- for tests and replays

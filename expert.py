@@ -64,12 +64,15 @@ class Expert:
         self.critic_b = np.zeros(1)
         self.noise_decrease = 0.0     # d: EMA of the expert's success per trial
 
-    def copy_policy_from(self, source: "Expert") -> None:
-        """Transfer: the source's actor and critic become this expert's (not its d)."""
+    def copy_policy_from(self, source: "Expert", with_noise: bool = False) -> None:
+        """Transfer: the source's actor and critic become this expert's (and its noise
+        state d only ``with_noise``, as when a new context starts from its parent's)."""
         self.actor_w[:] = source.actor_w
         self.actor_b[:] = source.actor_b
         self.critic_w[:] = source.critic_w
         self.critic_b[:] = source.critic_b
+        if with_noise:
+            self.noise_decrease = source.noise_decrease
 
 
 @njit(cache=True)

@@ -22,6 +22,7 @@ import dataclasses
 import gzip
 import io
 import json
+import math
 import operator
 import os
 import pickle
@@ -31,9 +32,9 @@ import time
 import numpy as np
 
 from cgrail import SYSTEMS, Agent, Config, TrialRecord
-from scene import SceneConfig
+from scene import N_OBSTACLES, SCENES, Scene, SceneConfig
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 PROGRESS_EVERY = 100        # trials between updates of a run's progress file
 # Scheduling order: mean steps per trial over whole reference runs 393, 326, 299 and 53.
 LONGEST_FIRST = ("smart_c_bandit", "c_transfer", "c_grail", "bandit")
@@ -59,6 +60,21 @@ class Experiment:
     checkpoint_every: int
     eval_every: int
     eval_trials: int
+    final_eval_trials: int = 1000    # held-out attempts per goal by the final agent
+    scene: str = "default"           # a name of scene.SCENES
+    # ("field", value) for every system's Config, ("system.field", value) for one system's,
+    # ("scene.field", value) for the SceneConfig: the --set options.
+    overrides: tuple = ()
+
+    def config(self, system: str) -> Config:
+        fields = {k: v for k, v in self.overrides if "." not in k}
+        fields.update({k.split(".", 1)[1]: v for k, v in self.overrides
+                       if k.startswith(f"{system}.")})
+        return Config.preset(system, **fields)
+
+    def scene_config(self) -> SceneConfig:
+        return SceneConfig.preset(self.scene, **{k[len("scene."):]: v for k, v in self.overrides
+                                                 if k.startswith("scene.")})
 
     def fingerprint(self) -> dict:
         """Everything that determines the results (the resume check compares it)."""
@@ -66,9 +82,10 @@ class Experiment:
             "format_version": FORMAT_VERSION,
             "systems": list(self.systems), "seeds": list(self.seeds), "trials": self.trials,
             "checkpoint_every": self.checkpoint_every, "eval_every": self.eval_every,
-            "eval_trials": self.eval_trials,
-            "configs": {s: dataclasses.asdict(Config.preset(s)) for s in self.systems},
-            "scene": dataclasses.asdict(SceneConfig()),
+            "eval_trials": self.eval_trials, "final_eval_trials": self.final_eval_trials,
+            "scene_name": self.scene, "overrides": [list(o) for o in self.overrides],
+            "configs": {s: dataclasses.asdict(self.config(s)) for s in self.systems},
+            "scene": dataclasses.asdict(self.scene_config()),
             "code": code_hash(),
         }
 
@@ -117,27 +134,37 @@ def run_dir(out: str, system: str, seed: int) -> str:
 
 
 # --------------------------------------------------------------------------- held-out test
-def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal: int) -> list:
+def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal: int,
+                        by_context: bool = False) -> list:
     """Each known goal in random contexts, learning off, the agent's state untouched.
 
     The expert acting is the one the expert selector values most in the goal's current
     context (an untrained expert where that context was never met), with its usual noise.
-    Returns the success rate per goal, in goal index order.
+    Returns the success rate per goal, in goal index order; ``by_context``: per goal a dict
+    {"success": rate, "by_own_boxes": {"010": [attempts, successes], ...}}, keyed by the
+    presence bits of the goal's own three boxes (left, middle, right).
     """
-    rates = []
+    results = []
     for goal in agent.known_goals:
-        wins = 0
+        wins, counts = 0, {}
         for _ in range(trials_per_goal):
             phi = agent.scene.sample_context(rng)
             attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)
-            wins += agent.observe_outcome(attempt, phi, goal.index, discover=False)[1]
-        rates.append(wins / trials_per_goal)
-    return rates
+            gm = agent.observe_outcome(attempt, phi, goal.index, discover=False)[1]
+            wins += gm
+            own = "".join(map(str, phi[3 * goal.target:3 * goal.target + 3].tolist()))
+            tally = counts.setdefault(own, [0, 0])
+            tally[0] += 1
+            tally[1] += gm
+        rate = wins / trials_per_goal
+        results.append({"success": rate, "by_own_boxes": dict(sorted(counts.items()))}
+                       if by_context else rate)
+    return results
 
 
 # --------------------------------------------------------------------------- one run
-def _fresh_state(system: str, seed: int) -> dict:
-    agent = Agent(Config.preset(system), np.random.default_rng(seed))
+def _fresh_state(exp: Experiment, system: str, seed: int) -> dict:
+    agent = Agent(exp.config(system), np.random.default_rng(seed), Scene(exp.scene_config()))
     return {"format_version": FORMAT_VERSION, "system": system, "seed": seed,
             "agent": agent, "log": [], "evaluation": []}
 
@@ -196,7 +223,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
     folder = run_dir(out, system, seed)
     os.makedirs(folder, exist_ok=True)
     ckpt = os.path.join(folder, "checkpoint.pkl")
-    state = load_checkpoint(ckpt, system, seed) if os.path.exists(ckpt) else _fresh_state(system, seed)
+    state = load_checkpoint(ckpt, system, seed) if os.path.exists(ckpt) else _fresh_state(exp, system, seed)
     agent, log = state["agent"], state["log"]
     while agent.trial < exp.trials:
         record = agent.run_trial()
@@ -212,7 +239,13 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
         if agent.trial % PROGRESS_EVERY == 0:
             write_progress(folder, agent.trial)
     write_log(os.path.join(folder, "log.csv.gz"), log)
-    final = {"evaluation": state["evaluation"], "goals": goal_summaries(agent)}
+    final_rng = np.random.default_rng([seed, agent.trial, 2])     # its own stream
+    final = {"evaluation": state["evaluation"], "goals": goal_summaries(agent),
+             "final_evaluation": {
+                 "trials_per_goal": exp.final_eval_trials,
+                 "targets": [g.target for g in agent.known_goals],
+                 "goals": held_out_evaluation(agent, final_rng, exp.final_eval_trials,
+                                              by_context=True) if exp.final_eval_trials else []}}
     save_atomically(os.path.join(folder, "final.json"),
                     lambda f: f.write(json.dumps(final, indent=1).encode()))
     write_progress(folder, agent.trial)
@@ -365,6 +398,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default 5,000; 1,000 with --quick)")
     p.add_argument("--eval-every", type=int, help="trials between held-out evaluations (default 1,000; 500 with --quick; 0 = none)")
     p.add_argument("--eval-trials", type=int, default=20, help="held-out attempts per goal (default 20)")
+    p.add_argument("--final-eval-trials", type=int, default=1000,
+                   help="held-out attempts per goal by each run's final agent (default 1,000; 0 = none)")
+    p.add_argument("--scene", default="default",
+                   help=f"the scene: {', '.join(SCENES)} (default: default; README \"The scene\")")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="change a number: a Config field for every system (detector_proximity=inf), "
+                   "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "
+                   "scene (scene.obstacle_prob=0.2); repeatable")
     p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
                    help="joblib backend: loky (local processes), dask or ray (clusters; optional extras)")
     p.add_argument("--scheduler", help="dask scheduler / ray address (default: start a local cluster)")
@@ -384,11 +425,51 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
                                   if args.checkpoint_every is not None else (1000 if quick else 5000)),
         eval_every=positive("--eval-every", args.eval_every if args.eval_every is not None
                             else (500 if quick else 1000), allow_zero=True),
-        eval_trials=positive("--eval-trials", args.eval_trials))
-    if args.jobs == 0:
-        raise UsageError("--jobs must be a positive count or -1 (all cores), got 0")
-    out = args.out or os.path.join("results", "run-quick" if quick else "run-paper")
+        eval_trials=positive("--eval-trials", args.eval_trials),
+        final_eval_trials=positive("--final-eval-trials", args.final_eval_trials, allow_zero=True),
+        scene=parse_scene(args.scene),
+        overrides=tuple(parse_override(text) for text in args.set))
+    for system in exp.systems:           # every number checked before anything runs
+        try:
+            exp.config(system)
+            exp.scene_config()
+        except (TypeError, ValueError) as exc:
+            raise UsageError(f"--set: {exc}") from None
+    if args.jobs == 0 or args.jobs < -1:
+        raise UsageError(f"--jobs must be a positive count or -1 (all cores), got {args.jobs}")
+    name = "run-quick" if quick else "run-paper"
+    out = args.out or os.path.join("results", name if exp.scene == "default" else f"{name}-{exp.scene}")
     return out, exp
+
+
+def parse_scene(name: str) -> str:
+    if name not in SCENES:
+        raise UsageError(f"--scene: unknown scene {name!r}; choose from {', '.join(SCENES)}")
+    return name
+
+
+def parse_override(text: str) -> tuple:
+    """``FIELD=VALUE`` -> (key, value): VALUE a Python literal, or inf / true / false."""
+    import ast
+    key, sep, value = text.partition("=")
+    key, value = key.strip(), value.strip()
+    if not sep or not key or not value:
+        raise UsageError(f"--set {text!r}: expected FIELD=VALUE")
+    owner, _, name = key.rpartition(".")
+    if owner and owner != "scene" and owner not in SYSTEMS:
+        raise UsageError(f"--set {text!r}: {owner!r} is neither a system ({', '.join(SYSTEMS)}) "
+                         "nor 'scene'")
+    fields = {f.name for f in dataclasses.fields(SceneConfig if owner == "scene" else Config)}
+    if name not in fields - {"system"}:
+        raise UsageError(f"--set {text!r}: no field {name!r} in "
+                         f"{'SceneConfig' if owner == 'scene' else 'Config'}")
+    words = {"inf": math.inf, "true": True, "false": False}
+    if value.lower() in words:
+        return key, words[value.lower()]
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        return key, value                # a string (e.g. goal_signal=signed)
 
 
 def prepare_output(out: str, exp: Experiment) -> None:

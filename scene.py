@@ -54,19 +54,65 @@ TARGET_ON = np.array([40, 190, 60], dtype=np.uint8)
 ARM_BLUE = np.array([30, 60, 230], dtype=np.uint8)
 
 
+def boxes_beside(target_centres, middle_offset=(0.05, 0.02, -0.05), middle_size=(0.02, 0.05, 0.05),
+                 side_offset=(0.02, 0.065, -0.03), side_size=(0.05, 0.02, 0.05)) -> tuple:
+    """The default scene's 9 boxes, placed next to each target on the side the arm comes from.
+
+    Offsets are (towards the robot +x, sideways, z) from the target's centre, sizes (x, y, z)
+    extents, in metres. The middle box lies between the robot and the target (shifted
+    ``middle_offset[1]`` towards the midline y = 0, not sideways for the centre target); the
+    left / right boxes ``side_offset[1]`` to either side. Returns 9 (lo, hi) corner pairs in
+    bit order (3 * target + side).
+    """
+    boxes = []
+    for centre in np.asarray(target_centres, float):
+        towards_midline = -np.sign(centre[1])            # 0 for the centre target
+        dx, inner, dz = middle_offset
+        mids = {"left": (centre + (side_offset[0], -side_offset[1], side_offset[2]), side_size),
+                "middle": (centre + (dx, inner * towards_midline, dz), middle_size),
+                "right": (centre + (side_offset[0], side_offset[1], side_offset[2]), side_size)}
+        for side in SIDES:
+            mid, size = mids[side]
+            half = 0.5 * np.asarray(size, float)
+            boxes.append((tuple(map(float, mid - half)), tuple(map(float, mid + half))))
+    return tuple(boxes)
+
+
+DEFAULT_TARGETS = ((-0.29, -0.19, 0.02),   # left: goal 1 of the paper
+                   (-0.21, 0.00, -0.04),   # centre
+                   (-0.29, 0.19, 0.02))    # right
+
+
+def _pie_boxes(left_boxes) -> tuple:
+    """The pie's 9 boxes: the left target's three given, the centre target's as in the
+    default scene, the right target's mirrored in y (its left and right boxes swap places,
+    so that "left" stays on the robot's left)."""
+    mirror = lambda lo, hi: ((lo[0], -hi[1], lo[2]), (hi[0], -lo[1], hi[2]))  # noqa: E731
+    centre = boxes_beside(DEFAULT_TARGETS)[3:6]
+    return tuple(left_boxes) + centre + tuple(mirror(*box) for box in left_boxes[::-1])
+
+
+# The "pie" (README "Results"): each side target at the edge of its arm's reachable shell,
+# its three boxes each covering about a third of the reachable cap and cutting 13 mm into
+# the sphere, meeting near the usual approach (y = -0.11, z = 0.205 on the left). With all
+# three present the target cannot be reached; with any one or two present an opening is left.
+PIE_LEFT_BOXES = (((-0.365, -0.175, 0.150), (-0.325, -0.110, 0.260)),   # "left": outer, tall
+                  ((-0.365, -0.110, 0.150), (-0.325, -0.060, 0.205)),   # "middle": inner, low
+                  ((-0.365, -0.110, 0.205), (-0.325, -0.060, 0.260)))   # "right": inner, high
+PIE_TARGETS = ((-0.392, -0.12, 0.208), DEFAULT_TARGETS[1], (-0.392, 0.12, 0.208))
+
+
 @dataclass(frozen=True)
 class SceneConfig:
-    """Free parameters of the scene (not given by the paper; see README)."""
-    target_centres: tuple = ((-0.29, -0.19, 0.02),   # left: goal 1 of the paper
-                             (-0.21, 0.00, -0.04),   # centre
-                             (-0.29, 0.19, 0.02))    # right
+    """Free parameters of the scene (not given by the paper; see README "Deviations").
+
+    ``SceneConfig()`` is the default scene; ``SceneConfig.preset("pie")`` the sealed one.
+    """
+    target_centres: tuple = DEFAULT_TARGETS
     target_radius: float = 0.04
-    # Obstacle boxes, placed relative to their target's centre (m). "inner" is towards the
-    # robot's midline (y = 0); the centre target's middle box is not shifted sideways.
-    middle_offset: tuple = (0.05, 0.02, -0.05)   # (towards the robot +x, inner, z)
-    middle_size: tuple = (0.02, 0.05, 0.05)      # (x, y, z) extents
-    side_offset: tuple = (0.02, 0.065, -0.03)    # (towards the robot +x, |y|, z)
-    side_size: tuple = (0.05, 0.02, 0.05)        # (x, y, z) extents
+    # The 9 obstacle boxes as (lo, hi) corners in bit order 3 * target + side (left, middle,
+    # right), in metres.
+    boxes: tuple = boxes_beside(DEFAULT_TARGETS)
     obstacle_prob: float = 0.25      # probability that an obstacle is present in a trial
     # Camera: top-down orthographic view of this rectangle (x rows, y columns).
     camera_x_range: tuple = (-0.48, 0.02)
@@ -79,12 +125,27 @@ class SceneConfig:
             raise ValueError("target_centres must be 3 (x, y, z) triples")
         if self.target_radius <= 0:
             raise ValueError(f"target_radius must be positive, got {self.target_radius}")
-        for name in ("middle_offset", "middle_size", "side_offset", "side_size"):
-            if np.shape(getattr(self, name)) != (3,):
-                raise ValueError(f"{name} must be an (x, y, z) triple, got {getattr(self, name)!r}")
-        for name in ("middle_size", "side_size"):
-            if min(getattr(self, name)) <= 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if np.shape(self.boxes) != (N_OBSTACLES, 2, 3):
+            raise ValueError(f"boxes must be {N_OBSTACLES} (lo, hi) pairs of (x, y, z) corners, "
+                             f"got shape {np.shape(self.boxes)}")
+        corners = np.asarray(self.boxes, float)
+        if not np.all(corners[:, 1] > corners[:, 0]):
+            raise ValueError("boxes: every hi corner must exceed its lo corner in x, y and z")
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "SceneConfig":
+        """A named scene (``SCENES``), optionally with some fields changed."""
+        if name not in SCENES:
+            raise ValueError(f"scene must be one of {tuple(SCENES)}, got {name!r}")
+        return cls(**{**SCENES[name], **overrides})
+
+
+# The named scenes: "default", where one context-blind path serves every context, and "pie",
+# where each side target is sealed by its three boxes together (README "The scene").
+SCENES = {
+    "default": {},
+    "pie": dict(target_centres=PIE_TARGETS, boxes=_pie_boxes(PIE_LEFT_BOXES), obstacle_prob=0.15),
+}
 
 
 class Scene:
@@ -95,14 +156,9 @@ class Scene:
         c = self.config
         self.target_centres = np.array(c.target_centres, dtype=float)
         self.target_radius = float(c.target_radius)
-        lo, hi = [], []
-        for centre in self.target_centres:
-            for side in SIDES:
-                mid, size = self._box(centre, side)
-                lo.append(mid - 0.5 * size)
-                hi.append(mid + 0.5 * size)
-        self.box_lo = np.array(lo)
-        self.box_hi = np.array(hi)
+        boxes = np.array(c.boxes, dtype=float)
+        self.box_lo = boxes[:, 0].copy()
+        self.box_hi = boxes[:, 1].copy()
         self._pixel_xy = _pixel_centres(c.camera_x_range, c.camera_y_range)
         # Painter's order: the top-down camera sees the highest surface.
         tops = [(self.box_hi[k, 2], "box", k) for k in range(N_OBSTACLES)]
@@ -111,21 +167,22 @@ class Scene:
         self._painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
                                         for _, kind, k in sorted(tops)])   # object ids
 
-    def _box(self, centre: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:
-        """Centre and (x, y, z) size of the ``side`` obstacle of the target at ``centre``."""
-        c = self.config
-        if side == "middle":
-            dx, inner, dz = c.middle_offset
-            towards_midline = -np.sign(centre[1])         # 0 for the centre target
-            return centre + np.array([dx, inner * towards_midline, dz]), np.array(c.middle_size)
-        dx, dy, dz = c.side_offset
-        sign = -1.0 if side == "left" else 1.0
-        return centre + np.array([dx, sign * dy, dz]), np.array(c.side_size)
-
     # -- contexts -------------------------------------------------------------------------
     def sample_context(self, rng: np.random.Generator) -> np.ndarray:
         """The 9 presence bits of a new trial, each 1 with ``obstacle_prob``."""
         return (rng.random(N_OBSTACLES) < self.config.obstacle_prob).astype(np.uint8)
+
+    # -- where things are seen ---------------------------------------------------------
+    def image_position(self, point) -> tuple[float, float]:
+        """(row, column) of a world point seen by the top-down camera (pixel units)."""
+        (x0, x1), (y0, y1) = self.config.camera_x_range, self.config.camera_y_range
+        return ((point[0] - x0) * IMAGE_HEIGHT / (x1 - x0) - 0.5,
+                (point[1] - y0) * IMAGE_WIDTH / (y1 - y0) - 0.5)
+
+    def image_distance(self, point, pixel: tuple[float, float]) -> float:
+        """Distance in pixels between a world point, as the camera sees it, and a pixel."""
+        row, col = self.image_position(point)
+        return math.hypot(row - pixel[0], col - pixel[1])
 
     # -- contact --------------------------------------------------------------------------
     def contact(self, p_from, p_to, context) -> int:

@@ -1,5 +1,6 @@
 """The agent as a whole: Algorithm 1 tags, presets, transfer, determinism, learning."""
 import dataclasses
+import math
 import os
 import re
 
@@ -7,8 +8,9 @@ import numpy as np
 import pytest
 
 import kinematics as kin
-from cgrail import CM, Agent, Config, ContextRecord, Goal, TrialRecord
-from scene import N_TARGETS, Scene, SceneConfig
+from cgrail import (CM, Agent, Config, ContextRecord, Goal, TrialRecord, _Attempt,
+                    image_centroid, parent_context)
+from scene import FIRST_OBSTACLE_ID, N_TARGETS, NO_CONTACT, Scene, SceneConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HEADERS = {9, 18, 32}            # comment lines of Algorithm 1 as typeset
@@ -119,19 +121,68 @@ def test_smart_c_bandit_adds_a_feature_only_after_an_obstacle_hit_while_competen
         assert ours == set(goal.ucf)
 
 
+def hit_attempt(agent, obstacle, steps=30, arm=0, q=None):
+    """A trial that ended on ``obstacle`` (0..8) with the scoop at posture ``q``."""
+    q = kin.HOME_ANGLES if q is None else np.asarray(q, float)
+    return _Attempt(arm=arm, steps=steps, touched=FIRST_OBSTACLE_ID + obstacle,
+                    q_trajectory=np.array([kin.HOME_ANGLES, q]), commands=np.zeros((1, 4)),
+                    v_last=0.0)
+
+
+def goal_seen_at(agent, attempt, offset_px):
+    """A goal whose image centroid lies ``offset_px`` pixels from where the hit is seen."""
+    row, col = agent.scene.image_position(kin.scoop_point(kin.ARMS[attempt.arm],
+                                                          attempt.q_trajectory[-1]))
+    goal = Goal(len(agent.known_goals), np.zeros((60, 80)), target=0,
+                centroid=(row + 0.6 * offset_px, col - 0.8 * offset_px))
+    agent.known_goals.append(goal)
+    return goal.index
+
+
 def test_smart_context_detector_rule():
     agent = Agent(Config.preset("smart_c_bandit"), np.random.default_rng(0))
-    agent.known_goals.append(Goal(0, np.zeros((60, 80)), target=0))
-    assert agent.smart_context_detector(0, "obstacle:4", 30, prior_prob=0.3) == -1   # not competent
-    assert agent.smart_context_detector(0, "timeout", 700, prior_prob=0.9) == -1     # not a hit
-    assert agent.smart_context_detector(0, "target:1", 40, prior_prob=0.9) == -1     # not an obstacle
-    assert agent.smart_context_detector(0, "obstacle:4", 30, prior_prob=0.45) == 4
-    assert agent.smart_context_detector(0, "obstacle:4", 30, prior_prob=0.45) == -1  # already in
-    assert agent.known_goals[0].ucf == [4]
+    hit = hit_attempt(agent, 4)
+    g = goal_seen_at(agent, hit, 3.0)
+    assert agent.smart_context_detector(g, hit, prior_prob=0.3) == (-1, pytest.approx(3.0))  # not competent
+    assert agent.smart_context_detector(g, hit, prior_prob=0.4)[0] == -1     # at the threshold: not above
+    timeout = dataclasses.replace(hit, touched=NO_CONTACT, steps=700)
+    assert agent.smart_context_detector(g, timeout, prior_prob=0.9) == (-1, -1.0)   # not a hit
+    target = dataclasses.replace(hit, touched=1)
+    assert agent.smart_context_detector(g, target, prior_prob=0.9) == (-1, -1.0)    # not an obstacle
+    last_step = dataclasses.replace(hit, steps=700)      # failure & t < T: a hit at t = T is not one
+    assert agent.smart_context_detector(g, last_step, prior_prob=0.9)[0] == -1
+    assert agent.smart_context_detector(g, hit, prior_prob=0.45)[0] == 4
+    assert agent.smart_context_detector(g, hit, prior_prob=0.45)[0] == -1   # already in
+    assert agent.known_goals[g].ucf == [4]
     for system in ("bandit", "c_transfer"):
         other = Agent(Config.preset(system), np.random.default_rng(0))
-        other.known_goals.append(Goal(0, np.zeros((60, 80)), target=0))
-        assert other.smart_context_detector(0, "obstacle:4", 30, prior_prob=0.9) == -1
+        g = goal_seen_at(other, hit, 3.0)
+        assert other.smart_context_detector(g, hit, prior_prob=0.9)[0] == -1
+
+
+def test_smart_context_detector_adds_only_obstacles_hit_in_proximity_of_the_goal():
+    """Section III: the features of "a contacted object in proximity of the target". The
+    hit is placed by hand just inside and just outside D pixels of the goal's centroid."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    d = agent.config.detector_proximity
+    q = kin.HOME_ANGLES + np.array([-0.6, 0.2, 0.1, 0.4])
+    hit = hit_attempt(agent, 2, q=q, arm=1)
+    near, far = goal_seen_at(agent, hit, d - 0.2), goal_seen_at(agent, hit, d + 0.2)
+    assert agent.smart_context_detector(far, hit, prior_prob=0.9) == (-1, pytest.approx(d + 0.2))
+    assert agent.smart_context_detector(near, hit, prior_prob=0.9) == (2, pytest.approx(d - 0.2))
+    assert agent.known_goals[near].ucf == [2] and agent.known_goals[far].ucf == []
+    literal = Agent(Config.preset("c_grail", detector_proximity=math.inf), np.random.default_rng(0))
+    g = goal_seen_at(literal, hit, 40.0)                  # without the rule: any distance
+    assert literal.smart_context_detector(g, hit, prior_prob=0.9)[0] == 2
+
+
+def test_the_goals_centroid_is_where_its_event_is_seen():
+    scene = Scene()
+    event = np.zeros((60, 80))
+    event[10:13, 20:25] = 1.0                       # rows 10-12, columns 20-24
+    assert image_centroid(event) == (11.0, 22.0)
+    assert scene.image_position(scene.target_centres[0]) == pytest.approx(
+        image_centroid(scene.touch_event(np.zeros(9, np.uint8), 0, [], [])), abs=0.5)
 
 
 def agent_with_competent_source(system="c_grail"):
@@ -165,6 +216,7 @@ def test_transfer_picks_the_best_expert_of_a_competent_context_half_of_the_time(
 def test_transfer_copies_the_policy_only_after_a_successful_source_trial():
     agent, source, target = agent_with_competent_source()
     src = source.experts[1]
+    src.noise_decrease = 0.3                              # so that copying d would show
     assert agent.transfer(src, target, gm=0) is False
     assert target.experts == [None, None]                 # nothing copied, nothing made
     assert agent.transfer(src, target, gm=1) is True
@@ -173,6 +225,44 @@ def test_transfer_copies_the_policy_only_after_a_successful_source_trial():
     for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
         np.testing.assert_array_equal(getattr(copied, name), getattr(src, name))
     assert copied.noise_decrease == 0.0                   # d is the target's own
+
+
+def test_a_split_context_starts_from_its_parents_experts():
+    """C-GRAIL: the context created by adding feature 4 to ucf = [1] starts from the
+    experts of the context seen without feature 4 (actor, critic, d, selector values);
+    its competence record starts empty. Smart C-Bandit starts fresh experts."""
+    for system, inherits in (("c_grail", True), ("smart_c_bandit", False)):
+        agent, source, _ = agent_with_competent_source(system)
+        goal = agent.known_goals[0]
+        source.experts[1].noise_decrease = 0.37
+        goal.ucf.append(4)                                  # the split
+        phi = np.zeros(9, np.uint8)
+        phi[4] = 1                                          # feature 1 absent, 4 present
+        (context,), created = agent.determine_contexts(phi)
+        assert created == 1 and context == ((1, 0), (4, 1))
+        child = goal.contexts[context]
+        assert parent_context(goal, context) is source
+        assert list(child.outcomes) == [] and child.q_value == 0.0 and child.attempts == 0
+        if not inherits:
+            assert child.experts == [None, None] and not child.expert_values.any()
+            continue
+        np.testing.assert_array_equal(child.expert_values, source.expert_values)
+        for mine, theirs in zip(child.experts, source.experts):
+            assert mine is not theirs and mine.arm == theirs.arm
+            for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+                np.testing.assert_array_equal(getattr(mine, name), getattr(theirs, name))
+            assert mine.noise_decrease == theirs.noise_decrease
+        mine.actor_w[0, 0] += 1.0                           # a copy, not a shared array
+        assert theirs.actor_w[0, 0] != mine.actor_w[0, 0]
+
+
+def test_the_parent_is_the_context_without_the_newest_feature():
+    goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[5, 1, 7])
+    a, b = ContextRecord(serial=0), ContextRecord(serial=1)
+    goal.contexts = {((1, 1), (5, 0)): a, ((5, 0),): b}
+    assert parent_context(goal, ((1, 1), (5, 0), (7, 1))) is a      # 7 dropped
+    assert parent_context(goal, ((1, 0), (5, 0), (7, 1))) is b      # 7, then 1 dropped
+    assert parent_context(goal, ((1, 0), (5, 1), (7, 1))) is None   # no ancestor was met
 
 
 def test_c_grail_transfers_in_a_run_and_only_copies_on_success():

@@ -37,6 +37,13 @@ def log_text(out, system, seed=0):
     (["--seeds", "-2"], "--seeds must be positive"),
     (["--jobs", "0"], "--jobs"),
     (["--checkpoint-every", "0"], "--checkpoint-every must be positive"),
+    (["--jobs", "-3"], "--jobs must be a positive count or -1"),
+    (["--scene", "moon"], "unknown scene 'moon'"),
+    (["--set", "detector_proximty=3"], "no field 'detector_proximty' in Config"),
+    (["--set", "c_grial.pt=3"], "neither a system"),
+    (["--set", "scene.obstacle_prob=1.5"], "obstacle_prob must be in [0, 1]"),
+    (["--set", "pt=-1"], "pt must be a positive integer"),
+    (["--set", "pt"], "expected FIELD=VALUE"),
 ])
 def test_bad_input_exits_2_with_a_clear_message(tmp_path, args, message):
     result = cli(*args, "--out", str(tmp_path / "x"))
@@ -73,6 +80,30 @@ def test_tiny_sweep_writes_every_output_and_refuses_another_experiment(tmp_path)
     (stray / "notes.txt").write_text("mine")
     assert cli(*TINY, "--out", str(stray)).returncode == 2
     assert (stray / "notes.txt").read_text() == "mine"
+
+
+def test_scene_and_numbers_chosen_on_the_command_line_reach_the_runs(tmp_path):
+    out = str(tmp_path / "pie")
+    args = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", "60",
+            "--eval-every", "0", "--final-eval-trials", "5", "--jobs", "1", "--no-progress",
+            "--scene", "pie", "--set", "scene.obstacle_prob=0.2", "--set", "detector_proximity=inf",
+            "--set", "c_grail.inherit_at_split=false", "--out", out]
+    assert cli(*args).returncode == 0
+    held = json.load(open(os.path.join(out, "experiment.json")))
+    assert held["scene_name"] == "pie" and held["scene"]["obstacle_prob"] == 0.2
+    assert held["scene"]["target_centres"][0] == [-0.392, -0.12, 0.208]
+    assert held["configs"]["c_grail"]["inherit_at_split"] is False
+    assert held["configs"]["smart_c_bandit"]["detector_proximity"] == float("inf")
+    assert held["configs"]["c_grail"]["detector_proximity"] == float("inf")
+    final = json.load(open(os.path.join(out, "runs", "c_grail-seed0", "final.json")))
+    evaluation = final["final_evaluation"]
+    assert evaluation["trials_per_goal"] == 5 and len(evaluation["goals"]) == len(final["goals"])
+    for goal in evaluation["goals"]:
+        assert sum(n for n, _ in goal["by_own_boxes"].values()) == 5
+        assert goal["success"] == sum(w for _, w in goal["by_own_boxes"].values()) / 5
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert summary["scene"] == "pie" and len(summary["ceilings"]) == 3
+    assert "the 'pie' scene" in open(os.path.join(out, "comparison.md")).read()
 
 
 def test_killed_run_resumes_to_identical_results(tmp_path):

@@ -1,0 +1,37 @@
+"""The experiment's numbers: hand-made runs with known answers."""
+import numpy as np
+import pytest
+
+import analysis
+
+
+def fake_run(target, gm, feature_added, final=None):
+    n = len(gm)
+    return {"trial": np.arange(1, n + 1), "target": np.full(n, target), "gm": np.array(gm),
+            "feature_added": np.array(feature_added), "final": final or {}}
+
+
+def test_split_effect_compares_the_attempts_before_and_after_each_split():
+    w = analysis.SPLIT_WINDOW
+    gm = [1] * w + [0] + [0] * (w // 2) + [1] * (w // 2)        # 100% before, 50% after
+    added = [-1] * w + [4] + [-1] * w
+    early = [-1] * 10 + [3] + [-1] * (2 * w - 10)               # too early: no full window
+    runs = [fake_run(0, gm, added), fake_run(0, gm, early)]
+    assert analysis.split_effect(runs, 0) == {"splits": 1, "before": 1.0, "after": 0.5}
+    assert analysis.split_effect(runs, 1)["splits"] == 0
+
+
+def test_held_out_final_averages_seeds_and_pools_contexts():
+    def final(rate, counts):
+        return {"final_evaluation": {"trials_per_goal": 10, "targets": [2, 0],
+                                     "goals": [{"success": 0.0, "by_own_boxes": {}},
+                                               {"success": rate, "by_own_boxes": counts}]}}
+    runs = [fake_run(0, [], [], final(0.8, {"000": [8, 8], "111": [2, 0]})),
+            fake_run(0, [], [], final(0.6, {"000": [7, 6], "010": [3, 0]}))]
+    held = analysis.held_out_final(runs, 0)
+    assert held["mean"] == pytest.approx(0.7) and held["per_seed"] == [0.8, 0.6]
+    assert 0.6 <= held["ci95"][0] <= 0.7 <= held["ci95"][1] <= 0.8
+    assert held["by_own_boxes"] == {"000": {"attempts": 15, "success": round(14 / 15, 4)},
+                                    "010": {"attempts": 3, "success": 0.0},
+                                    "111": {"attempts": 2, "success": 0.0}}
+    assert analysis.held_out_final(runs, 1)["mean"] == 0.0        # never discovered
