@@ -14,8 +14,9 @@ from cgrail import Agent, Config, TrialRecord
 GM = [f.name for f in dataclasses.fields(TrialRecord)].index("gm")
 
 GOLDEN = {
-    "c_grail": "c708c677d1185002b08e2dabad09e8e37f664ae661c6fc0047d2ed170c9ff506",
-    "c_transfer": "6166300d0715c50dc0131182b78b767bd34cde3b01d975bb790e74b2cd0c0ca7",
+    "c_grail": "dc39982d028f3e2a0481090d28bd334765568a2120c2ab27a4ac766148bfb942",
+    "c_transfer": "27fa9aeca6b726d0a23f5cf7dfb698eddbbf475587242040e91fa18de7a3fa52",
+    "smart_c_bandit": "82116545d6b8b2424ba8f47a07196ba58cfde421de351883a3d62319d46649fb",
 }
 
 
