@@ -35,12 +35,12 @@ class Config:
     # -- the compared system (section V-B) --
     system: str = "c_grail"
     context_detection: str = "smart"   # ucf_g: "none" (Bandit), "all" 9 bits (C-Transfer), "smart" (SCD)
-    transfer: bool = True              # transfer learning between contexts (section IV-B.6)
+    transfer: bool = True              # transfer learning between contexts (section IV-B.7)
     # -- goal discovery and goal selector Pi (sections IV-B.2, IV-B.4) --
     max_goals: int = 10                # units of the goal selector ("blank vector")
     goal_tau: float = 0.01             # tau, softmax temperature of Pi
     goal_value_smoothing: float = 0.3  # gamma of the EMA Q(g|phi_g) <- Q + gamma (Delta C - Q)
-    # -- competence predictor chi and CB-IM Delta C (section IV-B.8) --
+    # -- competence predictor chi and CB-IM Delta C (section IV-B.9) --
     pt: int = 20                       # PT, attempts per window (two windows for Delta C)
     goal_signal: str = "absolute"      # what Q(g|phi_g) averages: |Delta C| or the signed Delta C
                                        # (README "Deviations": signed starves goals for good)
@@ -50,10 +50,10 @@ class Config:
                                        # the goal's position in the camera image (section III:
                                        # "a contacted object in proximity of the target"); about
                                        # 2.5 target radii; math.inf = no proximity rule
-    # -- expert selector (section IV-B.4) --
+    # -- expert selector (section IV-B.5) --
     expert_tau: float = 0.05           # softmax temperature over the arms' experts
     expert_value_smoothing: float = 0.3  # EMA of GM success of each expert
-    # -- experts (section IV-B.5) --
+    # -- experts (section IV-B.6) --
     noise_sd: float = 2.0              # sd, Gaussian exploration noise before the EMA
     noise_smoothing: float = 0.08      # EMA smoothing of the noise
     noise_decrease_smoothing: float = 0.0005  # EMA of success giving d, S = sd (1 - d)
@@ -63,7 +63,7 @@ class Config:
     reward_goal: float = 1.0           # selected goal achieved (GM = 1)
     reward_obstacle: float = -1.0      # an obstacle was hit
     reward_timeout: float = -0.5       # trial ended without any contact
-    # -- transfer learning (section IV-B.6) --
+    # -- transfer learning (section IV-B.7) --
     learning_threshold: float = 0.4    # chi(g|phi_g) below it: try transfer
     transfer_threshold: float = 0.7    # a source context needs chi(g|phi_k) above it
     transfer_prob: float = 0.5         # probability of a transfer attempt

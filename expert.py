@@ -1,6 +1,6 @@
 """Actor-critic experts and the compiled time-step loop of Algorithm 1 (lines 21-26).
 
-What is modelled (paper, section IV-B.5 "Experts" and the Appendix): each expert reads the 4
+What is modelled (paper, section IV-B.6 "Experts" and the Appendix): each expert reads the 4
 joint angles of its arm through Gaussian radial basis functions on a 5^4 grid, has a linear
 critic ``V = u . y + b_V`` and a logistic actor ``o = sigmoid(W y + b)`` with 4 outputs. The
 command is ``o^n = clip(o + n, 0, 1)`` with ``n`` Gaussian noise passed through an EMA

@@ -37,9 +37,11 @@ def _box_faces(lo, hi):
     return [v[i] for i in idx]
 
 
-def scene_figures(out_dir: str, scene: Scene | None = None) -> list[str]:
-    """Write the camera frame (all obstacles present) and a 3-D view; return the paths."""
+def scene_figures(out_dir: str, scene: Scene | None = None, name: str = "default") -> list[str]:
+    """Write the camera frame (all obstacles present) and a 3-D view; return the paths
+    (``scene_camera.png``, ``scene_3d.png``; ``scene_<name>_...`` for another scene)."""
     scene = scene or Scene()
+    prefix = "scene" if name == "default" else f"scene_{name}"
     os.makedirs(out_dir, exist_ok=True)
     context = np.ones(N_OBSTACLES, dtype=np.uint8)
     arms = kin.both_arms_points(0, kin.HOME_ANGLES)
@@ -47,10 +49,10 @@ def scene_figures(out_dir: str, scene: Scene | None = None) -> list[str]:
     frame = scene.render(context, np.array([True, False, False]), arms)
     fig, ax = plt.subplots(figsize=(4.8, 3.9))
     ax.imshow(frame, interpolation="nearest")
-    ax.set_title("camera, 80x60 (all 9 obstacles; left target on)", fontsize=9)
+    ax.set_title(f"{name} scene, camera 80x60 (all 9 obstacles; left target on)", fontsize=9)
     ax.set_xlabel("column (+y, robot's right)")
     ax.set_ylabel("row (front at the top)")
-    camera_path = _save(fig, os.path.join(out_dir, "scene_camera.png"), dpi=120)
+    camera_path = _save(fig, os.path.join(out_dir, f"{prefix}_camera.png"), dpi=120)
 
     fig = plt.figure(figsize=(7, 5.5))
     ax = fig.add_subplot(projection="3d")
@@ -69,12 +71,12 @@ def scene_figures(out_dir: str, scene: Scene | None = None) -> list[str]:
     ax.set_xlabel("x (m, robot faces -x)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_xlim(-0.42, 0.02)
+    ax.set_xlim(-0.46, 0.02)
     ax.set_ylim(-0.3, 0.3)
-    ax.set_zlim(-0.2, 0.25)
+    ax.set_zlim(-0.2, 0.3)
     ax.view_init(elev=25, azim=-150)
-    ax.set_title("targets, the 9 obstacles and both arms at home", fontsize=9)
-    view_path = _save(fig, os.path.join(out_dir, "scene_3d.png"), dpi=110)
+    ax.set_title(f"{name} scene: targets, the 9 obstacles and both arms at home", fontsize=9)
+    view_path = _save(fig, os.path.join(out_dir, f"{prefix}_3d.png"), dpi=110)
     return [camera_path, view_path]
 
 
@@ -114,6 +116,9 @@ def performance_figure(out: str, summary: dict) -> str:
             g = summary["systems"][system]["goals"][name]
             ax.plot(x, g["performance_mean"], color=GOAL_COLOURS[t], label=name)
             ax.fill_between(x, *g["performance_ci95"], color=GOAL_COLOURS[t], alpha=0.2)
+            blind = (summary.get("ceilings") or [{}] * N_TARGETS)[t].get("context_blind", 1.0)
+            if blind < 1.0:            # what one context-blind path can achieve at most
+                ax.axhline(blind, color=GOAL_COLOURS[t], ls=":", lw=1)
         ax.set_title(SYSTEM_TITLES.get(system, system))
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("trial")
@@ -122,7 +127,10 @@ def performance_figure(out: str, summary: dict) -> str:
     for ax in list(axes.flat)[len(systems):]:
         ax.axis("off")
     axes.flat[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle(f"Performance on the 3 goals (mean of {len(summary['seeds'])} seeds, 95% bootstrap band)")
+    dotted = any(c["context_blind"] < 1.0 for c in summary.get("ceilings") or [])
+    fig.suptitle(f"Performance on the 3 goals (mean of {len(summary['seeds'])} seeds, 95% bootstrap band)"
+                 + ("\ndotted: the context-blind ceiling of the scene (one path for every context)"
+                    if dotted else ""), fontsize=10)
     return _save(fig, os.path.join(out, "fig3_performance.png"), dpi=110)
 
 
@@ -130,7 +138,7 @@ def contexts_figure(out: str, summary: dict) -> str:
     """Number of contexts per goal at the end of the runs (mean over seeds, per-seed dots)."""
     import analysis
     systems = list(summary["systems"])
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(7.5, 4))
     width = 0.8 / N_TARGETS
     for t, name in enumerate(analysis.PAPER_GOAL_NAMES):
         for i, system in enumerate(systems):
@@ -138,83 +146,121 @@ def contexts_figure(out: str, summary: dict) -> str:
             pos = i + (t - 1) * width
             ax.bar(pos, np.mean(per_seed), width, color=GOAL_COLOURS[t],
                    label=name if i == 0 else None)
-            ax.plot([pos] * len(per_seed), per_seed, "k.", ms=3)
+            ax.plot([pos] * len(per_seed), per_seed, "k.", ms=4,
+                    label="one seed" if i == 0 and t == 0 else None)
     ax.set_xticks(range(len(systems)), [SYSTEM_TITLES.get(s, s) for s in systems])
-    ax.set_yscale("symlog", linthresh=10)
-    ax.set_ylabel("contexts per goal (final ucf)")
-    ax.legend(fontsize=8)
+    ax.set_yscale("log", base=2)
+    ax.set_ylim(0.8, 1024)
+    ticks = [2 ** k for k in range(0, 10)]
+    ax.set_yticks(ticks, [str(v) for v in ticks])
+    ax.set_ylabel("contexts met through the final ucf_g")
+    ax.set_title("Contexts per goal at the end (bars: mean over seeds, dots: seeds)\n"
+                 "paper, goal 1: C-GRAIL 4, Smart C-Bandit 16, C-Transfer 512", fontsize=9)
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, os.path.join(out, "contexts_per_goal.png"), dpi=110)
 
 
 def held_out_figure(out: str, summary: dict) -> str:
-    """Held-out evaluation (learning off, random contexts) beside training performance."""
+    """Held-out evaluation (learning off, random contexts) beside training performance; the
+    final agents' evaluation as a point with its 95% interval at the end."""
     import analysis
     systems = list(summary["systems"])
-    fig, axes = plt.subplots(1, len(systems), figsize=(4.2 * len(systems), 3.4), squeeze=False,
+    cols = 2 if len(systems) > 1 else 1
+    rows = int(np.ceil(len(systems) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.6 * rows), squeeze=False,
                              sharey=True)
     x = _x(summary)
-    for ax, system in zip(axes[0], systems):
+    for ax, system in zip(axes.flat, systems):
         held = summary["systems"][system]["held_out"]
         for t, name in enumerate(analysis.PAPER_GOAL_NAMES):
-            ax.plot(x, summary["systems"][system]["goals"][name]["performance_mean"],
-                    color=GOAL_COLOURS[t], alpha=0.5, label=f"{name}, training")
+            goal = summary["systems"][system]["goals"][name]
+            ax.plot(x, goal["performance_mean"], color=GOAL_COLOURS[t], alpha=0.45, lw=1)
             if held:
-                ax.plot(held["trials"], held[name], "o--", ms=3, color=GOAL_COLOURS[t],
-                        label=f"{name}, held-out")
+                ax.plot(held["trials"], held[name], "o--", ms=3, lw=1, color=GOAL_COLOURS[t],
+                        label=name)
+            final = goal.get("held_out_final")
+            if final:
+                end = summary["trials"] * (1.02 + 0.02 * t)
+                ax.errorbar([end], [final["mean"]], yerr=[[final["mean"] - final["ci95"][0]],
+                                                          [final["ci95"][1] - final["mean"]]],
+                            fmt="s", ms=5, color=GOAL_COLOURS[t], capsize=3,
+                            label=None if held else name)
         ax.set_title(SYSTEM_TITLES.get(system, system))
         ax.set_ylim(0, 1.02)
         ax.set_xlabel("trial")
+        ax.set_ylabel("success")
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("success")
-    axes[0][0].legend(fontsize=6)
+    for ax in list(axes.flat)[len(systems):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("Held-out evaluation (dashed: 20 attempts per goal every 1,000 trials; square: "
+                 "the final agent, with its 95% interval) over training performance (faint)",
+                 fontsize=9)
     return _save(fig, os.path.join(out, "held_out_evaluation.png"), dpi=110)
 
 
+def context_in_words(bits) -> str:
+    """A combination of goal 1's own boxes in words: "none", "left + right", ..."""
+    names = [side for side, b in zip(("left", "middle", "right"), bits) if b]
+    return " + ".join(names) if names else "none"
+
+
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
-    """Goal 1 (left target) in one run: performance per local context (its three obstacles),
-    Delta C, context discoveries (red: its own obstacles, black: others') and transfers."""
+    """Goal 1 (left target) in one run: performance in each combination of its own three
+    boxes, and below it Delta C, the context discoveries and the transfers."""
     import analysis
     w = analysis.window_size(trials)
-    local = np.array([c[0] + c[1] + c[2] for c in run["context"]])
+    local = [tuple(int(b) for b in c[:3]) for c in run["context"]]
+    codes = np.array([4 * a + 2 * b + c for a, b, c in local])
     x = (np.arange(int(np.ceil(trials / w))) + 1) * w
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    colours = plt.cm.viridis(np.linspace(0, 0.95, 8))
-    for i, bits in enumerate(sorted(set(local))):
-        curve = analysis.performance_curve(run, 0, trials, mask=local == bits)
-        label = "obstacles " + ",".join(f"{k}:{b}" for k, b in zip(analysis.LOCAL, bits))
-        ax.plot(x, curve, color=colours[i % 8], lw=1, label=label)
+    fig, (ax, low) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True,
+                                  gridspec_kw={"height_ratios": [3, 1.3]})
+    combos = sorted(set(local), key=lambda c: (sum(c), [-b for b in c]))
+    colours = plt.cm.viridis(np.linspace(0, 0.92, max(len(combos), 2)))
+    for i, combo in enumerate(combos):
+        code = 4 * combo[0] + 2 * combo[1] + combo[2]
+        curve = analysis.performance_curve(run, 0, trials, mask=codes == code)
+        ax.plot(x, curve, color=colours[i], lw=1, label=context_in_words(combo))
     ax.plot(x, analysis.performance_curve(run, 0, trials), "k", lw=2, label="all contexts")
-    sel = run["target"] == 0
-    for trial, k in zip(run["trial"][sel & (run["feature_added"] >= 0)],
-                        run["feature_added"][sel & (run["feature_added"] >= 0)]):
-        ax.axvline(trial, color="red" if k in analysis.LOCAL else "black", ls=":", lw=1)
-    transfers = run["trial"][sel & run["transfer_done"]]
-    ax.plot(transfers, np.full(transfers.shape, 0.01), "|", color="purple", ms=8,
-            label=f"transfers ({transfers.size})")
     ax.set_ylim(0, 1.02)
-    ax.set_xlabel("trial")
     ax.set_ylabel("performance on goal 1")
-    ax2 = ax.twinx()
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              title="own boxes present", title_fontsize=7)
+    ax.set_title(f"{SYSTEM_TITLES.get(system, system)}, seed {seed}: goal 1 (left target) by "
+                 "which of its boxes are present", fontsize=10)
+    sel = run["target"] == 0
     bins = (run["trial"][sel] - 1) // w
     n = x.size
     tries = np.bincount(bins, minlength=n)[:n]
     dc = np.bincount(bins, weights=run["delta_c"][sel], minlength=n)[:n]
-    ax2.plot(x, np.divide(dc, tries, out=np.zeros(n), where=tries > 0), color="orange",
-             lw=1, label="Delta C (mean)")
-    ax2.set_ylabel("Delta C", color="orange")
-    ax.legend(fontsize=6, loc="center right", ncol=2)
-    ax.set_title(f"{SYSTEM_TITLES.get(system, system)}, seed {seed}: goal 1 by local context "
-                 "(dotted: context discoveries, red = own obstacle)", fontsize=9)
+    low.plot(x, np.divide(dc, tries, out=np.zeros(n), where=tries > 0), color="orange", lw=1,
+             label="Delta C (mean per window)")
+    added = sel & (run["feature_added"] >= 0)
+    for trial, k in zip(run["trial"][added], run["feature_added"][added]):
+        own = k in analysis.LOCAL
+        low.axvline(trial, color="red" if own else "black", ls=":", lw=1.2)
+    low.plot([], [], ":", color="red", label="feature added: own box")
+    low.plot([], [], ":", color="black", label="feature added: another target's box")
+    transfers = run["trial"][sel & run["transfer_done"]]
+    low.plot(transfers, np.full(transfers.shape, low.get_ylim()[0]), "|", color="purple",
+             ms=8, label=f"transfers ({transfers.size})")
+    low.set_xlabel("trial")
+    low.set_ylabel("Delta C")
+    low.grid(alpha=0.3)
+    low.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, os.path.join(out, f"goal1_{system}.png"), dpi=110)
 
 
 def main(argv=None):
+    from scene import SCENES, SceneConfig
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("what", choices=["scene"])
+    parser.add_argument("--scene", default="default", choices=sorted(SCENES))
     parser.add_argument("--out", default="docs")
     args = parser.parse_args(argv)
-    for path in scene_figures(args.out):
+    for path in scene_figures(args.out, Scene(SceneConfig.preset(args.scene)), args.scene):
         print(path)
 
 
