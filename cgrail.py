@@ -43,7 +43,7 @@ class Config:
     # -- competence predictor chi and CB-IM Delta C (section IV-B.9) --
     pt: int = 20                       # PT, attempts per window (two windows for Delta C)
     goal_signal: str = "absolute"      # what Q(g|phi_g) averages: |Delta C| or the signed Delta C
-                                       # (README "Deviations": signed starves goals for good)
+                                       # (docs/deviations.md: signed starves goals for good)
     # -- smart context detector (section IV-B.3) --
     competence_threshold: float = 0.4  # prior_prob must exceed it to add f_fail to ucf_g
     detector_proximity: float = 11.5   # D (pixels): f_fail counts only if the hit is within D of
@@ -188,7 +188,7 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     halves (the oldest one dropped if odd). This is eq. (4)'s signed competence improvement
     and Algorithm 1's ``posterior_prob - prior_prob``; the Appendix prints the windows the
     other way round, which would make motivation negative while competence grows: we read
-    that as a typo (SPEC section 4).
+    that as a typo (docs/design.md).
     """
     n = min(len(cp_history), 2 * pt)
     half = n // 2
@@ -235,7 +235,7 @@ class Goal:
 
 @dataclass
 class TrialRecord:
-    """One line of the per-trial log (SPEC section 5)."""
+    """One line of the per-trial log."""
     trial: int
     goal: int                 # selected goal, -1 in an exploration trial
     goal_target: int          # the sphere of that goal (for reports; the agent never reads it)
@@ -385,7 +385,7 @@ class Agent:
         that one was never met, and so on). The copy takes each arm's actor, critic and
         noise state d, and the expert selector's values; chi, CP and Q start empty, so the
         new context's competence is measured afresh. It is what removes the drop in
-        performance at a split (README "Deviations": Algorithm 1 L16-L17 read literally,
+        performance at a split (docs/deviations.md: Algorithm 1 L16-L17 read literally,
         a copy of a policy already above the transfer threshold, almost never fires then).
         """
         record = ContextRecord(serial=len(goal.contexts))             # Alg.1 L14

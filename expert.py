@@ -21,7 +21,7 @@ whole loop; reassociated, the compiler splits them into vector lanes (the five s
 step: 0.73 -> 0.26 us). Their last bits then differ from the plain run's in-order sums: after
 10,000 trials of C-GRAIL every expert's weights agree with the in-order code's to 1e-14 of
 their size, and the per-trial logs are identical: the golden log test, and every line of the
-reference protocol (README "Performance").
+reference protocol (docs/performance.md).
 """
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ touches objects (link collisions are ignored, as in the paper). The actor's 4 ou
 
 The model is the iCub URDF shipped by example-robot-data, reduced with
 ``pin.buildReducedModel`` to the 8 arm joints; every other joint is locked at the SRDF's
-``half_sitting`` posture (torso straight, see README "Deviations and choices").
+``half_sitting`` posture (torso straight, see docs/deviations.md).
 Frame axes of this URDF: z up, the robot faces -x, +y is the robot's right.
 
 Pinocchio is the oracle; the hot loop uses :func:`arm_points`, a numba-compiled chain of the
@@ -35,7 +35,7 @@ HOME_ANGLES = np.array([0.0, 0.35, 0.5, 0.5])
 # can be left/right symmetric (half_sitting turns it by -0.052 rad).
 LOCKED_OVERRIDES = {"torso_yaw": 0.0}
 
-# Control (SPEC section 2 and README): 0.05 rad per step at full command.
+# Control (docs/deviations.md): 0.05 rad per step at full command.
 DT = 0.05                 # s, integration step
 MAX_JOINT_SPEED = 1.0     # rad/s, command 0 -> -1 rad/s, 0.5 -> 0, 1 -> +1 rad/s
 

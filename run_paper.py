@@ -401,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--final-eval-trials", type=int, default=1000,
                    help="held-out attempts per goal by each run's final agent (default 1,000; 0 = none)")
     p.add_argument("--scene", default="default",
-                   help=f"the scene: {', '.join(SCENES)} (default: default; README \"The scene\")")
+                   help=f"the scene: {', '.join(SCENES)} (default: default; docs/deviations.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a number: a Config field for every system (detector_proximity=inf), "
                    "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "

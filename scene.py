@@ -7,6 +7,11 @@ the robot and the target). All objects are anchored. A touched target "switches 
 (turns green). A fixed camera sees the whole scene (section IV-B.2 and Appendix): here a
 top-down orthographic rasteriser producing an 80x60 RGB image, the arms drawn in blue.
 
+Two named scenes (``SCENES``, ``SceneConfig.preset``): ``default``, small boxes beside each
+target, where one path reaches a target in every context; and ``pie``, where each side
+target is sealed by its three boxes together and open with any one of them absent, so a
+context-blind policy cannot succeed everywhere (``reachability.py`` computes both facts).
+
 Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
 
 - **Observation.** Low-level features ``f_s``: the 4 joint angles of the acting arm.
@@ -19,13 +24,13 @@ Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
 - **Reward.** Not part of the scene: the agent's goal matching turns the event into
   +1 (selected goal achieved); an obstacle hit gives -1, a time-out -0.5, anything else 0.
 - **Start.** Both arms at the home posture, every target off; the context is drawn at the
-  start of each trial: each obstacle present independently with ``obstacle_prob`` (0.25; README
-  "Deviations" says why not the SPEC's 0.5).
+  start of each trial: each obstacle present independently with ``obstacle_prob`` (0.25 in
+  the default scene, 0.15 in the pie; docs/deviations.md says why).
 - **Episode end.** As soon as the scoop point touches any object (a target or a present
   obstacle), or after ``max_steps`` (700) steps.
 
 Geometry (positions in metres, robot frame: z up, -x in front, +y to the robot's right)
-is set in :class:`SceneConfig`; README "Deviations and choices" says why these values.
+is set in :class:`SceneConfig`; docs/deviations.md says why these values.
 """
 from __future__ import annotations
 
@@ -92,7 +97,7 @@ def _pie_boxes(left_boxes) -> tuple:
     return tuple(left_boxes) + centre + tuple(mirror(*box) for box in left_boxes[::-1])
 
 
-# The "pie" (README "Results"): each side target at the edge of its arm's reachable shell,
+# The "pie" (docs/results.md): each side target at the edge of its arm's reachable shell,
 # its three boxes each covering about a third of the reachable cap and cutting 13 mm into
 # the sphere, meeting near the usual approach (y = -0.11, z = 0.205 on the left). With all
 # three present the target cannot be reached; with any one or two present an opening is left.
@@ -104,7 +109,7 @@ PIE_TARGETS = ((-0.392, -0.12, 0.208), DEFAULT_TARGETS[1], (-0.392, 0.12, 0.208)
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """Free parameters of the scene (not given by the paper; see README "Deviations").
+    """Free parameters of the scene (not given by the paper; see docs/deviations.md).
 
     ``SceneConfig()`` is the default scene; ``SceneConfig.preset("pie")`` the sealed one.
     """
@@ -141,7 +146,7 @@ class SceneConfig:
 
 
 # The named scenes: "default", where one context-blind path serves every context, and "pie",
-# where each side target is sealed by its three boxes together (README "The scene").
+# where each side target is sealed by its three boxes together (docs/reachability-pie.md).
 SCENES = {
     "default": {},
     "pie": dict(target_centres=PIE_TARGETS, boxes=_pie_boxes(PIE_LEFT_BOXES), obstacle_prob=0.15),

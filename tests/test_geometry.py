@@ -1,4 +1,4 @@
-"""The three geometric properties the experiment needs (SPEC section 3), computed."""
+"""The three geometric properties the default scene was built with, computed."""
 import itertools
 
 import numpy as np
