@@ -7,35 +7,22 @@ agent discovered them in.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
 import numpy as np
 
-from scene import N_TARGETS, TARGET_NAMES
+import experiment as ex
+import reachability
+from cgrail import SYSTEM_TITLES
+from experiment import Experiment, load_run
+from scene import N_TARGETS, TARGET_NAMES, Scene
 
 PAPER_GOAL_NAMES = [f"goal {t + 1} ({TARGET_NAMES[t]})" for t in range(N_TARGETS)]
 LOCAL = [0, 1, 2]          # the three obstacles around goal 1 (the left target)
+
 COMPETENT = 0.4            # the smart detector's competence threshold (Config's default)
-
-
-def load_run(out: str, system: str, seed: int) -> dict:
-    from run_paper import read_log, run_dir
-    folder = run_dir(out, system, seed)
-    rows = read_log(os.path.join(folder, "log.csv.gz"))
-    with open(os.path.join(folder, "final.json")) as f:
-        final = json.load(f)
-    col = lambda name, t=int: np.array([t(r[name]) for r in rows])  # noqa: E731
-    return {
-        "trial": col("trial"), "target": col("goal_target"), "gm": col("gm"),
-        "steps": col("steps"), "delta_c": col("delta_c", float),
-        "context": [r["context"] for r in rows], "phi_g": [r["phi_g"] for r in rows],
-        "transfer_done": col("transfer_done", lambda v: v == "True"),
-        "transfer_attempted": col("transfer_attempted", lambda v: v == "True"),
-        "feature_added": col("feature_added"), "outcome": [r["outcome"] for r in rows],
-        "prior": col("prior", float), "hit_px": col("hit_px", float),
-        "final": final,
-    }
 
 
 def window_size(trials: int) -> int:
@@ -170,9 +157,9 @@ def discoveries(runs: list, target: int) -> dict:
     own = [k // 3 == target for _, k, _ in flat]
     hits = {"own": [], "other": []}       # obstacle hits of competent attempts, by owner
     for r in runs:
-        sel = (r["target"] == target) & (r["hit_px"] >= 0) & (r["prior"] > COMPETENT)
-        for outcome, px in zip(np.array(r["outcome"])[sel], r["hit_px"][sel]):
-            hits["own" if int(outcome.split(":")[1]) // 3 == target else "other"].append(px)
+        sel = (r["target"] == target) & (r["obstacle"] >= 0) & (r["prior"] > COMPETENT)
+        for obstacle, px in zip(r["obstacle"][sel], r["hit_px"][sel]):
+            hits["own" if obstacle // 3 == target else "other"].append(px)
     return {
         "median_hit_px": {k: float(np.median(v)) if v else None for k, v in hits.items()},
         "competent_hits": {k: len(v) for k, v in hits.items()},
@@ -361,10 +348,6 @@ def boxes_table(summary: dict, t: int) -> list[str]:
     return lines
 
 
-SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
-                 "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
-
-
 def comparison_markdown(summary: dict) -> str:
     held = next((g["held_out_final"] for s in summary["systems"].values()
                  for g in s["goals"].values() if g["held_out_final"]), None)
@@ -388,73 +371,33 @@ def comparison_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(out: str, exp) -> list[str]:
-    """summary.json, comparison.md and the figures; returns their paths."""
-    import plots
-    from run_paper import save_atomically
+def summary_with_ceilings(out: str, exp: Experiment) -> dict:
+    """:func:`summarise`, with the scene's name and ceilings."""
     summary = summarise(out, exp)
     summary["scene"] = exp.scene
     summary["ceilings"] = scene_ceilings(out, exp)
+    return summary
+
+
+def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
+    """summary.json and comparison.md of a finished folder: (the summary, their paths)."""
+    summary = summary_with_ceilings(out, exp)
     paths = [os.path.join(out, "summary.json"), os.path.join(out, "comparison.md")]
-    save_atomically(paths[0], lambda f: f.write(json.dumps(summary, indent=1).encode()))
-    save_atomically(paths[1], lambda f: f.write(comparison_markdown(summary).encode()))
-    paths += plots.results_figures(out, exp, summary)
-    return paths
+    ex.write_json(paths[0], summary)
+    ex.save_atomically(paths[1], lambda f: f.write(comparison_markdown(summary).encode()))
+    return summary, paths
 
 
-def scene_ceilings(out: str, exp) -> list[dict]:
-    """The scene's ceilings (``reachability.ceilings``, about a minute), kept in
+def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
+    """The scene's ceilings (``reachability.ceilings``, seconds to a minute), kept in
     ``reachability.json`` beside the results so that a re-analysis reuses them."""
-    import dataclasses
-    import reachability
-    from run_paper import save_atomically
-    from scene import Scene
     path = os.path.join(out, "reachability.json")
     scene_config = json.loads(json.dumps(dataclasses.asdict(exp.scene_config())))
     if os.path.exists(path):
-        with open(path) as f:
-            held = json.load(f)
+        held = ex.read_json(path)
         if held.get("scene") == scene_config and held.get("grid_step") == reachability.GRID_STEP:
             return held["ceilings"]
     found = reachability.ceilings(Scene(exp.scene_config()))
-    record = {"scene": scene_config, "grid_step": reachability.GRID_STEP, "ceilings": found}
-    save_atomically(path, lambda f: f.write(json.dumps(record, indent=1).encode()))
+    ex.write_json(path, {"scene": scene_config, "grid_step": reachability.GRID_STEP,
+                         "ceilings": found})
     return found
-
-
-def experiment_of(out: str):
-    """The Experiment stored in a results folder's experiment.json."""
-    from run_paper import Experiment
-    with open(os.path.join(out, "experiment.json")) as f:
-        held = json.load(f)
-    return Experiment(systems=tuple(held["systems"]), seeds=tuple(held["seeds"]),
-                      trials=held["trials"], checkpoint_every=held["checkpoint_every"],
-                      eval_every=held["eval_every"], eval_trials=held["eval_trials"],
-                      final_eval_trials=held["final_eval_trials"], scene=held["scene_name"],
-                      overrides=tuple(tuple(o) for o in held["overrides"]))
-
-
-def main(argv=None) -> int:
-    """Rewrite summary.json, comparison.md and the figures of a finished results folder."""
-    import argparse
-    import sys
-    parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("results", help="a folder written by run_paper.py")
-    args = parser.parse_args(argv)
-    if not os.path.exists(os.path.join(args.results, "experiment.json")):
-        print(f"analysis.py: error: {args.results} holds no experiment.json", file=sys.stderr)
-        return 2
-    exp = experiment_of(args.results)
-    missing = [f"{s}-seed{k}" for s in exp.systems for k in exp.seeds
-               if not os.path.exists(os.path.join(args.results, "runs", f"{s}-seed{k}", "final.json"))]
-    if missing:
-        print(f"analysis.py: error: unfinished runs in {args.results}: {', '.join(missing)}; "
-              "run the same run_paper.py command again to finish them", file=sys.stderr)
-        return 2
-    for path in write_outputs(args.results, exp):
-        print(path)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

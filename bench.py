@@ -23,23 +23,25 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
 
 import numpy as np
 
+import cgrail
+from cgrail import SYSTEMS, Agent, Config
+from experiment import PAPER_PROTOCOL
+from expert import Expert
+from scene import N_TARGETS, Scene, SceneConfig
+
 HERE = os.path.dirname(os.path.abspath(__file__))
-SYSTEMS = ("bandit", "c_transfer", "smart_c_bandit", "c_grail")
 REFERENCE_SUMMARY = os.path.join(HERE, "results", "paper", "summary.json")
-PROTOCOL = dict(seeds=10, trials=50_000, eval_every=1_000, eval_trials=20, goals=3)
 
 
 def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
     """us per step of run_steps on full-length learning trials (nothing reachable is touched)."""
-    from cgrail import Agent, Config
-    from expert import Expert
-    from scene import Scene, SceneConfig
     far = Scene(SceneConfig(target_centres=((5, 5, 5), (6, 6, 6), (7, 7, 7))))
     agent = Agent(Config(max_steps=steps), np.random.default_rng(seed), far)
     expert = Expert(1, 0)
@@ -54,9 +56,6 @@ def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
 def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     """One agent from scratch, timed over ``trials`` trials after ``skip`` untimed ones:
     rates, time outside the compiled loop, peak memory."""
-    import resource
-    import cgrail
-    from cgrail import Agent, Config
     inside = [0.0]
     compiled = cgrail.run_steps
 
@@ -82,9 +81,6 @@ def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
 
 def all_experts_peak_mb() -> dict:
     """Peak memory of a process holding C-Transfer's worst case: 3 x 512 x 2 experts."""
-    import resource
-    from cgrail import Agent, Config
-    from expert import Expert
     agent = Agent(Config.preset("c_transfer"), np.random.default_rng(0))
     for _ in range(50):
         agent.run_trial()
@@ -189,8 +185,9 @@ def main(argv=None) -> int:
     print(f"\nC-Transfer worst case: {worst['experts']} experts, {worst['weights_mb']:.0f} MB of "
           f"weights, process peak {worst['peak_mb']:.0f} MB")
 
-    pr = PROTOCOL
-    trials_per_run = pr["trials"] * (1 + pr["goals"] * pr["eval_trials"] / pr["eval_every"])
+    pr = PAPER_PROTOCOL
+    trials_per_run = (pr["trials"] * (1 + N_TARGETS * pr["eval_trials"] / pr["eval_every"])
+                      + N_TARGETS * pr["final_eval_trials"])
     seconds = sum(pr["seeds"] * trials_per_run * per_trial[s] * 1e-6 for s in SYSTEMS) / cores
     print(f"\nprojected full protocol (4 x {pr['seeds']} x {pr['trials']:,} trials, with the held-out "
           f"evaluations) on {cores} cores: {seconds / 60:.0f} min (checkpoints, figures and "

@@ -10,7 +10,7 @@ learns one actor-critic expert per (goal, context, arm) and speeds that up by tr
 paper's terms and each statement is tagged ``# Alg.1 L<n>``. The four compared systems
 (section V-B) are presets of one :class:`Config`: ``bandit``, ``c_transfer``,
 ``smart_c_bandit`` and ``c_grail``. The compiled time-step loop lives in ``expert.py``;
-logging, checkpoints and plots live in ``run_paper.py``.
+the experiment's files (logs, checkpoints, held-out trials) in ``experiment.py``.
 """
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import kinematics as kin
-from expert import Expert, rbf_grid, run_steps, td_update, N_FEATURES
+from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, rbf_grid,
+                    run_steps, td_update)
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")
@@ -115,6 +116,8 @@ PRESETS = {
     "c_grail": dict(context_detection="smart", transfer=True, inherit_at_split=True),
 }
 SYSTEMS = tuple(PRESETS)
+SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
+                 "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
 
 
 # ---------------------------------------------------------------------------------------
@@ -181,29 +184,31 @@ def chi(outcomes, pt: int) -> float:
 
 
 def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
-    """Delta C: (prior, posterior, posterior - prior) over two windows of PT predictions.
+    """Delta C of eq. (4): (older mean, recent mean, recent - older) of the competence
+    predictions CP in two windows of PT attempts.
 
-    posterior = mean of the most recent PT competence predictions CP, prior = mean of the PT
-    before them; with fewer than 2 PT predictions the available history is split into two
-    halves (the oldest one dropped if odd). This is eq. (4)'s signed competence improvement
-    and Algorithm 1's ``posterior_prob - prior_prob``; the Appendix prints the windows the
-    other way round, which would make motivation negative while competence grows: we read
-    that as a typo (docs/design.md).
+    recent = the mean of the last PT predictions, older = the mean of the PT before them;
+    with fewer than 2 PT predictions the history is split into two halves (the oldest one
+    dropped if odd). The two means are the Appendix's windows, not Algorithm 1's prior_prob
+    and posterior_prob (chi before and after one trial). The Appendix prints the windows
+    the other way round, which would make motivation negative while competence grows: we
+    read that as a typo (docs/design.md).
     """
     n = min(len(cp_history), 2 * pt)
     half = n // 2
     if half == 0:
         return 0.0, 0.0, 0.0
-    recent = np.array(cp_history)[-n:]
-    prior = float(np.add.reduce(recent[-2 * half:-half]) / half)   # np.mean, minus its wrapper
-    posterior = float(np.add.reduce(recent[-half:]) / half)
-    return prior, posterior, posterior - prior
+    window = np.array(cp_history)[-n:]
+    older = float(np.add.reduce(window[-2 * half:-half]) / half)   # np.mean, minus its wrapper
+    recent = float(np.add.reduce(window[-half:]) / half)
+    return older, recent, recent - older
 
 
 @dataclass
 class ContextRecord:
     """Everything C-GRAIL keeps for one (g, phi_g): Q, chi's window, CP, the experts."""
-    q_value: float = 0.0     # Alg.1 L5: Q(g|phi_g), the goal selector's EMA of Delta C_g(phi_g)
+    motivation: float = 0.0  # Alg.1 L5: the intrinsic motivation of (g, phi_g), the goal
+                             # selector's Q(g|phi_g): an EMA of Delta C (|Delta C| by default)
     outcomes: deque = field(default_factory=deque)           # last PT GM outcomes (chi)
     cp_history: deque = field(default_factory=deque)         # last 2 PT predictions CP_i
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -226,8 +231,8 @@ class Goal:
     goal_map: np.ndarray
     target: int                    # the sphere touched at discovery: for reports only
     centroid: tuple = (0.0, 0.0)   # (row, column) of goal_map's centroid: where the goal is seen
-    ucf: list = field(default_factory=list)
-    contexts: dict = field(default_factory=dict)             # phi_g -> ContextRecord
+    ucf: list = field(default_factory=list)                  # Alg.1 L3: ucf_g = {}, in order added
+    contexts: dict = field(default_factory=dict)             # Alg.1 L4: Phi_g = {}, phi_g -> record
     # The contexts whose chi is above the transfer threshold (transfer's sources), so that a
     # trial does not scan all of Phi_g (C-Transfer's has up to 512 contexts).
     competent: dict = field(default_factory=dict)            # phi_g -> ContextRecord
@@ -286,14 +291,28 @@ def phi_to_str(phi_g: tuple) -> str:
 
 
 @dataclass
-class _Attempt:
-    """What the time-step loop hands back: the end of the trial and its last transition."""
+class Attempt:
+    """What the time-step loop hands back: how the trial ended, and its last transition
+    (which the agent learns from once goal matching has given its reward)."""
     arm: int
     steps: int
-    touched: int              # object id (scene.first_contact), -1 at time-out
+    touched: int              # object id (scene.first_contact), NO_CONTACT at time-out
     q_trajectory: np.ndarray  # (steps + 1, 4) postures of the acting arm
     commands: np.ndarray      # (steps, 4) the commands o^n sent
     v_last: float             # V_{t-1} of the last step's start state
+    y_last: np.ndarray        # the features y of that state
+    o_last: np.ndarray        # the actor's output o there
+    command_last: np.ndarray  # the command o^n then sent
+
+    def label(self, gm: int) -> str:
+        """The outcome as the log prints it: "goal", "target:<k>", "obstacle:<k>", "timeout"."""
+        if gm:
+            return "goal"
+        if self.touched == NO_CONTACT:
+            return "timeout"
+        if self.touched >= FIRST_OBSTACLE_ID:
+            return f"obstacle:{self.touched - FIRST_OBSTACLE_ID}"
+        return f"target:{self.touched}"
 
 
 class Agent:
@@ -306,7 +325,7 @@ class Agent:
         self.config = config or Config()
         self.rng = rng
         self.scene = scene or Scene()
-        self.chains = [kin.arm_chain(arm) for arm in kin.ARMS]
+        self.chains = [kin.arm_chain(arm).arrays() for arm in kin.ARMS]
         self.rbf = [rbf_grid(c.lower, c.upper) for c in self.chains]
         self.known_goals: list[Goal] = []                             # Alg.1 L1
         self.trial = 0
@@ -316,10 +335,11 @@ class Agent:
         self._make_buffers()
 
     def _make_buffers(self):
-        """Scratch arrays of the step loop (features, output, command, postures)."""
+        """Scratch arrays of the step loop (features, output, command, postures), reused by
+        every trial; ``act`` hands copies of what matters back in its Attempt."""
         t = self.config.max_steps
-        self._buffers = (np.empty(N_FEATURES), np.empty(4), np.empty(4),
-                         np.empty((t + 1, 4)), np.empty((t, 4)))
+        self._buffers = StepBuffers(np.empty(N_FEATURES), np.empty(4), np.empty(4),
+                                    np.empty((t + 1, 4)), np.empty((t, 4)))
 
     def __getstate__(self):          # checkpoints hold the state, not the scratch arrays
         state = self.__dict__.copy()
@@ -332,29 +352,31 @@ class Agent:
 
     # ---------------------------------------------------------------- Algorithm 1, L6-L35
     def run_trial(self) -> TrialRecord:
-        """One trial of Algorithm 1."""
+        """One trial of Algorithm 1, its steps in the algorithm's order."""
         self.trial += 1                                               # Alg.1 L6
         phi = self.set_initial_configuration()                        # Alg.1 L7, L10
         if not self.known_goals:
             return self.exploration_trial(phi)
-        phi_g, created = self.determine_contexts(phi)                 # Alg.1 L11-L15
+        phi_g, created = self.determine_contexts(phi)                 # Alg.1 L11-L17
         g = self.select_goal(phi_g)                                   # Alg.1 L19
         record = self.known_goals[g].contexts[phi_g[g]]
         prior_prob = chi(record.outcomes, self.config.pt)             # Alg.1 L20
-        source = self.transfer_source(g, phi_g[g], prior_prob)        # Alg.1 L16
+        # Section IV-B.7's transfer needs the selected goal and prior_prob, so it happens
+        # here, after L19-L20: a competent expert of another context of g may act instead.
+        source = self.transfer_source(g, phi_g[g], prior_prob)
         acting = source if source is not None else self.select_expert(record)
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
-        outcome, gm, new_goal = self.observe_outcome(attempt, phi, g)  # Alg.1 L25
+        gm, new_goal = self.observe_outcome(attempt, phi, g)          # Alg.1 L25
         self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
-        done = self.transfer(source, record, gm)                      # Alg.1 L17
+        done = self.transfer(source, record, gm)        # IV-B.7: the source copied on success
         self.update_expert_selector(record, acting, gm, trained=source is None)
         posterior_prob, delta_c = self.update_competence(g, phi_g[g], gm)  # Alg.1 L33-L35
         return TrialRecord(
             trial=self.trial, goal=g, goal_target=self.known_goals[g].target,
             context="".join(map(str, phi.tolist())),
             phi_g=phi_to_str(phi_g[g]), arm=kin.ARMS[acting.arm], expert_id=acting.expert_id,
-            steps=attempt.steps, outcome=outcome, gm=gm, prior=prior_prob,
+            steps=attempt.steps, outcome=attempt.label(gm), gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
             transfer_done=done, feature_added=added, hit_px=hit_px, contexts_created=created,
             new_goal=new_goal)
@@ -400,7 +422,7 @@ class Agent:
 
     def select_goal(self, phi_g: list[tuple]) -> int:
         """Goal selector Pi: softmax (tau) over the known goals' Q(g|phi_g)."""
-        q = [goal.contexts[c].q_value for goal, c in zip(self.known_goals, phi_g)]
+        q = [goal.contexts[c].motivation for goal, c in zip(self.known_goals, phi_g)]
         return draw_index(self.rng, softmax(q, self.config.goal_tau))  # Alg.1 L19
 
     def transfer_source(self, g: int, context: tuple, prior_prob: float) -> Expert | None:
@@ -427,43 +449,41 @@ class Agent:
         return self._expert_of(record, arm)
 
     def act(self, expert: Expert, phi: np.ndarray, learn: bool,
-            rng: np.random.Generator | None = None) -> _Attempt:
+            rng: np.random.Generator | None = None) -> Attempt:
         """The time-step loop (Alg.1 L21-L26) for ``expert``'s arm, compiled in expert.py.
 
         The noise is drawn inside the loop from ``rng`` (the run's by default), n_steps x 4
         draws whatever the trial's length.
         """
-        c, chain = self.config, self.chains[expert.arm]
-        y, o, command, q_log, command_log = self._buffers
+        c, b = self.config, self._buffers
         q = kin.HOME_ANGLES.copy()
         noise_sd = c.noise_sd * (1.0 - expert.noise_decrease)          # S = sd (1 - d)
-        steps, touched, v_prev = run_steps(
-            q, chain.rotations, chain.translations, chain.axes, chain.tip, chain.lower,
-            chain.upper, self.scene.target_centres, self.scene.target_radius,
-            self.scene.box_lo, self.scene.box_hi, phi, *self.rbf[expert.arm],
-            expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b,
-            rng or self.rng, c.max_steps, noise_sd, c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT,
-            c.gamma, c.lr_critic, c.lr_actor, learn, y, o, command, q_log, command_log)
-        return _Attempt(arm=expert.arm, steps=steps, touched=touched,
-                        q_trajectory=q_log[:steps + 1].copy(),
-                        commands=command_log[:steps].copy(), v_last=v_prev)
+        constants = StepConstants(c.max_steps, noise_sd, c.noise_smoothing, kin.MAX_JOINT_SPEED,
+                                  kin.DT, c.gamma, c.lr_critic, c.lr_actor, learn)
+        weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
+                               expert.critic_w, expert.critic_b)
+        steps, touched, v_prev = run_steps(q, self.chains[expert.arm], self.scene.objects, phi,
+                                           weights, constants, rng or self.rng, b)
+        return Attempt(arm=expert.arm, steps=steps, touched=touched,
+                       q_trajectory=b.q_log[:steps + 1].copy(),
+                       commands=b.command_log[:steps].copy(), v_last=v_prev,
+                       y_last=b.y.copy(), o_last=b.o.copy(), command_last=b.command.copy())
 
-    def observe_outcome(self, attempt: _Attempt, phi: np.ndarray, g: int,
-                        discover: bool = True):
+    def observe_outcome(self, attempt: Attempt, phi: np.ndarray, g: int,
+                        discover: bool = True) -> tuple[int, int]:
         """The camera's event at the trial's end: goal discovery (GR-M) and GM.
 
-        Returns (outcome label, GM of goal g, index of a goal discovered now or -1).
+        Returns (GM of goal g, index of a goal discovered now or -1). Only touching a target
+        switches something on, so only then is there an event.
         """
-        if attempt.touched == NO_CONTACT:
-            return "timeout", 0, -1
-        if attempt.touched >= FIRST_OBSTACLE_ID:
-            return f"obstacle:{attempt.touched - FIRST_OBSTACLE_ID}", 0, -1
+        if attempt.touched == NO_CONTACT or attempt.touched >= FIRST_OBSTACLE_ID:
+            return 0, -1
         event = self.camera_event(attempt, phi)
         gm = GM(event, self.known_goals[g].goal_map) if g >= 0 else 0  # Alg.1 L25
         new_goal = self.discover_goal(event, attempt.touched) if discover else -1
-        return ("goal" if gm else f"target:{attempt.touched}"), gm, new_goal
+        return gm, new_goal
 
-    def camera_event(self, attempt: _Attempt, phi: np.ndarray) -> np.ndarray | None:
+    def camera_event(self, attempt: Attempt, phi: np.ndarray) -> np.ndarray | None:
         """Normalised change map of the last two frames, in which the target switched on."""
         before_q, after_q = attempt.q_trajectory[-2], attempt.q_trajectory[-1]
         change = self.scene.touch_event(phi, attempt.touched,
@@ -472,28 +492,26 @@ class Agent:
         return normalised_event(change)
 
     def discover_goal(self, event: np.ndarray | None, touched: int) -> int:
-        """GR-M: a novel event becomes a goal bound to the first free selector unit."""
+        """GR-M: a novel event becomes a goal bound to the first free selector unit, with
+        an empty ucf_g (C-Transfer: all 9 features) and no known context (Goal's fields)."""
         maps = [goal.goal_map for goal in self.known_goals]
         if event is None or len(maps) >= self.config.max_goals or not is_new_goal(event, maps):
             return -1
-        goal = Goal(index=len(self.known_goals), goal_map=event, target=touched,
-                    centroid=image_centroid(event))
-        goal.ucf = list(range(N_OBSTACLES)) if self.config.context_detection == "all" else []  # Alg.1 L3
-        goal.contexts = {}                                            # Alg.1 L4
-        self.known_goals.append(goal)                                 # Alg.1 L2
-        return goal.index
+        ucf = list(range(N_OBSTACLES)) if self.config.context_detection == "all" else []
+        self.known_goals.append(Goal(index=len(self.known_goals), goal_map=event,  # Alg.1 L2-L4
+                                     target=touched, centroid=image_centroid(event), ucf=ucf))
+        return len(self.known_goals) - 1
 
-    def learn_last_step(self, expert: Expert, attempt: _Attempt, gm: int, learn: bool) -> None:
+    def learn_last_step(self, expert: Expert, attempt: Attempt, gm: int, learn: bool) -> None:
         """The final transition's TD update, once GM has given its reward (V_t = 0)."""
         if not learn:
             return
         c = self.config
-        y, o, command = self._buffers[:3]
-        td_update(y, o, command, attempt.v_last, 0.0, trial_reward(c, attempt.touched, gm),  # Alg.1 L26
-                  c.gamma, c.lr_critic, c.lr_actor, expert.actor_w, expert.actor_b,
-                  expert.critic_w, expert.critic_b)
+        td_update(attempt.y_last, attempt.o_last, attempt.command_last, attempt.v_last, 0.0,  # Alg.1 L26
+                  trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,
+                  expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b)
 
-    def smart_context_detector(self, g: int, attempt: _Attempt,
+    def smart_context_detector(self, g: int, attempt: Attempt,
                                prior_prob: float) -> tuple[int, float]:
         """SCD: an obstacle hit while competent, near the goal, adds that obstacle to ucf_g.
 
@@ -551,18 +569,18 @@ class Agent:
             record.cp_history.popleft()
         _, _, delta_c = competence_improvement(record.cp_history, c.pt)  # Alg.1 L35
         signal = abs(delta_c) if c.goal_signal == "absolute" else delta_c
-        record.q_value += c.goal_value_smoothing * (signal - record.q_value)
+        record.motivation += c.goal_value_smoothing * (signal - record.motivation)
         return posterior_prob, delta_c
 
     def exploration_trial(self, phi: np.ndarray) -> TrialRecord:
         """No goal known yet: a random arm's untrained expert explores with its noise."""
         expert = self.explorers[int(self.rng.integers(2))]
         attempt = self.act(expert, phi, learn=False)
-        outcome, _, new_goal = self.observe_outcome(attempt, phi, -1)
+        _, new_goal = self.observe_outcome(attempt, phi, -1)
         return TrialRecord(
             trial=self.trial, goal=-1, goal_target=-1, context="".join(map(str, phi.tolist())), phi_g="",
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,
-            outcome=outcome, gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
+            outcome=attempt.label(0), gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
             transfer_attempted=False, transfer_done=False, feature_added=-1, hit_px=-1.0,
             contexts_created=0, new_goal=new_goal)
 

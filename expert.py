@@ -26,6 +26,7 @@ reference protocol (docs/performance.md).
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -37,6 +38,15 @@ N_JOINTS = 4
 RBF_PER_DIM = 5
 SUMS = {"reassoc"}       # fastmath flags of the 625-term sums (see the module docstring)
 N_FEATURES = RBF_PER_DIM ** N_JOINTS   # 625
+
+# The step loop's inputs as named bundles (numba compiles namedtuples of arrays and numbers).
+# One expert: its RBF grid and its weights (updated in place).
+ExpertArrays = namedtuple("ExpertArrays", "rbf_centres inv_two_sigma2 actor_w actor_b critic_w critic_b")
+# One trial's numbers: its length, the noise, the arm's speed, TD(0)'s rates, learning on/off.
+StepConstants = namedtuple("StepConstants", "n_steps noise_sd noise_smoothing max_speed dt "
+                                            "gamma lr_critic lr_actor learn")
+# Scratch and output arrays: features, actor output, command; the postures and commands logged.
+StepBuffers = namedtuple("StepBuffers", "y o command q_log command_log")
 
 
 def rbf_grid(lower: np.ndarray, upper: np.ndarray, per_dim: int = RBF_PER_DIM):
@@ -215,20 +225,21 @@ def td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_c
 
 
 @njit(cache=True)
-def run_steps(q, rotations, translations, axes, tip, lower, upper,
-              centres, radius, box_lo, box_hi, present,
-              rbf_centres, inv_two_sigma2, actor_w, actor_b, critic_w, critic_b,
-              rng, n_steps, noise_sd, noise_smoothing, max_speed, dt,
-              gamma, lr_critic, lr_actor, learn,
-              y, o, command, q_log, command_log):
-    """Algorithm 1's time-step loop for one trial, up to ``n_steps`` steps.
+def run_steps(q, chain, objects, present, expert, constants, rng, buffers):
+    """Algorithm 1's time-step loop for one trial, up to ``constants.n_steps`` steps.
+
+    ``chain``: the acting arm (``kinematics.ChainArrays``); ``objects`` and ``present``: the
+    scene (``scene.ObjectArrays``) and the context's 9 bits; ``expert``: :data:`ExpertArrays`
+    (its weights are learnt in place); ``constants``: :data:`StepConstants`; ``rng``: the
+    run's Generator; ``buffers``: :data:`StepBuffers`.
 
     Runs every step until the scoop touches an object or the time is up. Each step that
     does not end the trial is learnt from at once (reward 0). The last step's transition is
     left for the caller, which needs the camera to compute its reward (goal matching): on
-    return ``y``, ``o``, ``command`` hold that step's features, actor output and command,
-    and the value V_{t-1} of its start state is returned. ``q`` ends at the final posture;
-    ``q_log[t]`` is the posture after t steps, ``command_log[t]`` the command of step t + 1.
+    return ``buffers.y``, ``.o``, ``.command`` hold that step's features, actor output and
+    command, and the value V_{t-1} of its start state is returned. ``q`` ends at the final
+    posture; ``q_log[t]`` is the posture after t steps, ``command_log[t]`` the command of
+    step t + 1.
 
     The noise's Gaussian draws come from ``rng`` (numba draws exactly as NumPy does), 4 per
     step; a trial that ends early still draws its remaining steps' (and discards them), so
@@ -237,34 +248,37 @@ def run_steps(q, rotations, translations, axes, tip, lower, upper,
 
     Returns (steps taken, id of the object touched or -1, V of the last step's start state).
     """
+    c, e = constants, expert
+    y, o, command = buffers.y, buffers.o, buffers.command
     points = np.empty((5, 3))
     noise = np.zeros(4)
     y_start, y_next = y, np.empty(y.shape[0])   # two buffers, swapped each step
-    q_log[0] = q
-    arm_points(rotations, translations, axes, tip, q, points)
+    buffers.q_log[0] = q
+    arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
     p_prev = points[4].copy()
-    rbf_features(q, rbf_centres, inv_two_sigma2, y)
-    v_prev = value_and_action(y, actor_w, actor_b, critic_w, critic_b, o)
-    for t in range(n_steps):                                          # Alg.1 L8, L21, L22
+    rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y)
+    v_prev = value_and_action(y, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
+    for t in range(c.n_steps):                                        # Alg.1 L8, L21, L22
         for j in range(4):
-            noise[j] += noise_smoothing * (noise_sd * rng.standard_normal() - noise[j])
+            noise[j] += c.noise_smoothing * (c.noise_sd * rng.standard_normal() - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)
-        command_log[t] = command
-        hit = move_arm(q, command, max_speed, dt, rotations, translations, axes, tip,  # Alg.1 L23
-                       lower, upper, centres, radius, box_lo, box_hi, present, points, p_prev)
-        q_log[t + 1] = q                                              # Alg.1 L24
-        if hit != NO_CONTACT or t == n_steps - 1:
+        buffers.command_log[t] = command
+        hit = move_arm(q, command, c.max_speed, c.dt, chain, objects, present,    # Alg.1 L23
+                       points, p_prev)
+        buffers.q_log[t + 1] = q                                      # Alg.1 L24
+        if hit != NO_CONTACT or t == c.n_steps - 1:
             if y is not y_start:
                 y_start[:] = y
-            for _ in range(4 * (n_steps - t - 1)):
+            for _ in range(4 * (c.n_steps - t - 1)):
                 rng.standard_normal()
             return t + 1, hit, v_prev     # the last transition is learnt by the caller
-        rbf_features(q, rbf_centres, inv_two_sigma2, y_next)
-        if learn:                           # Alg.1 L25-L26 (r = 0), then next step's V and o
+        rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y_next)
+        if c.learn:                         # Alg.1 L25-L26 (r = 0), then next step's V and o
             v_prev = td_update_and_act(y, y_next, o, command, v_prev,
-                                       critic_value(y_next, critic_w, critic_b), 0.0, gamma,
-                                       lr_critic, lr_actor, actor_w, actor_b, critic_w, critic_b)
+                                       critic_value(y_next, e.critic_w, e.critic_b), 0.0,
+                                       c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,
+                                       e.critic_w, e.critic_b)
         else:
-            v_prev = value_and_action(y_next, actor_w, actor_b, critic_w, critic_b, o)
+            v_prev = value_and_action(y_next, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
         y, y_next = y_next, y
-    return n_steps, NO_CONTACT, v_prev
+    return c.n_steps, NO_CONTACT, v_prev

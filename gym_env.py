@@ -102,12 +102,8 @@ class ICubReachEnv(gym.Env):
         if self.touched != NO_CONTACT:
             raise RuntimeError("the episode has terminated; call reset()")
         start = self._p_prev.copy()
-        c = self.chain
-        hit = move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, c.rotations,
-                       c.translations, c.axes, c.tip, c.lower, c.upper,
-                       self.scene.target_centres, self.scene.target_radius,
-                       self.scene.box_lo, self.scene.box_hi, self.context,
-                       self._points, self._p_prev)
+        hit = move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain.arrays(),
+                       self.scene.objects, self.context, self._points, self._p_prev)
         self.t += 1
         self.touched = int(hit)
         self._achieved[:] = self._points[4] if hit == NO_CONTACT else \

@@ -19,6 +19,7 @@ from __future__ import annotations
 import importlib.metadata
 import math
 import os
+from collections import namedtuple
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -129,6 +130,10 @@ def reduced_q(arm_q: dict[str, np.ndarray]) -> np.ndarray:
     return q
 
 
+# The arrays of an ArmChain that the compiled step loop reads, as one named bundle.
+ChainArrays = namedtuple("ChainArrays", "rotations translations axes tip lower upper")
+
+
 @dataclass(frozen=True)
 class ArmChain:
     """One arm as a serial chain, the data :func:`arm_points` needs.
@@ -144,6 +149,11 @@ class ArmChain:
     tip: np.ndarray           # (3,)
     lower: np.ndarray         # (4,)
     upper: np.ndarray         # (4,)
+
+    def arrays(self) -> ChainArrays:
+        """The chain as the compiled code takes it (no strings, only arrays)."""
+        return ChainArrays(self.rotations, self.translations, self.axes, self.tip,
+                           self.lower, self.upper)
 
 
 @lru_cache(maxsize=None)
@@ -238,7 +248,10 @@ def scoop_point(arm: str, q) -> np.ndarray:
 
 
 def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
-    """(5, 3) FK points of each arm (for the camera): ``acting_arm`` at q, the other at home."""
+    """(5, 3) FK points of each arm (for the camera): ``acting_arm`` (0 left, 1 right) at q,
+    the other at home."""
+    if acting_arm not in range(len(ARMS)) or isinstance(acting_arm, bool):
+        raise ValueError(f"acting_arm must be an arm index 0..{len(ARMS) - 1}, got {acting_arm!r}")
     out = []
     for index, arm in enumerate(ARMS):
         if index != acting_arm:

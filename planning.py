@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 import kinematics as kin
-from scene import NO_CONTACT, Scene, first_contact
+from scene import NO_CONTACT, Scene
 
 EDGE_STEP = 0.02   # rad, resolution at which joint-space edges are checked
 
@@ -55,8 +55,7 @@ def first_edge_contact(scene: Scene, arm: str, q_from, q_to, context) -> tuple[i
     prev = kin.scoop_point(arm, q_from)
     for i in range(1, n + 1):
         cur = kin.scoop_point(arm, q_from + (q_to - q_from) * i / n)
-        hit = first_contact(prev, cur, scene.target_centres, scene.target_radius,
-                            scene.box_lo, scene.box_hi, context)
+        hit = scene.contact(prev, cur, context)
         if hit != NO_CONTACT:
             return int(hit), i / n
         prev = cur

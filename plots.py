@@ -1,4 +1,5 @@
-"""Figures: the scene (``python plots.py scene --out docs``) and the experiment's results.
+"""Figures: the scene (``python plots.py scene --out docs``) and the experiment's results
+(``python plots.py results RESULTS_DIR`` rewrites them, with summary.json and comparison.md).
 
 The result figures follow the paper's: Fig. 3 (the four systems' performance on the three
 goals, mean over seeds with a bootstrap 95% band), the goal-1 analyses of one seed per
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 import matplotlib
 
@@ -17,8 +19,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
+import analysis  # noqa: E402
+import experiment as ex  # noqa: E402
 import kinematics as kin  # noqa: E402
-from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene  # noqa: E402
+from cgrail import SYSTEM_TITLES  # noqa: E402
+from experiment import Experiment, load_run  # noqa: E402
+from scene import N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig  # noqa: E402
 
 
 def _save(fig, path: str, dpi: int) -> str:
@@ -80,20 +86,23 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = "default
     return [camera_path, view_path]
 
 
-SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
-                 "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
 GOAL_COLOURS = ["tab:blue", "tab:green", "tab:red"]
 
 
-def results_figures(out: str, exp, summary: dict) -> list[str]:
+def results_figures(out: str, exp: Experiment, summary: dict) -> list[str]:
     """All result figures of one experiment folder; returns their paths."""
-    import analysis
     paths = [performance_figure(out, summary), contexts_figure(out, summary),
              held_out_figure(out, summary)]
     for system in summary["systems"]:
-        run = analysis.load_run(out, system, exp.seeds[0])
+        run = load_run(out, system, exp.seeds[0])
         paths.append(goal1_figure(out, system, exp.seeds[0], run, exp.trials))
     return paths
+
+
+def write_outputs(out: str, exp: Experiment) -> list[str]:
+    """summary.json, comparison.md and every figure of a finished folder; their paths."""
+    summary, paths = analysis.write_numbers(out, exp)
+    return paths + results_figures(out, exp, summary)
 
 
 def _x(summary):
@@ -104,7 +113,6 @@ def _x(summary):
 
 def performance_figure(out: str, summary: dict) -> str:
     """Fig. 3: performance of each system on the 3 goals (mean over seeds, 95% band)."""
-    import analysis
     systems = list(summary["systems"])
     cols = 2 if len(systems) > 1 else 1
     rows = int(np.ceil(len(systems) / cols))
@@ -136,7 +144,6 @@ def performance_figure(out: str, summary: dict) -> str:
 
 def contexts_figure(out: str, summary: dict) -> str:
     """Number of contexts per goal at the end of the runs (mean over seeds, per-seed dots)."""
-    import analysis
     systems = list(summary["systems"])
     fig, ax = plt.subplots(figsize=(7.5, 4))
     width = 0.8 / N_TARGETS
@@ -164,7 +171,6 @@ def contexts_figure(out: str, summary: dict) -> str:
 def held_out_figure(out: str, summary: dict) -> str:
     """Held-out evaluation (learning off, random contexts) beside training performance; the
     final agents' evaluation as a point with its 95% interval at the end."""
-    import analysis
     systems = list(summary["systems"])
     cols = 2 if len(systems) > 1 else 1
     rows = int(np.ceil(len(systems) / cols))
@@ -209,7 +215,6 @@ def context_in_words(bits) -> str:
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
     """Goal 1 (left target) in one run: performance in each combination of its own three
     boxes, and below it Delta C, the context discoveries and the transfers."""
-    import analysis
     w = analysis.window_size(trials)
     local = [tuple(int(b) for b in c[:3]) for c in run["context"]]
     codes = np.array([4 * a + 2 * b + c for a, b, c in local])
@@ -253,16 +258,42 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
     return _save(fig, os.path.join(out, f"goal1_{system}.png"), dpi=110)
 
 
-def main(argv=None):
-    from scene import SCENES, SceneConfig
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("what", choices=["scene"])
+def main(argv=None) -> int:
+    """``plots.py scene [--scene NAME] [--out DIR]``: the scene pictures;
+    ``plots.py results DIR``: rewrite summary.json, comparison.md and the figures of a
+    finished results folder."""
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("what", choices=["scene", "results"])
+    parser.add_argument("folder", nargs="?", help="with 'results': a folder of run_paper.py")
     parser.add_argument("--scene", default="default", choices=sorted(SCENES))
-    parser.add_argument("--out", default="docs")
+    parser.add_argument("--out", default="docs", help="with 'scene': where the pictures go")
     args = parser.parse_args(argv)
-    for path in scene_figures(args.out, Scene(SceneConfig.preset(args.scene)), args.scene):
+    if args.what == "scene":
+        paths = scene_figures(args.out, Scene(SceneConfig.preset(args.scene)), args.scene)
+    else:
+        problem = results_problem(args.folder)
+        if problem:
+            print(f"plots.py: error: {problem}", file=sys.stderr)
+            return 2
+        paths = write_outputs(args.folder, Experiment.load(args.folder))
+    for path in paths:
         print(path)
+    return 0
+
+
+def results_problem(folder: str | None) -> str | None:
+    """Why ``folder`` cannot be reported on (None if it can)."""
+    if not folder:
+        return "'results' needs a folder written by run_paper.py"
+    if not os.path.exists(ex.experiment_path(folder)):
+        return f"{folder} holds no experiment.json"
+    exp = Experiment.load(folder)
+    missing = [f"{s}-seed{k}" for s, k in exp.runs() if not ex.run_finished(folder, s, k)]
+    if missing:
+        return (f"unfinished runs in {folder}: {', '.join(missing)}; run the same "
+                "run_paper.py command again to finish them")
+    return None
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

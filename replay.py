@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import pickle
 import sys
 from dataclasses import dataclass
 
 import numpy as np
 
 import kinematics as kin
+from experiment import CheckpointError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
 FPS = int(round(1 / kin.DT))
@@ -47,17 +47,12 @@ class ReplayedTrial:
 
 
 def replay_trials(agent, rng: np.random.Generator, trials_per_goal: int) -> list[ReplayedTrial]:
-    """Re-run ``trials_per_goal`` trials of every known goal, learning off, state untouched."""
-    out = []
-    for goal in agent.known_goals:
-        for _ in range(trials_per_goal):
-            phi = agent.scene.sample_context(rng)
-            attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)
-            outcome, gm, _ = agent.observe_outcome(attempt, phi, goal.index, discover=False)
-            out.append(ReplayedTrial(goal.target, phi.copy(), attempt.arm,
-                                     "goal reached" if gm else outcome, attempt.touched,
-                                     attempt.q_trajectory))
-    return out
+    """Re-run ``trials_per_goal`` held-out trials of every known goal (learning off, state
+    untouched; ``experiment.held_out_trials``), keeping what the viewer shows."""
+    return [ReplayedTrial(t.goal.target, t.context.copy(), t.attempt.arm,
+                          "goal reached" if t.gm else t.attempt.label(t.gm), t.attempt.touched,
+                          t.attempt.q_trajectory)
+            for t in held_out_trials(agent, rng, trials_per_goal)]
 
 
 class RecordingWindow:
@@ -206,14 +201,6 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
 """
 
 
-def load_agent(results: str, system: str, seed: int):
-    path = os.path.join(results, "runs", f"{system}-seed{seed}", "checkpoint.pkl")
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no saved run {path}: run run_paper.py with --out {results} first")
-    with open(path, "rb") as f:
-        return pickle.load(f)["agent"]
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("results", help="a results folder of run_paper.py")
@@ -227,9 +214,14 @@ def main(argv=None) -> int:
     if args.trials_per_goal < 1:
         print("replay.py: error: --trials-per-goal must be positive", file=sys.stderr)
         return 2
+    out = args.out or os.path.join(args.results, f"replay-{args.system}-seed{args.seed}.html")
+    if not args.live and not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+        print(f"replay.py: error: --out {out}: the folder {os.path.dirname(out) or '.'} does "
+              "not exist", file=sys.stderr)
+        return 2
     try:
         agent = load_agent(args.results, args.system, args.seed)
-    except (FileNotFoundError, pickle.UnpicklingError, EOFError) as exc:
+    except CheckpointError as exc:
         print(f"replay.py: error: {exc}", file=sys.stderr)
         return 2
     trials = replay_trials(agent, np.random.default_rng(args.replay_seed), args.trials_per_goal)
@@ -243,9 +235,12 @@ def main(argv=None) -> int:
         print(f"open {viewer.url()} ; Ctrl-C to stop")
         input()
         return 0
-    out = args.out or os.path.join(args.results, f"replay-{args.system}-seed{args.seed}.html")
-    with open(out, "w") as f:
-        f.write(replay_html(trials, agent.scene))
+    try:
+        with open(out, "w") as f:
+            f.write(replay_html(trials, agent.scene))
+    except OSError as exc:
+        print(f"replay.py: error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB")
     return 0
 

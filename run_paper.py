@@ -1,308 +1,117 @@
 """The paper's experiment: 4 systems x 10 seeds x 50,000 trials, in parallel and resumable.
 
     python run_paper.py                      # the full protocol into results/run-paper
+    python run_paper.py --scene pie          # the sealed scene, into results/run-paper-pie
     python run_paper.py --quick              # 2 seeds x 3,000 trials into results/run-quick
     python run_paper.py --systems c_grail,bandit --seeds 3 --trials 20000 --out results/x
 
 Each run (system, seed) is one task that keeps its state in memory; every
 ``--checkpoint-every`` trials its whole state (agent with its Generator, the log so far, the
-held-out evaluations) is written atomically (write, then rename). Running the same command again resumes every
-unfinished run and ends with results identical to an uninterrupted run. The outputs of one
-invocation live in one folder: ``experiment.json`` (what was asked), ``runs/<system>-seed<k>/``
-(``log.csv.gz``, ``evaluation.json``), ``summary.json``, ``comparison.md`` and the figures.
-
-This file is harness only (CLI, scheduling, checkpoints, logs); the algorithm is in
-``cgrail.py``, the numbers and figures in ``analysis.py`` and ``plots.py``.
+held-out evaluations) is written atomically. Running the same command again resumes every
+unfinished run and ends with results identical to an uninterrupted run. The folder's layout
+and every file in it belong to ``experiment.py``; this file is the command line, the
+scheduling and the run loop. The algorithm is ``cgrail.py``; the numbers and figures are
+``analysis.py`` and ``plots.py``.
 """
 from __future__ import annotations
 
 import argparse
-import csv
+import ast
+import contextlib
 import dataclasses
-import gzip
-import io
-import json
 import math
-import operator
 import os
-import pickle
 import sys
+import threading
 import time
 
-import numpy as np
+import experiment as ex
+import plots
+from cgrail import SYSTEMS, Config
+from experiment import CheckpointError, Experiment, ResultsError
+from scene import SCENES, SceneConfig
 
-from cgrail import SYSTEMS, Agent, Config, TrialRecord
-from scene import N_OBSTACLES, SCENES, Scene, SceneConfig
-
-FORMAT_VERSION = 2
 PROGRESS_EVERY = 100        # trials between updates of a run's progress file
-# Scheduling order: mean steps per trial over whole reference runs 393, 326, 299 and 53.
+# Scheduling order: mean steps per trial over whole reference runs 266, 326, 111 and 53.
 LONGEST_FIRST = ("smart_c_bandit", "c_transfer", "c_grail", "bandit")
-LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
-log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
+SCHEDULER_TIMEOUT = 10      # s to reach a dask scheduler given by --scheduler
 
 
 class UsageError(Exception):
-    """Bad command-line input or an output folder that cannot be used: exit code 2."""
-
-
-class CheckpointError(Exception):
-    """A checkpoint that cannot be read or belongs to another experiment."""
-
-
-# --------------------------------------------------------------------------- experiment
-@dataclasses.dataclass(frozen=True)
-class Experiment:
-    """What one invocation runs; stored as experiment.json in the output folder."""
-    systems: tuple
-    seeds: tuple
-    trials: int
-    checkpoint_every: int
-    eval_every: int
-    eval_trials: int
-    final_eval_trials: int = 1000    # held-out attempts per goal by the final agent
-    scene: str = "default"           # a name of scene.SCENES
-    # ("field", value) for every system's Config, ("system.field", value) for one system's,
-    # ("scene.field", value) for the SceneConfig: the --set options.
-    overrides: tuple = ()
-
-    def config(self, system: str) -> Config:
-        fields = {k: v for k, v in self.overrides if "." not in k}
-        fields.update({k.split(".", 1)[1]: v for k, v in self.overrides
-                       if k.startswith(f"{system}.")})
-        return Config.preset(system, **fields)
-
-    def scene_config(self) -> SceneConfig:
-        return SceneConfig.preset(self.scene, **{k[len("scene."):]: v for k, v in self.overrides
-                                                 if k.startswith("scene.")})
-
-    def fingerprint(self) -> dict:
-        """Everything that determines the results (the resume check compares it)."""
-        return {
-            "format_version": FORMAT_VERSION,
-            "systems": list(self.systems), "seeds": list(self.seeds), "trials": self.trials,
-            "checkpoint_every": self.checkpoint_every, "eval_every": self.eval_every,
-            "eval_trials": self.eval_trials, "final_eval_trials": self.final_eval_trials,
-            "scene_name": self.scene, "overrides": [list(o) for o in self.overrides],
-            "configs": {s: dataclasses.asdict(self.config(s)) for s in self.systems},
-            "scene": dataclasses.asdict(self.scene_config()),
-            "code": code_hash(),
-        }
-
-
-def code_hash(here: str | None = None) -> str:
-    """Hash of the simulation and algorithm sources: results of other code never mix.
-
-    Docstrings, comments and blank lines are left out (:func:`code_text`), so that editing
-    them does not make the committed results look like another experiment's.
-    """
-    import hashlib
-    here = here or os.path.dirname(os.path.abspath(__file__))
-    h = hashlib.sha256()
-    for name in ("cgrail.py", "expert.py", "kinematics.py", "scene.py"):
-        with open(os.path.join(here, name), encoding="utf-8") as f:
-            h.update(code_text(f.read()).encode())
-    return h.hexdigest()[:16]
-
-
-def code_text(source: str) -> str:
-    """``source`` without its docstrings, comments, trailing spaces and blank lines.
-
-    Cut by position from the text (docstrings found with ``ast``, comments with ``tokenize``),
-    so the result does not depend on the Python version's syntax-tree layout.
-    """
-    import ast
-    import tokenize
-    cuts = []                                     # (line, col, end line, end col), lines from 1
-    for node in ast.walk(ast.parse(source)):
-        body = getattr(node, "body", None)
-        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
-                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
-            doc = body[0]
-            cuts.append((doc.lineno, doc.col_offset, doc.end_lineno, doc.end_col_offset))
-    for token in tokenize.generate_tokens(io.StringIO(source).readline):
-        if token.type == tokenize.COMMENT:
-            cuts.append((*token.start, *token.end))
-    lines = source.splitlines()
-    for line, col, end_line, end_col in sorted(cuts, reverse=True):
-        lines[line - 1:end_line] = [lines[line - 1][:col] + lines[end_line - 1][end_col:]]
-    return "\n".join(text.rstrip() for text in lines if text.strip())
-
-
-def run_dir(out: str, system: str, seed: int) -> str:
-    return os.path.join(out, "runs", f"{system}-seed{seed}")
-
-
-# --------------------------------------------------------------------------- held-out test
-def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal: int,
-                        by_context: bool = False) -> list:
-    """Each known goal in random contexts, learning off, the agent's state untouched.
-
-    The expert acting is the one the expert selector values most in the goal's current
-    context (an untrained expert where that context was never met), with its usual noise.
-    Returns the success rate per goal, in goal index order; ``by_context``: per goal a dict
-    {"success": rate, "by_own_boxes": {"010": [attempts, successes], ...}}, keyed by the
-    presence bits of the goal's own three boxes (left, middle, right).
-    """
-    results = []
-    for goal in agent.known_goals:
-        wins, counts = 0, {}
-        for _ in range(trials_per_goal):
-            phi = agent.scene.sample_context(rng)
-            attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)
-            gm = agent.observe_outcome(attempt, phi, goal.index, discover=False)[1]
-            wins += gm
-            own = "".join(map(str, phi[3 * goal.target:3 * goal.target + 3].tolist()))
-            tally = counts.setdefault(own, [0, 0])
-            tally[0] += 1
-            tally[1] += gm
-        rate = wins / trials_per_goal
-        results.append({"success": rate, "by_own_boxes": dict(sorted(counts.items()))}
-                       if by_context else rate)
-    return results
+    """Bad command-line input or a cluster that cannot be reached: exit code 2."""
 
 
 # --------------------------------------------------------------------------- one run
-def _fresh_state(exp: Experiment, system: str, seed: int) -> dict:
-    agent = Agent(exp.config(system), np.random.default_rng(seed), Scene(exp.scene_config()))
-    return {"format_version": FORMAT_VERSION, "system": system, "seed": seed,
-            "agent": agent, "log": [], "evaluation": []}
-
-
-def load_checkpoint(path: str, system: str, seed: int) -> dict:
-    """Read a run's checkpoint; a clear CheckpointError naming the file otherwise."""
-    try:
-        with open(path, "rb") as f:
-            state = pickle.load(f)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({exc!r}); "
-                              "delete it to restart that run") from None
-    if (not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION
-            or state.get("system") != system or state.get("seed") != seed):
-        raise CheckpointError(f"checkpoint {path} belongs to another experiment or version "
-                              "(system, seed or format differ); delete it to restart that run")
-    return state
-
-
-def save_atomically(path: str, write) -> None:
-    """Write to ``path`` via a temporary file and a rename, so a kill never leaves half."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def write_log(path: str, log: list) -> None:
-    def write(f):
-        with gzip.GzipFile(fileobj=f, mode="wb", mtime=0) as gz:
-            text = io.TextIOWrapper(gz, encoding="utf-8", newline="")
-            writer = csv.writer(text)
-            writer.writerow(LOG_FIELDS)
-            writer.writerows(log)
-            text.flush()
-            text.detach()
-    save_atomically(path, write)
-
-
-def read_log(path: str) -> list[dict]:
-    with gzip.open(path, "rt", encoding="utf-8", newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
     """Run (system, seed) from its checkpoint to the end, saving a checkpoint every
     ``exp.checkpoint_every`` trials and the trials done every ``PROGRESS_EVERY``.
 
     The state stays in memory between checkpoints: a checkpoint is only written, never read
-    back, except when a run starts (resume). Returns (system, seed, trials done). A finished
-    run writes its log and ``final.json`` and keeps its checkpoint (the final agent, for
-    replay).
+    back, except when a run starts (resume). Returns (system, seed, trials run now). A
+    finished run writes its log and ``final.json`` and keeps its checkpoint (the final
+    agent, for replay).
     """
-    folder = run_dir(out, system, seed)
-    os.makedirs(folder, exist_ok=True)
-    ckpt = os.path.join(folder, "checkpoint.pkl")
-    state = load_checkpoint(ckpt, system, seed) if os.path.exists(ckpt) else _fresh_state(exp, system, seed)
+    ex.make_run_dir(out, system, seed)
+    resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
+    state = ex.load_checkpoint(out, system, seed) if resumed else ex.fresh_state(exp, system, seed)
     agent, log = state["agent"], state["log"]
+    start = agent.trial
     while agent.trial < exp.trials:
-        record = agent.run_trial()
-        log.append(log_row(record))
+        log.append(ex.log_row(agent.run_trial()))
         if exp.eval_every and agent.trial % exp.eval_every == 0:
-            rng = np.random.default_rng([seed, agent.trial, 1])   # its own stream
-            state["evaluation"].append(
-                {"trial": agent.trial,
-                 "targets": [g.target for g in agent.known_goals],
-                 "success": held_out_evaluation(agent, rng, exp.eval_trials)})
+            state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
         if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
-            save_atomically(ckpt, lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
+            ex.save_checkpoint(out, state)
         if agent.trial % PROGRESS_EVERY == 0:
-            write_progress(folder, agent.trial)
-    write_log(os.path.join(folder, "log.csv.gz"), log)
-    final_rng = np.random.default_rng([seed, agent.trial, 2])     # its own stream
-    final = {"evaluation": state["evaluation"], "goals": goal_summaries(agent),
-             "final_evaluation": {
-                 "trials_per_goal": exp.final_eval_trials,
-                 "targets": [g.target for g in agent.known_goals],
-                 "goals": held_out_evaluation(agent, final_rng, exp.final_eval_trials,
-                                              by_context=True) if exp.final_eval_trials else []}}
-    save_atomically(os.path.join(folder, "final.json"),
-                    lambda f: f.write(json.dumps(final, indent=1).encode()))
-    write_progress(folder, agent.trial)
-    return system, seed, agent.trial
+            ex.write_progress(out, system, seed, agent.trial)
+    ex.write_final(out, state, exp)
+    ex.write_progress(out, system, seed, agent.trial)
+    return system, seed, agent.trial - start
 
 
-def write_progress(folder: str, trials: int) -> None:
-    """A run's trials done, for the progress bar (may lag its checkpoint, never leads it
-    by more than PROGRESS_EVERY)."""
-    save_atomically(os.path.join(folder, "progress.txt"), lambda f: f.write(b"%d" % trials))
-
-
-def read_progress(out: str, system: str, seed: int) -> int:
-    try:
-        with open(os.path.join(run_dir(out, system, seed), "progress.txt")) as f:
-            return int(f.read() or 0)
-    except (OSError, ValueError):
+def checkpointed_trials(out: str, system: str, seed: int) -> int:
+    """Trials a resumed run starts from: its checkpoint's (0 without one)."""
+    if not os.path.exists(ex.checkpoint_path(out, system, seed)):
         return 0
+    return ex.load_checkpoint(out, system, seed)["agent"].trial
 
 
-def goal_summaries(agent: Agent) -> list[dict]:
-    """Per goal at the end of a run: its sphere, ucf, contexts and experts.
-
-    ``contexts`` counts every context ever created (Phi_g); ``live_contexts`` those seen
-    through the final ucf_g (the ones still met: 2^|ucf_g| at most).
-    """
-    out = []
-    for g in agent.known_goals:
-        final_keys = set(g.ucf)
-        out.append({"target": g.target, "ucf": list(g.ucf), "contexts": len(g.contexts),
-                    "live_contexts": sum({k for k, _ in ctx} == final_keys for ctx in g.contexts),
-                    "experts": sum(e is not None for r in g.contexts.values() for e in r.experts)})
-    return out
-
-
-def run_finished(out: str, system: str, seed: int) -> bool:
-    return os.path.exists(os.path.join(run_dir(out, system, seed), "final.json"))
+def reset_progress(out: str, runs: list) -> None:
+    """Before a sweep, each unfinished run's progress file says what its checkpoint holds
+    (a killed run counted further than its last checkpoint, and restarts from there), so
+    that the progress bar never runs backwards."""
+    for system, seed in runs:
+        ex.make_run_dir(out, system, seed)
+        ex.write_progress(out, system, seed, checkpointed_trials(out, system, seed))
 
 
 # --------------------------------------------------------------------------- the sweep
-def _parallel(backend: str, jobs: int, scheduler: str | None):
-    """joblib.Parallel on loky (local), or on a dask / ray cluster (optional extras)."""
-    import contextlib
+def parallel_backend(backend: str, jobs: int, scheduler: str | None):
+    """(joblib.Parallel, context) on loky (local), or on a dask / ray cluster (optional
+    extras). A cluster is reached here, before anything is written."""
     import joblib
     if backend == "loky":
-        return joblib.Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered"), \
-            contextlib.nullcontext()
+        return (joblib.Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered"),
+                contextlib.nullcontext())
     if backend == "dask":
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise UsageError("--backend dask needs the dask extra: pip install -e '.[dask]'") from None
-        client = Client(scheduler) if scheduler else Client(LocalCluster(
-            n_workers=jobs if jobs > 0 else os.cpu_count(), threads_per_worker=1,
-            processes=True, dashboard_address=None))
-        ctx = joblib.parallel_config(backend="dask")
-        return joblib.Parallel(return_as="generator_unordered"), _closing(ctx, client)
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+            except (OSError, TimeoutError) as exc:
+                raise UsageError(f"--scheduler {scheduler}: no dask scheduler answered within "
+                                 f"{SCHEDULER_TIMEOUT} s ({type(exc).__name__})") from None
+        else:
+            client = Client(LocalCluster(n_workers=jobs if jobs > 0 else os.cpu_count(),
+                                         threads_per_worker=1, processes=True,
+                                         dashboard_address=None))
+        stack = contextlib.ExitStack()
+        stack.callback(client.close)
+        stack.enter_context(joblib.parallel_config(backend="dask"))
+        return joblib.Parallel(return_as="generator_unordered"), stack
     if backend == "ray":
         try:
             import ray
@@ -315,42 +124,28 @@ def _parallel(backend: str, jobs: int, scheduler: str | None):
     raise UsageError(f"unknown backend {backend!r}")
 
 
-class _closing:
-    def __init__(self, ctx, client):
-        self.ctx, self.client = ctx, client
-
-    def __enter__(self):
-        return self.ctx.__enter__()
-
-    def __exit__(self, *exc):
-        self.ctx.__exit__(*exc)
-        self.client.close()
-
-
-def run_sweep(out: str, exp: Experiment, jobs: int = -1, backend: str = "loky",
-              scheduler: str | None = None, progress: bool = True) -> None:
+def run_sweep(out: str, exp: Experiment, parallel, context, progress: bool = True) -> None:
     """Run every unfinished run, one task per run; the bar polls the runs' progress files."""
-    import threading
     from joblib import delayed
     from tqdm import tqdm
-    runs = [(s, k) for s in exp.systems for k in exp.seeds]
+    runs = exp.runs()
     # Longest runs first, so that no core idles through a long run at the end.
-    pending = sorted((run for run in runs if not run_finished(out, *run)),
+    pending = sorted((run for run in runs if not ex.run_finished(out, *run)),
                      key=lambda run: LONGEST_FIRST.index(run[0]))
+    reset_progress(out, pending)
     finished = [len(runs) - len(pending)]
     outcome: dict = {}
 
     def sweep():
         try:
-            parallel, ctx = _parallel(backend, jobs, scheduler)
-            with ctx:
+            with context:
                 for _ in parallel(delayed(advance_run)(out, s, k, exp) for s, k in pending):
                     finished[0] += 1
         except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
             outcome["error"] = exc
 
     def trials_done():
-        return sum(exp.trials if run_finished(out, *run) else read_progress(out, *run)
+        return sum(exp.trials if ex.run_finished(out, *run) else ex.read_progress(out, *run)
                    for run in runs)
 
     bar = tqdm(total=exp.trials * len(runs), initial=trials_done(), unit="trial",
@@ -359,7 +154,7 @@ def run_sweep(out: str, exp: Experiment, jobs: int = -1, backend: str = "loky",
     worker.start()
     while worker.is_alive():
         worker.join(timeout=1.0)
-        bar.n = trials_done()
+        bar.n = max(bar.n, trials_done())
         bar.set_postfix_str(f"runs {finished[0]}/{len(runs)}")   # refreshes the bar
     bar.close()
     if "error" in outcome:
@@ -383,65 +178,6 @@ def positive(name: str, value: int, allow_zero: bool = False) -> int:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--systems", default=",".join(SYSTEMS),
-                   help=f"comma-separated, from {', '.join(SYSTEMS)} (default: all four)")
-    p.add_argument("--seeds", type=int, help="number of seeds per system (default 10; 2 with --quick)")
-    p.add_argument("--first-seed", type=int, default=0, help="seeds are first-seed .. first-seed+seeds-1")
-    p.add_argument("--trials", type=int, help="trials per run (default 50,000; 3,000 with --quick)")
-    p.add_argument("--jobs", type=int, default=-1, help="parallel workers (default: all cores)")
-    p.add_argument("--out", help="results folder (default results/run-paper; results/run-quick "
-                   "with --quick); results/paper holds the committed reference run")
-    p.add_argument("--quick", action="store_true", help="2 seeds x 3,000 trials, for CI and a first look")
-    p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default 5,000; 1,000 with --quick)")
-    p.add_argument("--eval-every", type=int, help="trials between held-out evaluations (default 1,000; 500 with --quick; 0 = none)")
-    p.add_argument("--eval-trials", type=int, default=20, help="held-out attempts per goal (default 20)")
-    p.add_argument("--final-eval-trials", type=int, default=1000,
-                   help="held-out attempts per goal by each run's final agent (default 1,000; 0 = none)")
-    p.add_argument("--scene", default="default",
-                   help=f"the scene: {', '.join(SCENES)} (default: default; docs/deviations.md)")
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="change a number: a Config field for every system (detector_proximity=inf), "
-                   "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "
-                   "scene (scene.obstacle_prob=0.2); repeatable")
-    p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
-                   help="joblib backend: loky (local processes), dask or ray (clusters; optional extras)")
-    p.add_argument("--scheduler", help="dask scheduler / ray address (default: start a local cluster)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
-
-
-def experiment_from_args(args) -> tuple[str, Experiment]:
-    quick = args.quick
-    seeds = positive("--seeds", args.seeds if args.seeds is not None else (2 if quick else 10))
-    first = positive("--first-seed", args.first_seed, allow_zero=True)
-    exp = Experiment(
-        systems=parse_systems(args.systems),
-        seeds=tuple(range(first, first + seeds)),
-        trials=positive("--trials", args.trials if args.trials is not None else (3000 if quick else 50000)),
-        checkpoint_every=positive("--checkpoint-every", args.checkpoint_every
-                                  if args.checkpoint_every is not None else (1000 if quick else 5000)),
-        eval_every=positive("--eval-every", args.eval_every if args.eval_every is not None
-                            else (500 if quick else 1000), allow_zero=True),
-        eval_trials=positive("--eval-trials", args.eval_trials),
-        final_eval_trials=positive("--final-eval-trials", args.final_eval_trials, allow_zero=True),
-        scene=parse_scene(args.scene),
-        overrides=tuple(parse_override(text) for text in args.set))
-    for system in exp.systems:           # every number checked before anything runs
-        try:
-            exp.config(system)
-            exp.scene_config()
-        except (TypeError, ValueError) as exc:
-            raise UsageError(f"--set: {exc}") from None
-    if args.jobs == 0 or args.jobs < -1:
-        raise UsageError(f"--jobs must be a positive count or -1 (all cores), got {args.jobs}")
-    name = "run-quick" if quick else "run-paper"
-    out = args.out or os.path.join("results", name if exp.scene == "default" else f"{name}-{exp.scene}")
-    return out, exp
-
-
 def parse_scene(name: str) -> str:
     if name not in SCENES:
         raise UsageError(f"--scene: unknown scene {name!r}; choose from {', '.join(SCENES)}")
@@ -450,7 +186,6 @@ def parse_scene(name: str) -> str:
 
 def parse_override(text: str) -> tuple:
     """``FIELD=VALUE`` -> (key, value): VALUE a Python literal, or inf / true / false."""
-    import ast
     key, sep, value = text.partition("=")
     key, value = key.strip(), value.strip()
     if not sep or not key or not value:
@@ -472,46 +207,103 @@ def parse_override(text: str) -> tuple:
         return key, value                # a string (e.g. goal_signal=signed)
 
 
-def prepare_output(out: str, exp: Experiment) -> None:
-    """Create the folder, or check that it holds this same experiment (then resume)."""
-    path = os.path.join(out, "experiment.json")
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise UsageError(f"--out {out} exists and is not a folder")
-    wanted = json.loads(json.dumps(exp.fingerprint()))    # tuples -> lists, as stored
-    if os.path.exists(path):
+def build_parser() -> argparse.ArgumentParser:
+    paper, quick = ex.PAPER_PROTOCOL, ex.QUICK_PROTOCOL
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--systems", default=",".join(SYSTEMS),
+                   help=f"comma-separated, from {', '.join(SYSTEMS)} (default: all four)")
+    p.add_argument("--seeds", type=int, help=f"number of seeds per system (default "
+                   f"{paper['seeds']}; {quick['seeds']} with --quick)")
+    p.add_argument("--first-seed", type=int, default=0, help="seeds are first-seed .. first-seed+seeds-1")
+    p.add_argument("--trials", type=int, help=f"trials per run (default {paper['trials']:,}; "
+                   f"{quick['trials']:,} with --quick)")
+    p.add_argument("--jobs", type=int, default=-1, help="parallel workers: a positive count, "
+                   "or -1 for all cores (default)")
+    p.add_argument("--out", help="results folder (default results/run-paper[-SCENE]; "
+                   "results/run-quick[-SCENE] with --quick); results/paper and results/pie hold "
+                   "the committed reference runs")
+    p.add_argument("--quick", action="store_true", help="a short look, for CI and a first try")
+    p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default "
+                   f"{paper['checkpoint_every']:,}; {quick['checkpoint_every']:,} with --quick)")
+    p.add_argument("--eval-every", type=int, help="trials between held-out evaluations (default "
+                   f"{paper['eval_every']:,}; {quick['eval_every']} with --quick; 0 = none)")
+    p.add_argument("--eval-trials", type=int, help="held-out attempts per goal at each of them "
+                   f"(default {paper['eval_trials']})")
+    p.add_argument("--final-eval-trials", type=int, help="held-out attempts per goal by each "
+                   f"run's final agent (default {paper['final_eval_trials']:,}; "
+                   f"{quick['final_eval_trials']} with --quick; 0 = none)")
+    p.add_argument("--scene", default="default",
+                   help=f"the scene: {', '.join(SCENES)} (default: default; docs/deviations.md)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="change a number: a Config field for every system (detector_proximity=inf), "
+                   "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "
+                   "scene (scene.obstacle_prob=0.2); repeatable")
+    p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
+                   help="joblib backend: loky (local processes), dask or ray (clusters; optional extras)")
+    p.add_argument("--scheduler", help="dask scheduler / ray address (default: start a local cluster)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def experiment_from_args(args) -> tuple[str, Experiment]:
+    protocol = ex.QUICK_PROTOCOL if args.quick else ex.PAPER_PROTOCOL
+
+    def given(name, value, allow_zero=False):
+        return positive(f"--{name.replace('_', '-')}",
+                        protocol[name] if value is None else value, allow_zero)
+
+    first = positive("--first-seed", args.first_seed, allow_zero=True)
+    seeds = given("seeds", args.seeds)
+    exp = Experiment(
+        systems=parse_systems(args.systems), seeds=tuple(range(first, first + seeds)),
+        trials=given("trials", args.trials),
+        checkpoint_every=given("checkpoint_every", args.checkpoint_every),
+        eval_every=given("eval_every", args.eval_every, allow_zero=True),
+        eval_trials=given("eval_trials", args.eval_trials),
+        final_eval_trials=given("final_eval_trials", args.final_eval_trials, allow_zero=True),
+        scene=parse_scene(args.scene),
+        overrides=tuple(parse_override(text) for text in args.set))
+    for system in exp.systems:           # every number checked before anything runs
         try:
-            with open(path) as f:
-                held = json.load(f)
-        except (OSError, ValueError) as exc:
-            raise UsageError(f"{path} is unreadable ({exc}); refusing to touch {out}") from None
-        if held != wanted:
-            changed = sorted(k for k in set(held) | set(wanted) if held.get(k) != wanted.get(k))
-            raise UsageError(f"{out} holds a different experiment (differs in: "
-                             f"{', '.join(changed)}); choose another --out or delete it")
-        return
-    if os.path.isdir(out) and os.listdir(out):
-        raise UsageError(f"{out} is not empty and holds no experiment.json; "
-                         "choose another --out")
-    os.makedirs(out, exist_ok=True)
-    save_atomically(path, lambda f: f.write(json.dumps(wanted, indent=1).encode()))
+            exp.config(system)
+            exp.scene_config()
+        except (TypeError, ValueError) as exc:
+            raise UsageError(f"--set: {exc}") from None
+    if args.jobs == 0 or args.jobs < -1:
+        raise UsageError(f"--jobs must be a positive count or -1 (all cores), got {args.jobs}")
+    name = "run-quick" if args.quick else "run-paper"
+    out = args.out or os.path.join("results", name if exp.scene == "default" else f"{name}-{exp.scene}")
+    return out, exp
+
+
+def write_outputs(out: str, exp: Experiment) -> list[str]:
+    """summary.json, comparison.md and the figures of a finished folder; their paths."""
+    return plots.write_outputs(out, exp)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         out, exp = experiment_from_args(args)
-        prepare_output(out, exp)
-        t0 = time.time()
-        run_sweep(out, exp, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
-                  progress=not args.no_progress)
+        parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
     except UsageError as exc:
+        print(f"run_paper.py: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        ex.prepare(out, exp)
+        with ex.FolderLock(out):
+            t0 = time.time()
+            run_sweep(out, exp, parallel, context, progress=not args.no_progress)
+            paths = write_outputs(out, exp)
+    except ResultsError as exc:
         print(f"run_paper.py: error: {exc}", file=sys.stderr)
         return 2
     except CheckpointError as exc:
         print(f"run_paper.py: error: {exc}", file=sys.stderr)
         return 1
-    import analysis
-    paths = analysis.write_outputs(out, exp)
+    finally:
+        getattr(context, "close", lambda: None)()       # a dask client, if any
     print(f"done in {time.time() - t0:.0f} s; results in {out}:")
     for p in paths:
         print("  ", p)

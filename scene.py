@@ -34,9 +34,9 @@ is set in :class:`SceneConfig`; docs/deviations.md says why these values.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from collections import namedtuple
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -153,6 +153,11 @@ SCENES = {
 }
 
 
+# The objects as the compiled step loop reads them: one named bundle (the context's presence
+# bits travel apart, as they change every trial).
+ObjectArrays = namedtuple("ObjectArrays", "centres radius box_lo box_hi")
+
+
 class Scene:
     """Objects of the scene as arrays the compiled step loop reads, plus the camera."""
 
@@ -164,6 +169,8 @@ class Scene:
         boxes = np.array(c.boxes, dtype=float)
         self.box_lo = boxes[:, 0].copy()
         self.box_hi = boxes[:, 1].copy()
+        self.objects = ObjectArrays(self.target_centres, self.target_radius, self.box_lo,
+                                    self.box_hi)
         self._pixel_xy = _pixel_centres(c.camera_x_range, c.camera_y_range)
         # Painter's order: the top-down camera sees the highest surface.
         tops = [(self.box_hi[k, 2], "box", k) for k in range(N_OBSTACLES)]
@@ -469,17 +476,18 @@ def first_contact(p, q, centres, radius, box_lo, box_hi, present):
 
 
 @njit(cache=True)
-def move_arm(q, command, max_speed, dt, rotations, translations, axes, tip, lower, upper,
-             centres, radius, box_lo, box_hi, present, points, p_prev):
+def move_arm(q, command, max_speed, dt, chain, objects, present, points, p_prev):
     """One control step of the world, shared by the agent's step loop and the Gymnasium env.
 
     Commands in [0, 1] -> joint velocities -> integrated angles (within the limits) -> the
     arm's FK ``points`` -> swept contact of the scoop from ``p_prev`` (then set to the new
-    scoop point). Updates ``q``, ``points`` and ``p_prev`` in place; returns the id of the
-    object touched on the way, or -1.
+    scoop point). ``chain``: ``kinematics.ChainArrays``; ``objects``: :data:`ObjectArrays`;
+    ``present``: the context's 9 bits. Updates ``q``, ``points`` and ``p_prev`` in place;
+    returns the id of the object touched on the way, or -1.
     """
-    integrate(q, command, max_speed, dt, lower, upper)
-    arm_points(rotations, translations, axes, tip, q, points)
-    hit = first_contact(p_prev, points[4], centres, radius, box_lo, box_hi, present)
+    integrate(q, command, max_speed, dt, chain.lower, chain.upper)
+    arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
+    hit = first_contact(p_prev, points[4], objects.centres, objects.radius, objects.box_lo,
+                        objects.box_hi, present)
     p_prev[:] = points[4]
     return hit

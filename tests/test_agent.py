@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import kinematics as kin
-from cgrail import (CM, Agent, Config, ContextRecord, Goal, TrialRecord, _Attempt,
+from cgrail import (CM, Agent, Config, ContextRecord, Goal, TrialRecord, Attempt,
                     image_centroid, parent_context)
 from scene import FIRST_OBSTACLE_ID, N_TARGETS, NO_CONTACT, Scene, SceneConfig
 
@@ -46,6 +46,14 @@ def test_the_trial_function_carries_the_tags():
     source = inspect.getsource(Agent.run_trial)
     assert len(source.splitlines()) < 45
     assert {6, 7, 10, 11, 15, 16, 17, 19, 20, 21, 25, 27, 31, 33, 35} <= tagged_lines(source)
+
+
+def test_run_trial_lists_the_steps_of_algorithm_1_in_its_order():
+    import inspect
+    source = inspect.getsource(Agent.run_trial)
+    firsts = [int(n) for n in re.findall(r"# Alg\.1 L(\d+)", source)]
+    assert firsts == sorted(firsts), f"tags out of Algorithm 1's order: {firsts}"
+    assert firsts[0] == 6 and firsts[-1] == 33
 
 
 def run(system, trials, seed=0, **overrides):
@@ -124,9 +132,9 @@ def test_smart_c_bandit_adds_a_feature_only_after_an_obstacle_hit_while_competen
 def hit_attempt(agent, obstacle, steps=30, arm=0, q=None):
     """A trial that ended on ``obstacle`` (0..8) with the scoop at posture ``q``."""
     q = kin.HOME_ANGLES if q is None else np.asarray(q, float)
-    return _Attempt(arm=arm, steps=steps, touched=FIRST_OBSTACLE_ID + obstacle,
-                    q_trajectory=np.array([kin.HOME_ANGLES, q]), commands=np.zeros((1, 4)),
-                    v_last=0.0)
+    return Attempt(arm=arm, steps=steps, touched=FIRST_OBSTACLE_ID + obstacle,
+                   q_trajectory=np.array([kin.HOME_ANGLES, q]), commands=np.zeros((1, 4)),
+                   v_last=0.0, y_last=np.zeros(625), o_last=np.zeros(4), command_last=np.zeros(4))
 
 
 def goal_seen_at(agent, attempt, offset_px):
@@ -242,7 +250,7 @@ def test_a_split_context_starts_from_its_parents_experts():
         assert created == 1 and context == ((1, 0), (4, 1))
         child = goal.contexts[context]
         assert parent_context(goal, context) is source
-        assert list(child.outcomes) == [] and child.q_value == 0.0 and child.attempts == 0
+        assert list(child.outcomes) == [] and child.motivation == 0.0 and child.attempts == 0
         if not inherits:
             assert child.experts == [None, None] and not child.expert_values.any()
             continue

@@ -100,3 +100,12 @@ def test_bad_arm_and_bad_configuration_raise_clear_errors():
         kin.scoop_point("left", [0.0, np.nan, 0.0, 0.5])
     with pytest.raises(ValueError, match="arm"):
         kin.full_configuration({"third": kin.HOME_ANGLES})
+
+
+def test_both_arms_points_checks_the_arm_index_and_the_angles():
+    for bad in (5, -1, "left", True):
+        with pytest.raises(ValueError, match="acting_arm must be an arm index"):
+            kin.both_arms_points(bad, kin.HOME_ANGLES)
+    with pytest.raises(ValueError, match="q must be finite"):
+        kin.both_arms_points(0, [np.nan, 0, 0, 0.5])
+    assert len(kin.both_arms_points(1, kin.HOME_ANGLES)) == 2

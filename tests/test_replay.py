@@ -82,3 +82,19 @@ def test_chromium_draws_the_robot_and_the_objects(replay_file):
     red = (centre[..., 0] > 180) & (centre[..., 1] < 90) & (centre[..., 2] < 90)
     assert drawn.mean() > 0.05          # the robot and the objects are drawn
     assert red.sum() > 100               # the target spheres are visible
+
+
+def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
+    folder = str(replay_file[0].parent)
+    assert replay.main([folder, "--system", "bandit"]) == 2
+    err = capsys.readouterr().err
+    assert "no saved run" in err and "c_grail-seed0" in err           # what the folder holds
+    assert replay.main([folder, "--out", str(tmp_path / "missing" / "r.html")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    broken = tmp_path / "broken"
+    shutil.copytree(folder, broken, ignore=shutil.ignore_patterns("*.html"))
+    ckpt = broken / "runs" / "c_grail-seed0" / "checkpoint.pkl"
+    ckpt.write_bytes(b"not a pickle")
+    assert replay.main([str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert str(ckpt) in err and "corrupt" in err and "Traceback" not in err

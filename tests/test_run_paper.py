@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+import experiment
 import run_paper
 from cgrail import Agent, Config
 
@@ -106,6 +107,68 @@ def test_scene_and_numbers_chosen_on_the_command_line_reach_the_runs(tmp_path):
     assert "the 'pie' scene" in open(os.path.join(out, "comparison.md")).read()
 
 
+def prepared(out, args=TINY):
+    """The folder of the experiment ``args`` describe, created as run_paper would."""
+    _, exp = run_paper.experiment_from_args(run_paper.build_parser().parse_args(args))
+    experiment.prepare(out, exp)
+    return exp
+
+
+def test_an_output_folder_that_cannot_be_created_is_named(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    for out in (str(blocker / "res"), "/proc/cgrail-results"):
+        result = cli(*TINY, "--out", out)
+        assert result.returncode == 2, result.stderr
+        assert out in result.stderr and "Traceback" not in result.stderr
+    assert not os.path.exists("/proc/cgrail-results")
+
+
+def test_a_write_failing_mid_run_is_named_and_leaves_no_half_file(tmp_path):
+    out = str(tmp_path / "res")
+    prepared(out)
+    (tmp_path / "res" / "runs").write_text("a file where the runs' folder should be")
+    result = cli(*TINY, "--out", out)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert os.path.join(out, "runs") in result.stderr
+    assert sorted(os.listdir(out)) == [".lock", "experiment.json", "runs"]
+
+
+def test_a_second_invocation_on_the_same_folder_refuses(tmp_path):
+    out = str(tmp_path / "res")
+    prepared(out)
+    with experiment.FolderLock(out):                        # as a first run_paper.py would
+        result = cli(*TINY, "--out", out)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert os.path.join(out, ".lock") in result.stderr and "in use" in result.stderr
+    assert not os.path.exists(os.path.join(out, "runs"))     # nothing computed
+
+
+def test_an_unreachable_dask_scheduler_is_named_quickly_and_nothing_is_written(tmp_path):
+    pytest.importorskip("dask.distributed")
+    out = str(tmp_path / "res")
+    start = time.time()
+    result = cli(*TINY, "--backend", "dask", "--scheduler", "tcp://127.0.0.1:9", "--out", out)
+    assert time.time() - start < 30
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "tcp://127.0.0.1:9" in result.stderr
+    assert not os.path.exists(out)
+
+
+def test_the_progress_of_a_killed_run_restarts_from_its_checkpoint(tmp_path):
+    out = str(tmp_path / "res")
+    exp = prepared(out)
+    state = experiment.fresh_state(exp, "c_grail", 0)
+    for _ in range(60):
+        state["log"].append(experiment.log_row(state["agent"].run_trial()))
+    experiment.make_run_dir(out, "c_grail", 0)
+    experiment.save_checkpoint(out, state)
+    experiment.write_progress(out, "c_grail", 0, 90)       # it ran on to 90, then was killed
+    run_paper.reset_progress(out, [("c_grail", 0), ("bandit", 0)])
+    assert experiment.read_progress(out, "c_grail", 0) == 60
+    assert experiment.read_progress(out, "bandit", 0) == 0
+
+
 def test_killed_run_resumes_to_identical_results(tmp_path):
     args = ["--systems", "c_grail", "--seeds", "1", "--trials", "900", "--checkpoint-every",
             "60", "--eval-every", "300", "--eval-trials", "2", "--jobs", "1", "--no-progress"]
@@ -152,7 +215,7 @@ def test_held_out_evaluation_leaves_the_agent_untouched():
         agent.run_trial()
     assert agent.known_goals
     before = pickle.dumps(agent)
-    rates = run_paper.held_out_evaluation(agent, np.random.default_rng(9), 3)
+    rates = experiment.held_out_evaluation(agent, np.random.default_rng(9), 3)
     assert len(rates) == len(agent.known_goals) and all(0 <= r <= 1 for r in rates)
     assert pickle.dumps(agent) == before
 
@@ -178,21 +241,21 @@ def test_a_log_row_is_the_record_as_a_tuple():
     agent = Agent(Config.preset("c_grail"), np.random.default_rng(2))
     for _ in range(30):
         record = agent.run_trial()
-        assert run_paper.log_row(record) == dataclasses.astuple(record)
+        assert experiment.log_row(record) == dataclasses.astuple(record)
 
 
 def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     import shutil
-    here = os.path.dirname(os.path.abspath(run_paper.__file__))
+    here = os.path.dirname(os.path.abspath(experiment.__file__))
     for name in ("cgrail.py", "expert.py", "kinematics.py", "scene.py"):
         shutil.copy(os.path.join(here, name), tmp_path / name)
-    original = run_paper.code_hash(str(tmp_path))
-    assert original == run_paper.code_hash()
+    original = experiment.code_hash(str(tmp_path))
+    assert original == experiment.code_hash()
     source = (tmp_path / "expert.py").read_text()
     edited = source.replace('"""Actor-critic experts', '"""Edited. Actor-critic experts', 1)
     edited = edited.replace("\nN_JOINTS = 4\n", "\n# a comment\nN_JOINTS = 4\n", 1)
     assert edited != source
     (tmp_path / "expert.py").write_text(edited)
-    assert run_paper.code_hash(str(tmp_path)) == original
+    assert experiment.code_hash(str(tmp_path)) == original
     (tmp_path / "expert.py").write_text(source.replace("RBF_PER_DIM = 5", "RBF_PER_DIM = 6", 1))
-    assert run_paper.code_hash(str(tmp_path)) != original
+    assert experiment.code_hash(str(tmp_path)) != original

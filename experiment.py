@@ -1,0 +1,471 @@
+"""The experiment's files: what one invocation runs, and everything it writes.
+
+Harness code, not algorithm code: the agent is ``cgrail.py``. This module alone knows the
+layout of a results folder,
+
+    <out>/experiment.json            what was asked (:class:`Experiment`), with the code's hash
+    <out>/.lock                      held while a process writes into the folder
+    <out>/runs/<system>-seed<k>/
+        checkpoint.pkl               the run's whole state (agent, Generator, log so far, held-out)
+        progress.txt                 trials done, for the progress bar
+        log.csv.gz                   one line per trial (cgrail.TrialRecord)
+        final.json                   held-out evaluations and the goals' summaries
+    <out>/summary.json, comparison.md, reachability.json, *.png   (analysis.py, plots.py)
+
+how each file is written (atomically: write, then rename) and read back, and the held-out
+trials that both the evaluation and the replay run (section V has none: the paper measures
+performance on the attempts the agent chooses).
+"""
+from __future__ import annotations
+
+import ast
+import csv
+import dataclasses
+import gzip
+import hashlib
+import io
+import json
+import operator
+import os
+import pickle
+import tokenize
+from typing import Iterator
+
+import numpy as np
+
+from cgrail import Agent, Attempt, Config, Goal, TrialRecord
+from scene import SCENES, Scene, SceneConfig
+
+FORMAT_VERSION = 2
+LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
+log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
+CODE_FILES = ("cgrail.py", "expert.py", "kinematics.py", "scene.py")   # what the hash covers
+# The paper's protocol (section V-B) and the short look for CI and a first try.
+PAPER_PROTOCOL = dict(seeds=10, trials=50_000, checkpoint_every=5_000, eval_every=1_000,
+                      eval_trials=20, final_eval_trials=1_000)
+QUICK_PROTOCOL = dict(seeds=2, trials=3_000, checkpoint_every=1_000, eval_every=500,
+                      eval_trials=20, final_eval_trials=200)
+
+
+class CheckpointError(Exception):
+    """A checkpoint that cannot be read or belongs to another experiment."""
+
+
+class ResultsError(Exception):
+    """A results folder that cannot be used as asked (unwritable, held by another process,
+    missing or holding another experiment); the message names the path."""
+
+
+# --------------------------------------------------------------------------- what is run
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """What one invocation runs; stored as experiment.json in the output folder."""
+    systems: tuple
+    seeds: tuple
+    trials: int
+    checkpoint_every: int
+    eval_every: int
+    eval_trials: int
+    final_eval_trials: int = 1000    # held-out attempts per goal by the final agent
+    scene: str = "default"           # a name of scene.SCENES
+    # ("field", value) for every system's Config, ("system.field", value) for one system's,
+    # ("scene.field", value) for the SceneConfig: run_paper's --set options.
+    overrides: tuple = ()
+
+    def config(self, system: str) -> Config:
+        fields = {k: v for k, v in self.overrides if "." not in k}
+        fields.update({k.split(".", 1)[1]: v for k, v in self.overrides
+                       if k.startswith(f"{system}.")})
+        return Config.preset(system, **fields)
+
+    def scene_config(self) -> SceneConfig:
+        return SceneConfig.preset(self.scene, **{k[len("scene."):]: v for k, v in self.overrides
+                                                 if k.startswith("scene.")})
+
+    def fingerprint(self) -> dict:
+        """Everything that determines the results (the resume check compares it), as JSON
+        stores it (tuples as lists)."""
+        return json.loads(json.dumps({
+            "format_version": FORMAT_VERSION,
+            "systems": list(self.systems), "seeds": list(self.seeds), "trials": self.trials,
+            "checkpoint_every": self.checkpoint_every, "eval_every": self.eval_every,
+            "eval_trials": self.eval_trials, "final_eval_trials": self.final_eval_trials,
+            "scene_name": self.scene, "overrides": [list(o) for o in self.overrides],
+            "configs": {s: dataclasses.asdict(self.config(s)) for s in self.systems},
+            "scene": dataclasses.asdict(self.scene_config()),
+            "code": code_hash(),
+        }))
+
+    @classmethod
+    def load(cls, out: str) -> "Experiment":
+        """The Experiment stored in a results folder's experiment.json."""
+        held = read_json(experiment_path(out))
+        return cls(systems=tuple(held["systems"]), seeds=tuple(held["seeds"]),
+                   trials=held["trials"], checkpoint_every=held["checkpoint_every"],
+                   eval_every=held["eval_every"], eval_trials=held["eval_trials"],
+                   final_eval_trials=held["final_eval_trials"], scene=held["scene_name"],
+                   overrides=tuple(tuple(o) for o in held["overrides"]))
+
+    def runs(self) -> list[tuple[str, int]]:
+        return [(system, seed) for system in self.systems for seed in self.seeds]
+
+
+def code_hash(here: str | None = None) -> str:
+    """Hash of the simulation and algorithm sources: results of other code never mix.
+
+    Docstrings, comments and blank lines are left out (:func:`code_text`), so that editing
+    them does not make the committed results look like another experiment's.
+    """
+    here = here or os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha256()
+    for name in CODE_FILES:
+        with open(os.path.join(here, name), encoding="utf-8") as f:
+            h.update(code_text(f.read()).encode())
+    return h.hexdigest()[:16]
+
+
+def code_text(source: str) -> str:
+    """``source`` without its docstrings, comments, trailing spaces and blank lines.
+
+    Cut by position from the text (docstrings found with ``ast``, comments with ``tokenize``),
+    so the result does not depend on the Python version's syntax-tree layout.
+    """
+    cuts = []                                     # (line, col, end line, end col), lines from 1
+    for node in ast.walk(ast.parse(source)):
+        body = getattr(node, "body", None)
+        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+            doc = body[0]
+            cuts.append((doc.lineno, doc.col_offset, doc.end_lineno, doc.end_col_offset))
+    for token in tokenize.generate_tokens(io.StringIO(source).readline):
+        if token.type == tokenize.COMMENT:
+            cuts.append((*token.start, *token.end))
+    lines = source.splitlines()
+    for line, col, end_line, end_col in sorted(cuts, reverse=True):
+        lines[line - 1:end_line] = [lines[line - 1][:col] + lines[end_line - 1][end_col:]]
+    return "\n".join(text.rstrip() for text in lines if text.strip())
+
+
+# --------------------------------------------------------------------------- the layout
+def experiment_path(out: str) -> str:
+    return os.path.join(out, "experiment.json")
+
+
+def run_dir(out: str, system: str, seed: int) -> str:
+    return os.path.join(out, "runs", f"{system}-seed{seed}")
+
+
+def checkpoint_path(out: str, system: str, seed: int) -> str:
+    return os.path.join(run_dir(out, system, seed), "checkpoint.pkl")
+
+
+def log_path(out: str, system: str, seed: int) -> str:
+    return os.path.join(run_dir(out, system, seed), "log.csv.gz")
+
+
+def final_path(out: str, system: str, seed: int) -> str:
+    return os.path.join(run_dir(out, system, seed), "final.json")
+
+
+def progress_path(out: str, system: str, seed: int) -> str:
+    return os.path.join(run_dir(out, system, seed), "progress.txt")
+
+
+def make_run_dir(out: str, system: str, seed: int) -> None:
+    try:
+        os.makedirs(run_dir(out, system, seed), exist_ok=True)
+    except OSError as exc:
+        raise ResultsError(f"cannot create {run_dir(out, system, seed)}: "
+                           f"{exc.strerror or exc}") from None
+
+
+def run_finished(out: str, system: str, seed: int) -> bool:
+    return os.path.exists(final_path(out, system, seed))
+
+
+# --------------------------------------------------------------------------- writing
+def save_atomically(path: str, write) -> None:
+    """Write to ``path`` via a temporary file and a rename, so a kill never leaves half.
+
+    A failing write (a full disk, a permission) removes the temporary file and raises
+    ResultsError naming ``path``.
+    """
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def write_json(path: str, data) -> None:
+    save_atomically(path, lambda f: f.write(json.dumps(data, indent=1).encode()))
+
+
+def read_json(path: str):
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def write_log(path: str, log: list) -> None:
+    def write(f):
+        with gzip.GzipFile(fileobj=f, mode="wb", mtime=0) as gz:
+            text = io.TextIOWrapper(gz, encoding="utf-8", newline="")
+            writer = csv.writer(text)
+            writer.writerow(LOG_FIELDS)
+            writer.writerows(log)
+            text.flush()
+            text.detach()
+    save_atomically(path, write)
+
+
+def read_log(path: str) -> list[dict]:
+    with gzip.open(path, "rt", encoding="utf-8", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def write_progress(out: str, system: str, seed: int, trials: int) -> None:
+    """A run's trials done, for the progress bar (it may lag the run, never lead it)."""
+    save_atomically(progress_path(out, system, seed), lambda f: f.write(b"%d" % trials))
+
+
+def read_progress(out: str, system: str, seed: int) -> int:
+    try:
+        with open(progress_path(out, system, seed)) as f:
+            return int(f.read() or 0)
+    except (OSError, ValueError):
+        return 0
+
+
+# --------------------------------------------------------------------------- checkpoints
+def fresh_state(exp: Experiment, system: str, seed: int) -> dict:
+    """A run's state before its first trial: the agent (with the run's Generator), its log
+    and its held-out evaluations so far."""
+    agent = Agent(exp.config(system), np.random.default_rng(seed), Scene(exp.scene_config()))
+    return {"format_version": FORMAT_VERSION, "system": system, "seed": seed,
+            "agent": agent, "log": [], "evaluation": []}
+
+
+def save_checkpoint(out: str, state: dict) -> None:
+    save_atomically(checkpoint_path(out, state["system"], state["seed"]),
+                    lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def load_checkpoint(out: str, system: str, seed: int) -> dict:
+    """Read a run's checkpoint; a clear CheckpointError naming the file otherwise."""
+    path = checkpoint_path(out, system, seed)
+    try:
+        with open(path, "rb") as f:
+            state = pickle.load(f)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({exc!r}); "
+                              "delete it to restart that run") from None
+    if (not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION
+            or state.get("system") != system or state.get("seed") != seed):
+        raise CheckpointError(f"checkpoint {path} belongs to another experiment or version "
+                              "(system, seed or format differ); delete it to restart that run")
+    return state
+
+
+def load_agent(out: str, system: str, seed: int) -> Agent:
+    """The agent of a saved run's checkpoint (its final one once the run has finished)."""
+    if not os.path.exists(checkpoint_path(out, system, seed)):
+        held = sorted(name for name in os.listdir(os.path.join(out, "runs"))
+                      if os.path.exists(os.path.join(out, "runs", name, "checkpoint.pkl"))
+                      ) if os.path.isdir(os.path.join(out, "runs")) else []
+        raise CheckpointError(f"no saved run {checkpoint_path(out, system, seed)}; "
+                              + (f"{out} holds: {', '.join(held)}" if held else
+                                 f"run run_paper.py with --out {out} first"))
+    return load_checkpoint(out, system, seed)["agent"]
+
+
+# --------------------------------------------------------------------------- held-out trials
+@dataclasses.dataclass
+class HeldOutTrial:
+    """One held-out attempt: the goal tried, the context, what happened."""
+    goal: Goal
+    context: np.ndarray
+    attempt: Attempt
+    gm: int
+
+
+def held_out_trials(agent: Agent, rng: np.random.Generator, trials_per_goal: int
+                    ) -> Iterator[HeldOutTrial]:
+    """Each known goal ``trials_per_goal`` times in contexts drawn at the scene's presence
+    probability, learning off, the agent's state untouched (the draws come from ``rng``).
+
+    The expert acting is the one the expert selector values most in the goal's current
+    context (an untrained expert where that context was never met), with its usual noise.
+    """
+    for goal in agent.known_goals:
+        for _ in range(trials_per_goal):
+            phi = agent.scene.sample_context(rng)
+            attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)
+            gm, _ = agent.observe_outcome(attempt, phi, goal.index, discover=False)
+            yield HeldOutTrial(goal, phi, attempt, gm)
+
+
+def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal: int,
+                        by_context: bool = False) -> list:
+    """The success rate per goal (goal index order) of :func:`held_out_trials`; with
+    ``by_context``, per goal a dict {"success": rate, "by_own_boxes": {"010": [attempts,
+    successes], ...}}, keyed by the presence bits of the goal's own boxes (left, middle,
+    right)."""
+    tallies = [{"wins": 0, "counts": {}} for _ in agent.known_goals]
+    for trial in held_out_trials(agent, rng, trials_per_goal):
+        tally = tallies[trial.goal.index]
+        tally["wins"] += trial.gm
+        t = trial.goal.target
+        own = "".join(map(str, trial.context[3 * t:3 * t + 3].tolist()))
+        counts = tally["counts"].setdefault(own, [0, 0])
+        counts[0] += 1
+        counts[1] += trial.gm
+    rates = [t["wins"] / trials_per_goal for t in tallies]
+    if not by_context:
+        return rates
+    return [{"success": rate, "by_own_boxes": dict(sorted(t["counts"].items()))}
+            for rate, t in zip(rates, tallies)]
+
+
+def periodic_evaluation(agent: Agent, exp: Experiment, seed: int) -> dict:
+    """The held-out evaluation every ``exp.eval_every`` trials, from its own stream."""
+    rng = np.random.default_rng([seed, agent.trial, 1])
+    return {"trial": agent.trial, "targets": [g.target for g in agent.known_goals],
+            "success": held_out_evaluation(agent, rng, exp.eval_trials)}
+
+
+def final_evaluation(agent: Agent, exp: Experiment, seed: int) -> dict:
+    """The final agent's held-out evaluation, by own-box combination, from its own stream."""
+    rng = np.random.default_rng([seed, agent.trial, 2])
+    return {"trials_per_goal": exp.final_eval_trials,
+            "targets": [g.target for g in agent.known_goals],
+            "goals": held_out_evaluation(agent, rng, exp.final_eval_trials, by_context=True)
+            if exp.final_eval_trials else []}
+
+
+def goal_summaries(agent: Agent) -> list[dict]:
+    """Per goal at the end of a run: its sphere, ucf, contexts and experts.
+
+    ``contexts`` counts every context ever created (Phi_g); ``live_contexts`` those seen
+    through the final ucf_g (the ones still met: 2^|ucf_g| at most).
+    """
+    out = []
+    for g in agent.known_goals:
+        final_keys = set(g.ucf)
+        out.append({"target": g.target, "ucf": list(g.ucf), "contexts": len(g.contexts),
+                    "live_contexts": sum({k for k, _ in ctx} == final_keys for ctx in g.contexts),
+                    "experts": sum(e is not None for r in g.contexts.values() for e in r.experts)})
+    return out
+
+
+def write_final(out: str, state: dict, exp: Experiment) -> None:
+    """A finished run's log and final.json (held-out evaluations, the goals' summaries)."""
+    system, seed, agent = state["system"], state["seed"], state["agent"]
+    write_log(log_path(out, system, seed), state["log"])
+    write_json(final_path(out, system, seed),
+               {"evaluation": state["evaluation"], "goals": goal_summaries(agent),
+                "final_evaluation": final_evaluation(agent, exp, seed)})
+
+
+# --------------------------------------------------------------------------- reading a run
+def obstacle_of(outcome: str) -> int:
+    """The obstacle index of a log's outcome label "obstacle:<k>" (-1 for any other)."""
+    kind, _, index = outcome.partition(":")
+    return int(index) if kind == "obstacle" else -1
+
+
+def load_run(out: str, system: str, seed: int) -> dict:
+    """A finished run's log as columns (numpy arrays) and its final.json."""
+    rows = read_log(log_path(out, system, seed))
+    col = lambda name, t=int: np.array([t(r[name]) for r in rows])  # noqa: E731
+    flag = lambda v: v == "True"  # noqa: E731
+    return {
+        "trial": col("trial"), "target": col("goal_target"), "gm": col("gm"),
+        "steps": col("steps"), "delta_c": col("delta_c", float),
+        "context": [r["context"] for r in rows], "phi_g": [r["phi_g"] for r in rows],
+        "transfer_done": col("transfer_done", flag),
+        "transfer_attempted": col("transfer_attempted", flag),
+        "feature_added": col("feature_added"), "outcome": [r["outcome"] for r in rows],
+        "obstacle": np.array([obstacle_of(r["outcome"]) for r in rows]),
+        "prior": col("prior", float), "hit_px": col("hit_px", float),
+        "final": read_json(final_path(out, system, seed)),
+    }
+
+
+# --------------------------------------------------------------------------- the folder
+def prepare(out: str, exp: Experiment) -> None:
+    """Create the folder, or check that it holds this same experiment (then resume).
+
+    ResultsError (naming the path) when ``out`` is not a folder, cannot be written, holds
+    another experiment or other files; nothing is created then.
+    """
+    path = experiment_path(out)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ResultsError(f"--out {out} exists and is not a folder")
+    wanted = exp.fingerprint()
+    if os.path.exists(path):
+        try:
+            held = read_json(path)
+        except (OSError, ValueError) as exc:
+            raise ResultsError(f"{path} is unreadable ({exc}); refusing to touch {out}") from None
+        if held != wanted:
+            changed = sorted(k for k in set(held) | set(wanted) if held.get(k) != wanted.get(k))
+            raise ResultsError(f"{out} holds a different experiment (differs in: "
+                               f"{', '.join(changed)}); choose another --out or delete it")
+        _check_writable(out)
+        return
+    if os.path.isdir(out) and os.listdir(out):
+        raise ResultsError(f"{out} is not empty and holds no experiment.json; choose another --out")
+    parent = _existing_parent(out)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ResultsError(f"cannot create {out}: {parent} is not writable")
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise ResultsError(f"cannot create {out}: {exc.strerror or exc}") from None
+    write_json(path, wanted)
+
+
+def _existing_parent(path: str) -> str:
+    path = os.path.abspath(path)
+    while not os.path.exists(path):
+        path = os.path.dirname(path)
+    return path
+
+
+def _check_writable(out: str) -> None:
+    for folder in (out, os.path.join(out, "runs")):
+        if os.path.isdir(folder) and not os.access(folder, os.W_OK | os.X_OK):
+            raise ResultsError(f"{folder} is not writable")
+
+
+class FolderLock:
+    """An exclusive lock on a results folder (``<out>/.lock``, flock), so that two processes
+    never compute into the same folder at once."""
+
+    def __init__(self, out: str):
+        self.path = os.path.join(out, ".lock")
+        self._file = None
+
+    def __enter__(self):
+        import fcntl
+        try:
+            self._file = open(self.path, "a+")
+        except OSError as exc:
+            raise ResultsError(f"cannot create the lock {self.path}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._file.close()
+            raise ResultsError(f"{os.path.dirname(self.path)} is in use by another run_paper.py "
+                               f"(it holds the lock {self.path}); wait for it or choose "
+                               "another --out") from None
+        return self
+
+    def __exit__(self, *exc):
+        self._file.close()        # releases the lock
