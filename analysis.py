@@ -200,10 +200,6 @@ def _verdict(ok: bool, detail: str) -> str:
     return f"{'matches' if ok else 'differs'} ({detail})"
 
 
-def _pct(x) -> str:
-    return "-" if x is None else f"{x:.0%}"
-
-
 def _held(summary, system, t):
     return summary["systems"][system]["goals"][PAPER_GOAL_NAMES[t]]["held_out_final"]
 

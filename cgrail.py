@@ -213,7 +213,6 @@ class ContextRecord:
     cp_history: deque = field(default_factory=deque)         # last 2 PT predictions CP_i
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
     experts: list = field(default_factory=lambda: [None, None])   # allocated lazily
-    attempts: int = 0
     serial: int = 0          # creation order within Phi_g
 
     def add_outcome(self, gm: int, pt: int) -> float:
@@ -558,7 +557,6 @@ class Agent:
         c = self.config
         goal = self.known_goals[g]
         record = goal.contexts[context]
-        record.attempts += 1
         posterior_prob = record.add_outcome(gm, c.pt)                 # Alg.1 L33, L34
         if posterior_prob > c.transfer_threshold:
             goal.competent[context] = record

@@ -250,7 +250,7 @@ def test_a_split_context_starts_from_its_parents_experts():
         assert created == 1 and context == ((1, 0), (4, 1))
         child = goal.contexts[context]
         assert parent_context(goal, context) is source
-        assert list(child.outcomes) == [] and child.motivation == 0.0 and child.attempts == 0
+        assert list(child.outcomes) == [] and child.motivation == 0.0 and not child.cp_history
         if not inherits:
             assert child.experts == [None, None] and not child.expert_values.any()
             continue
