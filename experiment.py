@@ -36,7 +36,7 @@ import numpy as np
 from cgrail import Agent, Attempt, Config, Goal, TrialRecord
 from scene import SCENES, Scene, SceneConfig
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
 CODE_FILES = ("cgrail.py", "expert.py", "kinematics.py", "scene.py")   # what the hash covers

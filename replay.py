@@ -86,7 +86,7 @@ def _stage(viewer, scene: Scene) -> None:
     look_at = scene.target_centres.mean(axis=0)
     viewer["/Cameras/default"].set_transform(tf.translation_matrix(look_at))
     # The camera's own frame is y-up: (x, z, -y) of the world offset (front-left, above).
-    viewer["/Cameras/default/rotated/<object>"].set_property("position", [-0.75, 0.45, 0.3])
+    viewer["/Cameras/default/rotated/<object>"].set_property("position", [-0.45, 0.3, 0.2])
     viewer["/Grid"].set_property("visible", False)
     viewer["/Axes"].set_property("visible", False)
 
