@@ -55,27 +55,33 @@ def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
 
 def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     """One agent from scratch, timed over ``trials`` trials after ``skip`` untimed ones:
-    rates, time outside the compiled loop, peak memory."""
-    inside = [0.0]
+    rates, time outside the compiled loop, peak memory. The compiled loop is timed by
+    wrapping ``cgrail.run_steps`` for the duration (``loop_calls`` counts its calls)."""
+    inside, calls = [0.0], [0]
     compiled = cgrail.run_steps
 
     def timed(*args):
         t = time.perf_counter()
         out = compiled(*args)
         inside[0] += time.perf_counter() - t
+        calls[0] += 1
         return out
     cgrail.run_steps = timed
-    agent = Agent(Config.preset(system), np.random.default_rng(seed))
-    for _ in range(max(1, skip)):
-        agent.run_trial()
-    inside[0] = 0.0
-    start = time.perf_counter()
-    steps = sum(agent.run_trial().steps for _ in range(trials))
-    elapsed = time.perf_counter() - start
+    try:
+        agent = Agent(Config.preset(system), np.random.default_rng(seed))
+        for _ in range(max(1, skip)):
+            agent.run_trial()
+        inside[0], calls[0] = 0.0, 0
+        start = time.perf_counter()
+        steps = sum(agent.run_trial().steps for _ in range(trials))
+        elapsed = time.perf_counter() - start
+    finally:
+        cgrail.run_steps = compiled
     return {"system": system, "trials_per_s": trials / elapsed, "us_per_step": elapsed / steps * 1e6,
             "loop_us_per_step": inside[0] / steps * 1e6,
             "outside_us_per_trial": (elapsed - inside[0]) / trials * 1e6,
             "outside_share": 1 - inside[0] / elapsed, "steps_per_trial": steps / trials,
+            "loop_calls": calls[0],
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 

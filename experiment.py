@@ -245,10 +245,10 @@ def read_progress(out: str, system: str, seed: int) -> int:
 # --------------------------------------------------------------------------- checkpoints
 def fresh_state(exp: Experiment, system: str, seed: int) -> dict:
     """A run's state before its first trial: the agent (with the run's Generator), its log
-    and its held-out evaluations so far."""
+    and its held-out evaluations so far, and the trial each invocation started it from."""
     agent = Agent(exp.config(system), np.random.default_rng(seed), Scene(exp.scene_config()))
     return {"format_version": FORMAT_VERSION, "system": system, "seed": seed,
-            "agent": agent, "log": [], "evaluation": []}
+            "agent": agent, "log": [], "evaluation": [], "started_at": []}
 
 
 def save_checkpoint(out: str, state: dict) -> None:
@@ -369,7 +369,8 @@ def write_final(out: str, state: dict, exp: Experiment) -> None:
     write_log(log_path(out, system, seed), state["log"])
     write_json(final_path(out, system, seed),
                {"evaluation": state["evaluation"], "goals": goal_summaries(agent),
-                "final_evaluation": final_evaluation(agent, exp, seed)})
+                "final_evaluation": final_evaluation(agent, exp, seed),
+                "started_at": state["started_at"]})
 
 
 # --------------------------------------------------------------------------- reading a run

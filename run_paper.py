@@ -56,6 +56,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
     state = ex.load_checkpoint(out, system, seed) if resumed else ex.fresh_state(exp, system, seed)
     agent, log = state["agent"], state["log"]
     start = agent.trial
+    state["started_at"].append(start)          # 0, then each resume's checkpoint
     while agent.trial < exp.trials:
         log.append(ex.log_row(agent.run_trial()))
         if exp.eval_every and agent.trial % exp.eval_every == 0:

@@ -2,14 +2,15 @@
 import bench
 
 
-def test_preset_run_splits_a_trial_into_loop_and_outside_time():
-    r = bench.preset_run("c_grail", trials=5, seed=1)
-    assert r["steps_per_trial"] >= 1 and r["trials_per_s"] > 0
-    assert 0.0 < r["outside_share"] < 1.0
-    # The two parts add up to the whole trial time.
-    whole = r["steps_per_trial"] * r["us_per_step"]
-    parts = r["steps_per_trial"] * r["loop_us_per_step"] + r["outside_us_per_trial"]
-    assert abs(whole - parts) <= 1e-6 * whole
+def test_preset_run_times_every_trial_of_the_compiled_loop_and_puts_it_back():
+    """The wrapper sees each timed trial's one call of the loop (so the loop's share is
+    measured, not assumed), and the agent's loop is the compiled one again afterwards."""
+    import cgrail
+    compiled = cgrail.run_steps
+    r = bench.preset_run("c_grail", trials=5, seed=1, skip=3)
+    assert r["loop_calls"] == 5
+    assert 0.0 < r["outside_share"] < 1.0 and r["loop_us_per_step"] > 0
+    assert cgrail.run_steps is compiled
 
 
 def test_the_reference_run_gives_the_realistic_trial_lengths():

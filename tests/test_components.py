@@ -174,3 +174,18 @@ def test_fused_td_update_and_act_equals_td_update_then_value_and_action():
     # the sums may be reassociated differently (expert.SUMS): equal to the last bits
     assert v_fused == pytest.approx(v_separate, rel=1e-12)
     np.testing.assert_allclose(o_fused, o_separate, rtol=1e-12)
+
+
+def test_the_goal_selector_averages_the_absolute_competence_change_by_default():
+    """Q(g|phi_g) is an EMA of |Delta C| (docs/deviations.md: a goal whose competence fell
+    would otherwise never be chosen again); goal_signal="signed" is eq. (4) read literally."""
+    from cgrail import Agent, ContextRecord, Goal
+    for signal, sign in (("absolute", 1.0), ("signed", -1.0)):
+        agent = Agent(Config.preset("c_grail", goal_signal=signal), np.random.default_rng(0))
+        goal = Goal(0, np.zeros((60, 80)), target=0)
+        goal.contexts[()] = record = ContextRecord()
+        agent.known_goals.append(goal)
+        for gm in [1] * 20 + [0] * 30:                      # competence rises, then falls
+            _, delta_c = agent.update_competence(0, (), gm)
+        assert delta_c < 0
+        assert np.sign(record.motivation) == sign

@@ -191,6 +191,8 @@ def test_killed_run_resumes_to_identical_results(tmp_path):
     assert log_text(broken, "c_grail") == log_text(whole, "c_grail")
     a = json.load(open(os.path.join(whole, "runs", "c_grail-seed0", "final.json")))
     b = json.load(open(os.path.join(broken, "runs", "c_grail-seed0", "final.json")))
+    # Resumed, not restarted: the second invocation began at the checkpoint's trial.
+    assert a.pop("started_at") == [0] and b.pop("started_at") == [0, done_before] and done_before > 0
     assert a == b
 
 

@@ -77,21 +77,69 @@ def test_first_contact_reports_the_first_object_along_the_segment():
     assert SCENE.contact(start, centre, NONE) == 0
 
 
-@settings(max_examples=300, deadline=None)
-@given(p=st.lists(st.floats(-0.45, 0.05), min_size=3, max_size=3),
-       d=st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3))
-def test_swept_contact_agrees_with_dense_sampling(p, d):
-    """Whenever a densely sampled point of the segment is inside an object, contact is found."""
-    p, q = np.array(p), np.array(p) + np.array(d)
+def distance_to_objects(points, scene, present):
+    """Per point, the distance to the nearest object (<= 0 inside one)."""
+    d_sphere = (np.linalg.norm(points[:, None] - scene.target_centres[None], axis=2)
+                - scene.target_radius).min(axis=1)
+    lo, hi = scene.box_lo[present == 1], scene.box_hi[present == 1]
+    gap = np.maximum(np.maximum(lo[None] - points[:, None], points[:, None] - hi[None]), 0.0)
+    outside = np.linalg.norm(gap, axis=2)
+    depth = np.minimum(points[:, None] - lo[None], hi[None] - points[:, None]).min(axis=2)
+    d_box = np.where(outside > 0, outside, -depth).min(axis=1)
+    return np.minimum(d_sphere, d_box)
+
+
+OBJECTS = [(SCENE.target_centres[t], np.full(3, SCENE.target_radius)) for t in range(N_TARGETS)] + [
+    (0.5 * (SCENE.box_lo[k] + SCENE.box_hi[k]), 0.5 * (SCENE.box_hi[k] - SCENE.box_lo[k]))
+    for k in range(N_OBSTACLES)]
+
+
+def aimed_segment(obj, offset, direction, before, after):
+    """A segment through the point ``offset`` half-sizes from object ``obj``'s centre (inside
+    it, or up to 0.4 half-sizes outside), ``before`` m behind and ``after`` m ahead of it."""
+    centre, half = OBJECTS[obj]
+    anchor = centre + np.asarray(offset) * half
+    u = np.asarray(direction) / np.linalg.norm(direction)
+    return anchor - before * u, anchor + after * u
+
+
+SEGMENT = dict(obj=st.integers(0, len(OBJECTS) - 1),
+               offset=st.lists(st.floats(-1.4, 1.4), min_size=3, max_size=3),
+               direction=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+                   lambda v: np.linalg.norm(v) > 0.1),
+               before=st.floats(0.0, 0.05), after=st.floats(0.001, 0.05))
+
+
+@settings(max_examples=400, deadline=None)
+@given(**SEGMENT)
+def test_swept_contact_agrees_with_dense_sampling_both_ways(obj, offset, direction, before, after):
+    """Contact is reported if and only if the densely sampled segment comes within half a
+    sample spacing of some object (segments aimed at the objects, crossing or just missing)."""
+    p, q = aimed_segment(obj, offset, direction, before, after)
     hit = first_contact(p, q, SCENE.target_centres, SCENE.target_radius, SCENE.box_lo,
                         SCENE.box_hi, ALL)
-    pts = p + np.linspace(0, 1, 400)[:, None] * (q - p)
-    in_sphere = (np.linalg.norm(pts[:, None] - SCENE.target_centres[None], axis=2)
-                 < SCENE.target_radius * (1 - 1e-9)).any()
-    in_box = ((pts[:, None] > SCENE.box_lo[None] + 1e-12)
-              & (pts[:, None] < SCENE.box_hi[None] - 1e-12)).all(axis=2).any()
-    if in_sphere or in_box:
+    n = 4001
+    pts = p + np.linspace(0, 1, n)[:, None] * (q - p)
+    spacing = np.linalg.norm(q - p) / (n - 1)
+    d = distance_to_objects(pts, SCENE, ALL)
+    if (d < -1e-12).any():                           # a sample is inside an object
         assert hit != NO_CONTACT
+    if hit != NO_CONTACT:                            # the segment really reaches it
+        assert d.min() <= 0.5 * spacing + 1e-12
+
+
+def test_the_aimed_segments_both_cross_and_miss():
+    """The property above reaches both of its assertions: segments drawn in its ranges hit
+    an object, and miss all, each in a good share of the cases."""
+    rng = np.random.default_rng(0)
+    hits = []
+    for _ in range(400):
+        direction = rng.uniform(-1, 1, 3)
+        p, q = aimed_segment(int(rng.integers(len(OBJECTS))), rng.uniform(-1.4, 1.4, 3),
+                             direction, rng.uniform(0, 0.05), rng.uniform(0.001, 0.05))
+        hits.append(first_contact(p, q, SCENE.target_centres, SCENE.target_radius,
+                                  SCENE.box_lo, SCENE.box_hi, ALL) != NO_CONTACT)
+    assert 0.25 < np.mean(hits) < 0.9
 
 
 def target_map(scene, target):
