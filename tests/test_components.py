@@ -135,6 +135,44 @@ def test_bad_config_values_name_the_field(field, value):
         Config(**{field: value})
 
 
+# The Appendix's numbers (and section V-A's trial length), field by field.
+PAPER_NUMBERS = dict(max_goals=10, goal_tau=0.01, goal_value_smoothing=0.3, pt=20,
+                     competence_threshold=0.4, expert_tau=0.05, expert_value_smoothing=0.3,
+                     noise_sd=2.0, noise_smoothing=0.08, noise_decrease_smoothing=0.0005,
+                     gamma=0.99, lr_critic=0.02, lr_actor=0.4, reward_goal=1.0,
+                     reward_obstacle=-1.0, reward_timeout=-0.5, learning_threshold=0.4,
+                     transfer_threshold=0.7, transfer_prob=0.5, max_steps=700)
+
+
+def test_the_defaults_are_the_papers_numbers_and_the_presets_its_systems():
+    config = Config()
+    assert {k: getattr(config, k) for k in PAPER_NUMBERS} == PAPER_NUMBERS
+    # Ours, documented in docs/deviations.md:
+    assert (config.detector_proximity, config.goal_signal) == (11.5, "absolute")
+    switches = {s: (c.context_detection, c.transfer, c.inherit_at_split)
+                for s, c in ((s, Config.preset(s)) for s in ("bandit", "c_transfer",
+                                                            "smart_c_bandit", "c_grail"))}
+    assert switches == {"bandit": ("none", False, False), "c_transfer": ("all", True, False),
+                        "smart_c_bandit": ("smart", False, False),
+                        "c_grail": ("smart", True, True)}
+    assert Config.preset("bandit").system == "bandit"
+
+
+def test_config_accepts_the_edges_of_each_range_and_nothing_beyond():
+    Config(pt=1, max_steps=1, max_goals=1, transfer_prob=0.0, gamma=1.0, competence_threshold=1.0,
+           noise_smoothing=0.0, noise_sd=0.0, lr_actor=0.0, lr_critic=0.0,
+           detector_proximity=1e-9, goal_tau=1e-9, expert_tau=1e-9, goal_signal="signed",
+           context_detection="all")
+    for field, value in [("transfer_prob", 1.0 + 1e-9), ("gamma", -1e-9), ("noise_sd", -1e-9),
+                         ("lr_critic", -1e-9), ("detector_proximity", 0.0), ("expert_tau", 0.0),
+                         ("pt", True), ("max_goals", 0), ("goal_value_smoothing", 1.5),
+                         ("expert_value_smoothing", -0.5), ("noise_decrease_smoothing", 2.0),
+                         ("learning_threshold", 1.1), ("transfer_threshold", -0.2),
+                         ("noise_smoothing", 1.01), ("goal_signal", "both")]:
+        with pytest.raises(ValueError, match=field):
+            Config(**{field: value})
+
+
 def test_presets_and_unknown_system():
     assert Config.preset("bandit").context_detection == "none"
     assert Config.preset("c_transfer").transfer and Config.preset("c_transfer").context_detection == "all"

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Mutation testing of the algorithm and the world, on demand (not in CI; about an hour for
+# cgrail and expert on 2 cores). cosmic-ray mutates one module at a time, each mutant in a
+# worker's own clone of the committed checkout, and runs the tests that cover it
+# (mutation/<module>.toml); docs/mutation.md records the score and every surviving mutant.
+#
+#   pip install cosmic-ray gitpython && mutation/run.sh [cgrail expert scene kinematics]
+#
+# Sessions (resumable: run again to finish one) and reports go to $MUTATION_WORK.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+work=${MUTATION_WORK:-/tmp/cgrail-mutation}
+modules=${*:-cgrail expert}
+mkdir -p "$work"
+# Two workers (ports 9871, 9872, as in the configs), each in its own clone of HEAD.
+cr-http-workers mutation/cgrail.toml "$(pwd)" > "$work/workers.log" 2>&1 &
+workers=$!
+trap 'kill $workers 2>/dev/null; pkill -f "cosmic-ray --verbosity INFO http-worker" || true' EXIT
+sleep 5
+for m in $modules; do
+    session="$work/$m.sqlite"
+    if [ ! -e "$session" ]; then
+        cosmic-ray init "mutation/$m.toml" "$session"
+        cr-filter-operators "$session" "mutation/$m.toml"
+    fi
+    cosmic-ray exec "mutation/$m.toml" "$session"
+    cr-report "$session" --show-pending > "$work/$m.txt"
+    tail -n 4 "$work/$m.txt"
+done
