@@ -214,7 +214,8 @@ def read_json(path: str):
 
 def write_log(path: str, log: list) -> None:
     def write(f):
-        with gzip.GzipFile(fileobj=f, mode="wb", mtime=0) as gz:
+        # No name and no time in the gzip header, so that the same log is the same bytes.
+        with gzip.GzipFile(filename="", fileobj=f, mode="wb", mtime=0) as gz:
             text = io.TextIOWrapper(gz, encoding="utf-8", newline="")
             writer = csv.writer(text)
             writer.writerow(LOG_FIELDS)

@@ -261,3 +261,13 @@ def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     assert experiment.code_hash(str(tmp_path)) == original
     (tmp_path / "expert.py").write_text(source.replace("RBF_PER_DIM = 5", "RBF_PER_DIM = 6", 1))
     assert experiment.code_hash(str(tmp_path)) != original
+
+
+def test_the_same_log_is_the_same_bytes(tmp_path):
+    """No file name nor time in the gzip header: a rerun's identical log is an identical file."""
+    rows = [(1, "goal", 0.5), (2, "timeout", 0.25)]
+    a, b = str(tmp_path / "a.csv.gz"), str(tmp_path / "sub-b.csv.gz")
+    experiment.write_log(a, rows)
+    experiment.write_log(b, rows)
+    assert open(a, "rb").read() == open(b, "rb").read()
+    assert [r["trial"] for r in experiment.read_log(a)] == ["1", "2"]
