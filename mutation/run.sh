@@ -16,13 +16,19 @@ mkdir -p "$work"
 cr-http-workers mutation/cgrail.toml "$(pwd)" > "$work/workers.log" 2>&1 &
 workers=$!
 trap 'kill $workers 2>/dev/null; pkill -f "cosmic-ray --verbosity INFO http-worker" || true' EXIT
-sleep 5
+for port in 9871 9872; do              # wait until both workers answer (cloning takes a while)
+    until python -c "import socket; socket.create_connection(('localhost', $port), 1)" 2>/dev/null; do
+        sleep 1
+    done
+done
 for m in $modules; do
     session="$work/$m.sqlite"
     if [ ! -e "$session" ]; then
         cosmic-ray init "mutation/$m.toml" "$session"
         cr-filter-operators "$session" "mutation/$m.toml"
     fi
+    # A mutant whose worker failed (not its tests) is tried again.
+    python -c "import sqlite3, sys; db = sqlite3.connect(sys.argv[1]); db.execute(\"delete from work_results where worker_outcome = 'abnormal'\"); db.commit()" "$session"
     cosmic-ray exec "mutation/$m.toml" "$session"
     cr-report "$session" --show-pending > "$work/$m.txt"
     tail -n 4 "$work/$m.txt"

@@ -221,6 +221,56 @@ def test_transfer_picks_the_best_expert_of_a_competent_context_half_of_the_time(
     assert all(agent_sb.transfer_source(0, ((1, 1),), 0.0) is None for _ in range(50))
 
 
+def test_transfer_is_attempted_with_the_transfer_probability():
+    for p, low, high in ((0.9, 330, 390), (0.1, 15, 70)):
+        agent, source, _ = agent_with_competent_source()
+        agent.config = Config.preset("c_grail", transfer_prob=p)
+        picks = [agent.transfer_source(0, ((1, 1),), prior_prob=0.0) for _ in range(400)]
+        assert low < sum(s is not None for s in picks) < high
+
+
+def test_the_held_out_expert_is_the_selectors_best_or_an_untrained_one():
+    agent, source, target = agent_with_competent_source()
+    goal = agent.known_goals[0]
+    known = np.zeros(9, np.uint8)                          # feature 1 absent: the source
+    assert agent.best_expert(goal, known, np.random.default_rng(0)) is source.experts[1]
+    unmet = np.zeros(9, np.uint8)
+    unmet[1] = 1                                           # the target context, no expert yet
+    fresh = agent.best_expert(goal, unmet, np.random.default_rng(0))
+    assert fresh.expert_id == -1 and not fresh.actor_w.any() and target.experts == [None, None]
+    goal.ucf.append(5)                                     # a context never met at all
+    assert agent.best_expert(goal, known, np.random.default_rng(0)).expert_id == -1
+
+
+def test_a_transfer_source_is_any_other_competent_context_and_strictly_above_07():
+    agent, source, target = agent_with_competent_source()
+    goal = agent.known_goals[0]
+    # Seen from the source's own context, the other one (after it in tuple order) is the
+    # only candidate once it is competent too; the context itself never is.
+    for _ in range(20):
+        agent.update_competence(0, ((1, 1),), 1)
+    target.expert_values[:] = [0.1, 0.8]
+    best = agent._expert_of(target, 1)
+    picks = {id(agent.transfer_source(0, ((1, 0),), 0.0)) for _ in range(200)}
+    assert picks == {id(None), id(best)}
+    # chi = 14/20 = 0.7 exactly is not above the threshold; 15/20 is.
+    for wins, competent in ((14, False), (15, True)):
+        for gm in [1] * wins + [0] * (20 - wins):
+            agent.update_competence(0, ((1, 1),), gm)
+        assert (((1, 1),) in goal.competent) == competent
+
+
+def test_no_goal_is_discovered_beyond_the_goal_selectors_units():
+    agent = Agent(Config.preset("bandit", max_goals=2), np.random.default_rng(0))
+    events = []
+    for k in range(3):
+        e = np.zeros((60, 80))
+        e[10 * k:10 * k + 3, 5:8] = 1 / 3
+        events.append(e)
+    assert [agent.discover_goal(e, k) for k, e in enumerate(events)] == [0, 1, -1]
+    assert len(agent.known_goals) == 2
+
+
 def test_transfer_copies_the_policy_only_after_a_successful_source_trial():
     agent, source, target = agent_with_competent_source()
     src = source.experts[1]

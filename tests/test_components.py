@@ -1,4 +1,6 @@
 """Each C-GRAIL component against hand-computed values."""
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, strategies as st
@@ -156,6 +158,9 @@ def test_the_defaults_are_the_papers_numbers_and_the_presets_its_systems():
                         "smart_c_bandit": ("smart", False, False),
                         "c_grail": ("smart", True, True)}
     assert Config.preset("bandit").system == "bandit"
+    assert Config() == Config.preset("c_grail")           # the defaults are C-GRAIL's
+    with pytest.raises(dataclasses.FrozenInstanceError):  # one config per run, never edited
+        Config().pt = 5
 
 
 def test_config_accepts_the_edges_of_each_range_and_nothing_beyond():
@@ -164,6 +169,7 @@ def test_config_accepts_the_edges_of_each_range_and_nothing_beyond():
            detector_proximity=1e-9, goal_tau=1e-9, expert_tau=1e-9, goal_signal="signed",
            context_detection="all")
     for field, value in [("transfer_prob", 1.0 + 1e-9), ("gamma", -1e-9), ("noise_sd", -1e-9),
+                         ("goal_tau", -0.5), ("detector_proximity", -3.0),
                          ("lr_critic", -1e-9), ("detector_proximity", 0.0), ("expert_tau", 0.0),
                          ("pt", True), ("max_goals", 0), ("goal_value_smoothing", 1.5),
                          ("expert_value_smoothing", -0.5), ("noise_decrease_smoothing", 2.0),
