@@ -233,3 +233,14 @@ def test_the_goal_selector_averages_the_absolute_competence_change_by_default():
             _, delta_c = agent.update_competence(0, (), gm)
         assert delta_c < 0
         assert np.sign(record.motivation) == sign
+
+
+def test_rbf_features_refuses_a_grid_or_output_of_another_size():
+    c = kin.arm_chain("left")
+    centres, inv = rbf_grid(c.lower, c.upper)
+    q = np.asarray(kin.HOME_ANGLES, float)
+    for bad_centres, size in ((centres[:, :4], N_FEATURES), (np.hstack([centres, centres[:, :1]]),
+                                                             N_FEATURES),
+                              (centres, N_FEATURES - 1), (centres, N_FEATURES + 1)):
+        with pytest.raises(ValueError, match="RBF_PER_DIM"):
+            rbf_features(q, np.ascontiguousarray(bad_centres), inv, np.empty(size))

@@ -54,3 +54,24 @@ def test_every_trial_draws_its_full_noise_budget_as_numpy_would():
         first = np.clip(0.5 + config.noise_smoothing * config.noise_sd * normals[0], 0, 1)
         np.testing.assert_allclose(attempt.commands[0], first, rtol=1e-12)
     assert lengths == {"early", "full"}      # both kinds of trial were checked
+
+
+def test_a_trial_starts_at_home_and_only_the_scoop_touches():
+    """q_log[0] is the home posture, and the swept contact test follows the scoop point from
+    home: a box between the elbow and the scoop (links do not collide) is never touched."""
+    import kinematics as kin
+    from cgrail import Agent, Config
+    from scene import NO_CONTACT, Scene, SceneConfig
+    elbow, scoop = kin.both_arms_points(0, kin.HOME_ANGLES)[0][3:5]
+    mid = 0.5 * (elbow + scoop)
+    box = (tuple(mid - 0.004), tuple(mid + 0.004))
+    far = ((5.0, 5.0, 5.0), (5.01, 5.01, 5.01))
+    scene = Scene(SceneConfig(target_centres=((5, 5, 5), (6, 6, 6), (7, 7, 7)),
+                              boxes=(box,) + (far,) * 8))
+    agent = Agent(Config(max_steps=5), np.random.default_rng(0), scene)
+    agent._buffers.q_log[:] = np.nan
+    still = agent.explorers[0]
+    still.noise_decrease = 1.0                  # no noise: the untrained arm stays at rest
+    attempt = agent.act(still, np.ones(9, np.uint8), learn=False)
+    np.testing.assert_array_equal(attempt.q_trajectory[0], kin.HOME_ANGLES)
+    assert attempt.touched == NO_CONTACT and attempt.steps == 5
