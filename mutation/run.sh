@@ -28,7 +28,7 @@ for m in $modules; do
         cr-filter-operators "$session" "mutation/$m.toml"
     fi
     # A mutant whose worker failed (not its tests) is tried again.
-    python -c "import sqlite3, sys; db = sqlite3.connect(sys.argv[1]); db.execute(\"delete from work_results where worker_outcome = 'abnormal'\"); db.commit()" "$session"
+    python -c "import sqlite3, sys; db = sqlite3.connect(sys.argv[1]); db.execute(\"delete from work_results where worker_outcome = 'ABNORMAL'\"); db.commit()" "$session"
     cosmic-ray exec "mutation/$m.toml" "$session"
     cr-report "$session" --show-pending > "$work/$m.txt"
     tail -n 4 "$work/$m.txt"
