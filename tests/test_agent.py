@@ -238,6 +238,8 @@ def test_the_held_out_expert_is_the_selectors_best_or_an_untrained_one():
     unmet[1] = 1                                           # the target context, no expert yet
     fresh = agent.best_expert(goal, unmet, np.random.default_rng(0))
     assert fresh.expert_id == -1 and not fresh.actor_w.any() and target.experts == [None, None]
+    arms = {agent.best_expert(goal, unmet, np.random.default_rng(k)).arm for k in range(30)}
+    assert arms == {0, 1}                                  # either arm, at random
     goal.ucf.append(5)                                     # a context never met at all
     assert agent.best_expert(goal, known, np.random.default_rng(0)).expert_id == -1
 
