@@ -1,4 +1,5 @@
 """The fast forward kinematics against Pinocchio, joint limits, and input checks."""
+import dataclasses
 import itertools
 import os
 
@@ -109,3 +110,16 @@ def test_both_arms_points_checks_the_arm_index_and_the_angles():
     with pytest.raises(ValueError, match="q must be finite"):
         kin.both_arms_points(0, [np.nan, 0, 0, 0.5])
     assert len(kin.both_arms_points(1, kin.HOME_ANGLES)) == 2
+
+
+def test_checked_inputs_and_shared_state_cannot_be_changed_by_mistake():
+    for bad in (np.zeros(5), np.zeros((2, 2))):
+        with pytest.raises(ValueError, match=r"q must have shape \(4,\)"):
+            kin.scoop_point("left", bad)
+    with pytest.raises(ValueError, match=r"arm index 0\.\.1"):
+        kin.both_arms_points(2, kin.HOME_ANGLES)
+    with pytest.raises(dataclasses.FrozenInstanceError):      # one chain per arm, shared
+        kin.arm_chain("left").tip = np.zeros(3)
+    idle = kin.both_arms_points(0, kin.HOME_ANGLES)[1]        # the other arm's home points
+    with pytest.raises(ValueError, match="read-only"):
+        idle[4, 0] = 1.0
