@@ -1,7 +1,7 @@
 """Speed of the project, measured (never asserted): ``python bench.py`` (``--quick`` for less).
 
 Prints, as medians over repeats with their spread (min, max):
-- the compiled time-step loop (``expert.run_steps``) in us per step, and the very same source
+- the compiled time-step loop (``expert._run_steps``) in us per step, and the very same source
   run as plain Python (``NUMBA_DISABLE_JIT=1``, in a subprocess), interleaved in the same run,
   and their ratio;
 - per preset, end to end from a fresh agent (one process per core, all at once, so that the
@@ -41,7 +41,7 @@ REFERENCE_SUMMARY = os.path.join(HERE, "results", "paper", "summary.json")
 
 
 def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
-    """us per step of run_steps on full-length learning trials (nothing reachable is touched)."""
+    """us per step of _run_steps on full-length learning trials (nothing reachable is touched)."""
     far = Scene(SceneConfig(target_centres=((5, 5, 5), (6, 6, 6), (7, 7, 7))))
     agent = Agent(Config(max_steps=steps), np.random.default_rng(seed), far)
     expert = Expert(1, 0)
@@ -56,9 +56,9 @@ def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
 def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     """One agent from scratch, timed over ``trials`` trials after ``skip`` untimed ones:
     rates, time outside the compiled loop, peak memory. The compiled loop is timed by
-    wrapping ``cgrail.run_steps`` for the duration (``loop_calls`` counts its calls)."""
+    wrapping ``cgrail._run_steps`` for the duration (``loop_calls`` counts its calls)."""
     inside, calls = [0.0], [0]
-    compiled = cgrail.run_steps
+    compiled = cgrail._run_steps
 
     def timed(*args):
         t = time.perf_counter()
@@ -66,7 +66,7 @@ def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
         inside[0] += time.perf_counter() - t
         calls[0] += 1
         return out
-    cgrail.run_steps = timed
+    cgrail._run_steps = timed
     try:
         agent = Agent(Config.preset(system), np.random.default_rng(seed))
         for _ in range(max(1, skip)):
@@ -76,7 +76,7 @@ def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
         steps = sum(agent.run_trial().steps for _ in range(trials))
         elapsed = time.perf_counter() - start
     finally:
-        cgrail.run_steps = compiled
+        cgrail._run_steps = compiled
     return {"system": system, "trials_per_s": trials / elapsed, "us_per_step": elapsed / steps * 1e6,
             "loop_us_per_step": inside[0] / steps * 1e6,
             "outside_us_per_trial": (elapsed - inside[0]) / trials * 1e6,
@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     repeats = args.repeats or (3 if args.quick else 5)
     trials = 600 if args.quick else 2000
 
-    print("== the compiled time-step loop (expert.run_steps) vs the same source un-jitted")
+    print("== the compiled time-step loop (expert._run_steps) vs the same source un-jitted")
     jit, plain = [], []
     for k in range(repeats):                       # interleaved, so both see the same machine
         jit.append(step_loop_us(20, 700, seed=k))

@@ -23,7 +23,7 @@ import numpy as np
 
 import kinematics as kin
 from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, rbf_grid,
-                    run_steps, td_update)
+                    _run_steps, _td_update)
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")
@@ -295,7 +295,7 @@ class Attempt:
     (which the agent learns from once goal matching has given its reward)."""
     arm: int
     steps: int
-    touched: int              # object id (scene.first_contact), NO_CONTACT at time-out
+    touched: int              # object id (scene._first_contact), NO_CONTACT at time-out
     q_trajectory: np.ndarray  # (steps + 1, 4) postures of the acting arm
     commands: np.ndarray      # (steps, 4) the commands o^n sent
     v_last: float             # V_{t-1} of the last step's start state
@@ -461,8 +461,8 @@ class Agent:
                                   kin.DT, c.gamma, c.lr_critic, c.lr_actor, learn)
         weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
                                expert.critic_w, expert.critic_b)
-        steps, touched, v_prev = run_steps(q, self.chains[expert.arm], self.scene.objects, phi,
-                                           weights, constants, rng or self.rng, b)
+        steps, touched, v_prev = _run_steps(q, self.chains[expert.arm], self.scene.objects, phi,
+                                            weights, constants, rng or self.rng, b)
         return Attempt(arm=expert.arm, steps=steps, touched=touched,
                        q_trajectory=b.q_log[:steps + 1].copy(),
                        commands=b.command_log[:steps].copy(), v_last=v_prev,
@@ -506,9 +506,9 @@ class Agent:
         if not learn:
             return
         c = self.config
-        td_update(attempt.y_last, attempt.o_last, attempt.command_last, attempt.v_last, 0.0,  # Alg.1 L26
-                  trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,
-                  expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b)
+        _td_update(attempt.y_last, attempt.o_last, attempt.command_last, attempt.v_last,  # Alg.1 L26
+                   0.0, trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,
+                   expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b)
 
     def smart_context_detector(self, g: int, attempt: Attempt,
                                prior_prob: float) -> tuple[int, float]:

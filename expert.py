@@ -11,9 +11,11 @@ EMA ``d`` grows. Learning is TD(0):
     du      = eta_c delta y
     dW_j    = eta_a delta (o^n_j - o_j) o_j (1 - o_j) y
 
-:func:`run_steps` is the inner loop (act, integrate, observe, update) compiled with numba;
+:func:`_run_steps` is the inner loop (act, integrate, observe, update) compiled with numba;
 with ``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python, which is the
 readable reference the tests compare it with. All sums are written out (no BLAS calls).
+The compiled kernels trust their inputs and are private (``_``); the agent's methods are
+the checked way in.
 
 The 625-term sums of the critic and the actor are compiled with ``fastmath={"reassoc"}``:
 summed in one running total they are chains of 625 dependent additions, which bounded the
@@ -31,8 +33,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from kinematics import arm_points
-from scene import NO_CONTACT, move_arm
+from kinematics import _arm_points
+from scene import NO_CONTACT, _move_arm
 
 N_JOINTS = 4
 RBF_PER_DIM = 5
@@ -120,7 +122,7 @@ def logistic(s):
 
 
 @njit(cache=True, fastmath=SUMS)
-def critic_value(y, critic_w, critic_b):
+def _critic_value(y, critic_w, critic_b):
     """V = b_V + sum_i u_i y_i."""
     v = critic_b[0]
     for i in range(y.shape[0]):
@@ -129,11 +131,11 @@ def critic_value(y, critic_w, critic_b):
 
 
 @njit(cache=True, fastmath=SUMS)
-def value_and_action(y, actor_w, actor_b, critic_w, critic_b, o):
+def _value_and_action(y, actor_w, actor_b, critic_w, critic_b, o):
     """The critic's V and the actor's o_j = logistic(b_j + sum_i w_ji y_i), one pass over y.
 
     Writes ``o``, returns V. Walking the features once keeps the five sums independent, so
-    the CPU overlaps them; each is reassociated into vector lanes like :func:`critic_value`'s
+    the CPU overlaps them; each is reassociated into vector lanes like :func:`_critic_value`'s
     (as plain Python, each sum runs in feature order).
     """
     w0, w1, w2, w3 = actor_w[0], actor_w[1], actor_w[2], actor_w[3]
@@ -163,12 +165,13 @@ def actor_step(lr_actor, delta, command_j, o_j):
 
 
 @njit(cache=True)
-def td_update(y, o, command, v_prev, v_next, reward, gamma, lr_critic, lr_actor,
-              actor_w, actor_b, critic_w, critic_b):
+def _td_update(y, o, command, v_prev, v_next, reward, gamma, lr_critic, lr_actor,
+               actor_w, actor_b, critic_w, critic_b):
     """One TD(0) step of critic and actor on the transition from features ``y``.
 
     delta = r + gamma V_t - V_{t-1}; critic += eta_c delta y; actor += eta_a delta
-    (o^n - o) o (1 - o) y (biases at the same rates). Returns delta.
+    (o^n - o) o (1 - o) y (biases at the same rates). Returns delta. Compiled and unchecked:
+    ``Agent.learn_last_step`` calls it with an Attempt's arrays.
     """
     delta = td_error(reward, gamma, v_next, v_prev)
     step_c = lr_critic * delta
@@ -185,14 +188,14 @@ def td_update(y, o, command, v_prev, v_next, reward, gamma, lr_critic, lr_actor,
 
 
 @njit(cache=True, fastmath=SUMS)
-def td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_critic,
-                      lr_actor, actor_w, actor_b, critic_w, critic_b):
-    """:func:`td_update` on the transition from ``y``, then :func:`value_and_action` at
+def _td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_critic,
+                       lr_actor, actor_w, actor_b, critic_w, critic_b):
+    """:func:`_td_update` on the transition from ``y``, then :func:`_value_and_action` at
     ``y_next`` with the updated weights, in one pass over the features.
 
     The step loop's every step does both; in one pass each weight is loaded and stored once
-    (1.6x faster). The updated weights are those of :func:`td_update`, bit for bit; the
-    sums are formed as :func:`value_and_action` forms them. Writes ``o``, returns V(y_next).
+    (1.6x faster). The updated weights are those of :func:`_td_update`, bit for bit; the
+    sums are formed as :func:`_value_and_action` forms them. Writes ``o``, returns V(y_next).
     """
     delta = td_error(reward, gamma, v_next, v_prev)
     step_c = lr_critic * delta
@@ -225,7 +228,7 @@ def td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_c
 
 
 @njit(cache=True)
-def run_steps(q, chain, objects, present, expert, constants, rng, buffers):
+def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
     """Algorithm 1's time-step loop for one trial, up to ``constants.n_steps`` steps.
 
     ``chain``: the acting arm (``kinematics.ChainArrays``); ``objects`` and ``present``: the
@@ -247,6 +250,9 @@ def run_steps(q, chain, objects, present, expert, constants, rng, buffers):
     where trials end.
 
     Returns (steps taken, id of the object touched or -1, V of the last step's start state).
+
+    Compiled and unchecked (a wrong shape reads or writes past an array): ``Agent.act``
+    builds every input.
     """
     c, e = constants, expert
     y, o, command = buffers.y, buffers.o, buffers.command
@@ -254,16 +260,16 @@ def run_steps(q, chain, objects, present, expert, constants, rng, buffers):
     noise = np.zeros(4)
     y_start, y_next = y, np.empty(y.shape[0])   # two buffers, swapped each step
     buffers.q_log[0] = q
-    arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
+    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
     p_prev = points[4].copy()
     rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y)
-    v_prev = value_and_action(y, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
+    v_prev = _value_and_action(y, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
     for t in range(c.n_steps):                                        # Alg.1 L8, L21, L22
         for j in range(4):
             noise[j] += c.noise_smoothing * (c.noise_sd * rng.standard_normal() - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)
         buffers.command_log[t] = command
-        hit = move_arm(q, command, c.max_speed, c.dt, chain, objects, present,    # Alg.1 L23
+        hit = _move_arm(q, command, c.max_speed, c.dt, chain, objects, present,    # Alg.1 L23
                        points, p_prev)
         buffers.q_log[t + 1] = q                                      # Alg.1 L24
         if hit != NO_CONTACT or t == c.n_steps - 1:
@@ -274,11 +280,11 @@ def run_steps(q, chain, objects, present, expert, constants, rng, buffers):
             return t + 1, hit, v_prev     # the last transition is learnt by the caller
         rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y_next)
         if c.learn:                         # Alg.1 L25-L26 (r = 0), then next step's V and o
-            v_prev = td_update_and_act(y, y_next, o, command, v_prev,
-                                       critic_value(y_next, e.critic_w, e.critic_b), 0.0,
-                                       c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,
-                                       e.critic_w, e.critic_b)
+            v_prev = _td_update_and_act(y, y_next, o, command, v_prev,
+                                        _critic_value(y_next, e.critic_w, e.critic_b), 0.0,
+                                        c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,
+                                        e.critic_w, e.critic_b)
         else:
-            v_prev = value_and_action(y_next, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
+            v_prev = _value_and_action(y_next, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
         y, y_next = y_next, y
     return c.n_steps, NO_CONTACT, v_prev

@@ -2,7 +2,7 @@
 
 So that other agents (SAC with HER, PPO, other curricula) can be compared on the task of the
 paper. It runs the very same world step as the C-GRAIL agent's compiled loop
-(``scene.move_arm``: commands -> joint velocities -> integration within the limits -> Pinocchio
+(``scene._move_arm``: commands -> joint velocities -> integration within the limits -> Pinocchio
 -checked FK -> swept contact) and the same reward rule (``cgrail.trial_reward``).
 Needs the optional extra: ``pip install -e '.[gym]'``.
 
@@ -28,7 +28,7 @@ from gymnasium import spaces
 import kinematics as kin
 from cgrail import Config, trial_reward
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene, SceneConfig,
-                   check_context, move_arm)
+                   check_context, _move_arm)
 
 ENV_ID = "CGrail/ICubReach-v0"
 # Arms that reach each target (left, centre, right), as checked by tests/test_geometry.py.
@@ -90,8 +90,8 @@ class ICubReachEnv(gym.Env):
         self.goal, self.arm = int(goal), arm
         self.chain = kin.arm_chain(arm)
         self.q = kin.HOME_ANGLES.copy()
-        kin.arm_points(self.chain.rotations, self.chain.translations, self.chain.axes,
-                       self.chain.tip, self.q, self._points)
+        kin._arm_points(self.chain.rotations, self.chain.translations, self.chain.axes,
+                        self.chain.tip, self.q, self._points)
         self._p_prev[:] = self._points[4]
         self._achieved[:] = self._points[4]
         self.t, self.touched = 0, NO_CONTACT
@@ -102,8 +102,8 @@ class ICubReachEnv(gym.Env):
         if self.touched != NO_CONTACT:
             raise RuntimeError("the episode has terminated; call reset()")
         start = self._p_prev.copy()
-        hit = move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain.arrays(),
-                       self.scene.objects, self.context, self._points, self._p_prev)
+        hit = _move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain.arrays(),
+                        self.scene.objects, self.context, self._points, self._p_prev)
         self.t += 1
         self.touched = int(hit)
         self._achieved[:] = self._points[4] if hit == NO_CONTACT else \

@@ -11,7 +11,7 @@ The model is the iCub URDF shipped by example-robot-data, reduced with
 ``half_sitting`` posture (torso straight, see docs/deviations.md).
 Frame axes of this URDF: z up, the robot faces -x, +y is the robot's right.
 
-Pinocchio is the oracle; the hot loop uses :func:`arm_points`, a numba-compiled chain of the
+Pinocchio is the oracle; the hot loop uses :func:`_arm_points`, a numba-compiled chain of the
 same joint placements and axes, checked against ``pin.forwardKinematics`` in the tests.
 """
 from __future__ import annotations
@@ -136,7 +136,7 @@ ChainArrays = namedtuple("ChainArrays", "rotations translations axes tip lower u
 
 @dataclass(frozen=True)
 class ArmChain:
-    """One arm as a serial chain, the data :func:`arm_points` needs.
+    """One arm as a serial chain, the data :func:`_arm_points` needs.
 
     ``rotations[i]``, ``translations[i]``: placement of joint i in its parent joint's frame;
     ``axes[i]``: joint i's rotation axis in its own frame; ``tip``: the scoop point in the
@@ -212,13 +212,14 @@ def _matmul3(a, b, out):
 
 
 @njit(cache=True)
-def arm_points(rotations, translations, axes, tip, q, out):
+def _arm_points(rotations, translations, axes, tip, q, out):
     """Forward kinematics of one arm: world positions of its 4 joints and the scoop point.
 
     Writes ``out[0..3]`` (joint origins) and ``out[4]`` (scoop point) in place.
     Same arithmetic as ``pin.forwardKinematics`` on the reduced model: each joint's
     placement in its parent, then the rotation about its axis. One scratch allocation per
-    call (the hot loop runs this every step).
+    call (the hot loop runs this every step). Compiled and unchecked: Python code calls
+    :func:`scoop_point` or :func:`both_arms_points`, which check the arm and the angles.
     """
     work = np.empty((3, 3, 3))
     rot, placed, turn = work[0], work[1], work[2]
@@ -243,7 +244,7 @@ def scoop_point(arm: str, q) -> np.ndarray:
     """World position of ``arm``'s scoop point at joint angles ``q`` (checked inputs)."""
     c = arm_chain(arm)
     out = np.empty((5, 3))
-    arm_points(c.rotations, c.translations, c.axes, c.tip, check_q(q), out)
+    _arm_points(c.rotations, c.translations, c.axes, c.tip, check_q(q), out)
     return out[4].copy()
 
 
@@ -259,7 +260,7 @@ def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
             continue
         c = arm_chain(arm)
         points = np.empty((5, 3))
-        arm_points(c.rotations, c.translations, c.axes, c.tip, check_q(q), points)
+        _arm_points(c.rotations, c.translations, c.axes, c.tip, check_q(q), points)
         out.append(points)
     return out
 
@@ -268,7 +269,7 @@ def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
 def _home_points(arm: str) -> np.ndarray:
     c = arm_chain(arm)
     points = np.empty((5, 3))
-    arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(HOME_ANGLES, float), points)
+    _arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(HOME_ANGLES, float), points)
     points.setflags(write=False)                # shared by every caller
     return points
 
@@ -289,9 +290,9 @@ def command_to_velocity(command, max_speed):
 
 
 @njit(cache=True)
-def integrate(q, command, max_speed, dt, lower, upper):
+def _integrate(q, command, max_speed, dt, lower, upper):
     """One Euler step of the joint angles under velocity commands, clipped to the limits
-    (in place)."""
+    (in place; compiled and unchecked: the step loop calls it)."""
     for i in range(q.shape[0]):
         v = q[i] + command_to_velocity(command[i], max_speed) * dt
         q[i] = min(max(v, lower[i]), upper[i])

@@ -42,7 +42,7 @@ from numba import njit
 import kinematics as kin
 import planning
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, SCENES, SIDES,
-                   TARGET_NAMES, Scene, SceneConfig, first_contact)
+                   TARGET_NAMES, Scene, SceneConfig, _first_contact)
 
 GRID_STEP = 0.05        # rad, the flood fill's joint-space resolution (the agent's full-speed step)
 
@@ -66,7 +66,7 @@ def joint_grid(arm: str, step: float = GRID_STEP) -> tuple:
 
 @njit(cache=True)
 def _grid_points(v0, v1, v2, v3, rotations, translations, axes, tip):
-    """The scoop point at every grid node: :func:`kinematics.arm_points`'s chain, with each
+    """The scoop point at every grid node: :func:`kinematics._arm_points`'s chain, with each
     joint's partial transform computed once per value of the joints before it."""
     out = np.empty((v0.size * v1.size * v2.size * v3.size, 3))
     rot = np.empty((5, 3, 3))            # rot[k]: orientation after joints 0..k-1
@@ -157,7 +157,7 @@ def _flood(points, dims, start, centres, radius, box_lo, box_hi, present, touche
                 if length2 < free_radius * free_radius:
                     hit = NO_CONTACT
                 else:
-                    hit = first_contact(p, q, centres, radius, box_lo, box_hi, present)
+                    hit = _first_contact(p, q, centres, radius, box_lo, box_hi, present)
                 if hit == NO_CONTACT:
                     if not visited[nb]:
                         visited[nb] = 1

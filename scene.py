@@ -41,14 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from kinematics import arm_points, integrate
+from kinematics import _arm_points, _integrate
 
 N_TARGETS = 3
 SIDES = ("left", "middle", "right")
 N_OBSTACLES = N_TARGETS * len(SIDES)
 TARGET_NAMES = ("left", "centre", "right")
-NO_CONTACT = -1          # first_contact(): nothing touched
-# Object ids returned by first_contact(): 0..2 targets, 3..11 obstacles (3 + obstacle index).
+NO_CONTACT = -1          # _first_contact(): nothing touched
+# Object ids returned by _first_contact(): 0..2 targets, 3..11 obstacles (3 + obstacle index).
 FIRST_OBSTACLE_ID = N_TARGETS
 
 IMAGE_WIDTH, IMAGE_HEIGHT = 80, 60
@@ -199,7 +199,7 @@ class Scene:
     # -- contact --------------------------------------------------------------------------
     def contact(self, p_from, p_to, context) -> int:
         """Id of the first object the scoop touches moving p_from -> p_to (-1 if none)."""
-        return int(first_contact(np.asarray(p_from, float), np.asarray(p_to, float),
+        return int(_first_contact(np.asarray(p_from, float), np.asarray(p_to, float),
                                  self.target_centres, self.target_radius,
                                  self.box_lo, self.box_hi, check_context(context)))
 
@@ -207,7 +207,7 @@ class Scene:
     def render(self, context, targets_on, arm_points_list) -> np.ndarray:
         """The 60x80 RGB camera frame: present obstacles, targets, then the blue arms.
 
-        ``arm_points_list``: for each arm, its (5, 3) points from ``kinematics.arm_points``
+        ``arm_points_list``: for each arm, its (5, 3) points from ``kinematics._arm_points``
         (4 joint origins and the scoop), drawn as thick blue segments and a scoop disc.
         """
         context = check_context(context)
@@ -456,11 +456,12 @@ def _segment_hits_box(p, q, lo, hi):
 
 
 @njit(cache=True)
-def first_contact(p, q, centres, radius, box_lo, box_hi, present):
+def _first_contact(p, q, centres, radius, box_lo, box_hi, present):
     """Swept contact test of the scoop point along p->q (no tunnelling through thin objects).
 
     Returns the id of the object entered first: a target 0..2, an obstacle 3 + k for a
-    present obstacle k, or -1 (NO_CONTACT).
+    present obstacle k, or -1 (NO_CONTACT). Compiled and unchecked: Python code calls
+    :meth:`Scene.contact`, which checks the context.
     """
     best_t, best = 2.0, -1
     for i in range(centres.shape[0]):
@@ -476,18 +477,19 @@ def first_contact(p, q, centres, radius, box_lo, box_hi, present):
 
 
 @njit(cache=True)
-def move_arm(q, command, max_speed, dt, chain, objects, present, points, p_prev):
+def _move_arm(q, command, max_speed, dt, chain, objects, present, points, p_prev):
     """One control step of the world, shared by the agent's step loop and the Gymnasium env.
 
     Commands in [0, 1] -> joint velocities -> integrated angles (within the limits) -> the
     arm's FK ``points`` -> swept contact of the scoop from ``p_prev`` (then set to the new
     scoop point). ``chain``: ``kinematics.ChainArrays``; ``objects``: :data:`ObjectArrays`;
     ``present``: the context's 9 bits. Updates ``q``, ``points`` and ``p_prev`` in place;
-    returns the id of the object touched on the way, or -1.
+    returns the id of the object touched on the way, or -1. Compiled and unchecked: the step
+    loop and the Gymnasium environment (which checks its action and context) call it.
     """
-    integrate(q, command, max_speed, dt, chain.lower, chain.upper)
-    arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
-    hit = first_contact(p_prev, points[4], objects.centres, objects.radius, objects.box_lo,
+    _integrate(q, command, max_speed, dt, chain.lower, chain.upper)
+    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
+    hit = _first_contact(p_prev, points[4], objects.centres, objects.radius, objects.box_lo,
                         objects.box_hi, present)
     p_prev[:] = points[4]
     return hit

@@ -8,8 +8,8 @@ from hypothesis import given, strategies as st
 import kinematics as kin
 from cgrail import CM, GM, Config, chi, competence_improvement, is_new_goal, \
     normalised_event, softmax
-from expert import (N_FEATURES, rbf_features, rbf_grid, td_update, td_update_and_act,
-                    value_and_action)
+from expert import (N_FEATURES, rbf_features, rbf_grid, _td_update, _td_update_and_act,
+                    _value_and_action)
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
@@ -40,7 +40,7 @@ def test_one_td_step_of_critic_and_actor():
     critic_w = np.array([0.2, 0.1, -0.3])
     critic_b = np.array([0.1])
     v_prev, v_next, r, gamma, lr_c, lr_a = 0.4, 0.7, -0.5, 0.99, 0.02, 0.4
-    delta = td_update(y, o, command, v_prev, v_next, r, gamma, lr_c, lr_a,
+    delta = _td_update(y, o, command, v_prev, v_next, r, gamma, lr_c, lr_a,
                       actor_w, actor_b, critic_w, critic_b)
     expected_delta = -0.5 + 0.99 * 0.7 - 0.4                  # = -0.207
     assert delta == pytest.approx(expected_delta)
@@ -57,7 +57,7 @@ def test_one_td_step_of_critic_and_actor():
 
 def test_terminal_step_uses_zero_next_value():
     y, o, cmd = np.ones(2), np.array([0.5]), np.array([0.5])
-    delta = td_update(y, o, cmd, 0.3, 0.0, 1.0, 0.99, 0.02, 0.4, np.zeros((1, 2)), np.zeros(1),
+    delta = _td_update(y, o, cmd, 0.3, 0.0, 1.0, 0.99, 0.02, 0.4, np.zeros((1, 2)), np.zeros(1),
                       np.zeros(2), np.zeros(1))
     assert delta == pytest.approx(0.7)
 
@@ -209,9 +209,9 @@ def test_fused_td_update_and_act_equals_td_update_then_value_and_action():
     separate = [w.copy() for w in weights]
     o_fused, o_separate = o.copy(), np.empty(4)
     args = (0.3, -0.2, 0.0, 0.99, 0.02, 0.4)          # v_prev, v_next, r, gamma, eta_c, eta_a
-    v_fused = td_update_and_act(y, y_next, o_fused, command, *args, *fused)
-    td_update(y, o, command, *args, *separate)
-    v_separate = value_and_action(y_next, *separate, o_separate)
+    v_fused = _td_update_and_act(y, y_next, o_fused, command, *args, *fused)
+    _td_update(y, o, command, *args, *separate)
+    v_separate = _value_and_action(y_next, *separate, o_separate)
     for a, b in zip(fused, separate):                  # the same updated weights, bit for bit
         np.testing.assert_array_equal(a, b)
     assert np.abs(fused[0] - weights[0]).max() > 0     # and they did move

@@ -25,7 +25,7 @@ def pinocchio_points(arm, q):
 def fast_points(arm, q):
     c = kin.arm_chain(arm)
     out = np.empty((5, 3))
-    kin.arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(q, float), out)
+    kin._arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(q, float), out)
     return out
 
 
@@ -81,7 +81,7 @@ def test_integration_never_leaves_the_limits(start, commands, arm):
     q = c.lower + np.array(start) * (c.upper - c.lower)
     for command in commands:
         before = q.copy()
-        kin.integrate(q, np.array(command), kin.MAX_JOINT_SPEED, kin.DT, c.lower, c.upper)
+        kin._integrate(q, np.array(command), kin.MAX_JOINT_SPEED, kin.DT, c.lower, c.upper)
         assert np.all(q >= c.lower) and np.all(q <= c.upper)
         assert np.all(np.abs(q - before) <= kin.MAX_JOINT_SPEED * kin.DT + 1e-12)
 

@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 import kinematics as kin
 import planning
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene,
-                   SceneConfig, change_map, check_context, first_contact, is_blue)
+                   SceneConfig, change_map, check_context, _first_contact, is_blue)
 
 SCENE = Scene()
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)
@@ -116,7 +116,7 @@ def test_swept_contact_agrees_with_dense_sampling_both_ways(obj, offset, directi
     """Contact is reported if and only if the densely sampled segment comes within half a
     sample spacing of some object (segments aimed at the objects, crossing or just missing)."""
     p, q = aimed_segment(obj, offset, direction, before, after)
-    hit = first_contact(p, q, SCENE.target_centres, SCENE.target_radius, SCENE.box_lo,
+    hit = _first_contact(p, q, SCENE.target_centres, SCENE.target_radius, SCENE.box_lo,
                         SCENE.box_hi, ALL)
     n = 4001
     pts = p + np.linspace(0, 1, n)[:, None] * (q - p)
@@ -137,7 +137,7 @@ def test_the_aimed_segments_both_cross_and_miss():
         direction = rng.uniform(-1, 1, 3)
         p, q = aimed_segment(int(rng.integers(len(OBJECTS))), rng.uniform(-1.4, 1.4, 3),
                              direction, rng.uniform(0, 0.05), rng.uniform(0.001, 0.05))
-        hits.append(first_contact(p, q, SCENE.target_centres, SCENE.target_radius,
+        hits.append(_first_contact(p, q, SCENE.target_centres, SCENE.target_radius,
                                   SCENE.box_lo, SCENE.box_hi, ALL) != NO_CONTACT)
     assert 0.25 < np.mean(hits) < 0.9
 

@@ -17,7 +17,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def test_jitted_and_plain_python_step_loop_agree_on_contacts_trajectories_and_weights(tmp_path):
-    assert hasattr(expert.run_steps, "py_func")          # it really is compiled here
+    assert hasattr(expert._run_steps, "py_func")          # it really is compiled here
     jitted, plain = tmp_path / "jit.npz", tmp_path / "plain.npz"
     probe(jitted)
     env = dict(os.environ, NUMBA_DISABLE_JIT="1",
