@@ -7,6 +7,8 @@
 #   pip install cosmic-ray gitpython && mutation/run.sh [cgrail expert scene kinematics]
 #
 # Sessions (resumable: run again to finish one) and reports go to $MUTATION_WORK.
+# MUTATION_SAMPLE=N keeps a seeded random N of a new session's mutants (mutation/sample.py):
+# every one of scene.py's would take about 7 hours.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${MUTATION_WORK:-/tmp/cgrail-mutation}
@@ -26,6 +28,9 @@ for m in $modules; do
     if [ ! -e "$session" ]; then
         cosmic-ray init "mutation/$m.toml" "$session"
         cr-filter-operators "$session" "mutation/$m.toml"
+        if [ -n "${MUTATION_SAMPLE:-}" ]; then
+            python mutation/sample.py "$session" "$MUTATION_SAMPLE"
+        fi
     fi
     # A mutant whose worker failed (not its tests) is tried again.
     python -c "import sqlite3, sys; db = sqlite3.connect(sys.argv[1]); db.execute(\"delete from work_results where worker_outcome = 'ABNORMAL'\"); db.commit()" "$session"
