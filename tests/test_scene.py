@@ -5,8 +5,9 @@ from hypothesis import given, settings, strategies as st
 
 import kinematics as kin
 import planning
-from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene,
-                   SceneConfig, change_map, check_context, _first_contact, is_blue)
+from scene import (ARM_BLUE, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES,
+                   N_TARGETS, NO_CONTACT, OBSTACLE_COLOUR, SCENES, Scene, SceneConfig,
+                   change_map, check_context, _first_contact, is_blue)
 
 SCENE = Scene()
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)
@@ -301,3 +302,73 @@ def test_compiled_camera_equals_the_numpy_rasteriser(bits, on, arm, u, du):
                   numpy_render(SCENE, context, lit, after))
         np.testing.assert_array_equal(SCENE.touch_event(context, touched, before, after),
                                       change_map(*frames))
+
+
+# -- rules the mutants of scene.py showed untested (docs/mutation.md) --------------------
+@settings(max_examples=40, deadline=None)
+@given(corners=st.lists(st.tuples(st.integers(0, IMAGE_HEIGHT - 1), st.integers(0, IMAGE_HEIGHT - 1),
+                                  st.integers(0, IMAGE_WIDTH - 1), st.integers(0, IMAGE_WIDTH - 1)),
+                        min_size=N_OBSTACLES, max_size=N_OBSTACLES),
+       bits=st.lists(st.integers(0, 1), min_size=9, max_size=9))
+def test_a_box_is_closed_its_faces_on_pixel_centres_painted(corners, bits):
+    """A box's footprint includes its faces: boxes whose faces lie exactly on pixel centres
+    (anywhere in the frame, any aspect) paint those pixels, as the numpy rasteriser does."""
+    xs, ys = SCENE._pixel_xy
+    boxes = []
+    for k, (r0, r1, c0, c1) in enumerate(corners):
+        (r0, r1), (c0, c1) = sorted((r0, r1 + 1)), sorted((c0, c1 + 1))
+        r1, c1 = min(r1, IMAGE_HEIGHT - 1), min(c1, IMAGE_WIDTH - 1)
+        if r0 == r1 or c0 == c1:
+            r0, c0 = r1 - 1, c1 - 1
+        boxes.append(((xs[r0], ys[c0], 0.1 + 0.01 * k), (xs[r1], ys[c1], 0.2 + 0.01 * k)))
+    scene = Scene(SceneConfig(boxes=tuple(boxes)))
+    context, off = np.array(bits, np.uint8), np.zeros(N_TARGETS, bool)
+    frame = scene.render(context, off, [])
+    np.testing.assert_array_equal(frame, numpy_render(scene, context, off, []))
+    top = max((k for k in range(N_OBSTACLES) if bits[k]), default=None,
+              key=lambda k: boxes[k][1][2])
+    if top is not None:                 # the highest box shows its whole closed rectangle
+        (r0, c0), (r1, c1) = [(int(np.flatnonzero(xs == lo[0])[0]), int(np.flatnonzero(ys == lo[1])[0]))
+                              for lo in (boxes[top][0], boxes[top][1])]
+        assert np.all(frame[r0:r1 + 1, c0:c1 + 1] == OBSTACLE_COLOUR)
+
+
+def test_painter_order_lists_every_object_once_lowest_top_first():
+    for name in SCENES:
+        scene = Scene(SceneConfig.preset(name))
+        order = scene._painter_order
+        assert sorted(order) == list(range(N_TARGETS + N_OBSTACLES))
+        tops = [scene.box_hi[i - FIRST_OBSTACLE_ID, 2] if i >= FIRST_OBSTACLE_ID
+                else scene.target_centres[i, 2] + scene.target_radius for i in order]
+        assert tops == sorted(tops)
+
+
+def test_change_map_marks_every_changed_pixel_not_blue_in_either_frame():
+    rng = np.random.default_rng(5)
+    before = rng.integers(0, 256, (IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
+    after = before.copy()
+    lower, raise_, blue = (rng.random((IMAGE_HEIGHT, IMAGE_WIDTH)) < 0.2 for _ in range(3))
+    after[lower] = before[lower] // 2                 # every channel darker (or 0 unchanged)
+    after[raise_] = before[raise_] // 2 + 128         # brighter
+    after[blue] = ARM_BLUE
+    expected = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), bool)
+    for r in range(IMAGE_HEIGHT):
+        for k in range(IMAGE_WIDTH):
+            expected[r, k] = (tuple(before[r, k]) != tuple(after[r, k])
+                              and tuple(before[r, k]) != tuple(ARM_BLUE)
+                              and tuple(after[r, k]) != tuple(ARM_BLUE))
+    for a, b in ((before, after), (after, before)):   # symmetric: darker and brighter count
+        np.testing.assert_array_equal(change_map(a, b), expected)
+    assert expected[lower & ~raise_ & ~blue].any()
+    with pytest.raises(ValueError, match="frames must be two equal"):
+        change_map(before[..., :2], after[..., :2])
+    four = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 4), np.uint8)
+    with pytest.raises(ValueError, match="frames must be two equal"):
+        change_map(four, four)
+
+
+def test_check_context_rejects_a_bit_above_one_even_as_uint8():
+    for bad in (np.array([0, 2, 0, 0, 0, 0, 0, 0, 0], np.uint8), np.full(9, 7, np.uint8)):
+        with pytest.raises(ValueError, match="context bits must be 0 or 1"):
+            check_context(bad)
+    assert check_context(NONE) is NONE and check_context(ALL) is ALL   # the fast path
