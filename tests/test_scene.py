@@ -325,6 +325,10 @@ def test_a_box_is_closed_its_faces_on_pixel_centres_painted(corners, bits):
     context, off = np.array(bits, np.uint8), np.zeros(N_TARGETS, bool)
     frame = scene.render(context, off, [])
     np.testing.assert_array_equal(frame, numpy_render(scene, context, off, []))
+    for touched in range(N_TARGETS):    # boxes above a target hide part of its touch event
+        lit = np.arange(N_TARGETS) == touched
+        np.testing.assert_array_equal(scene.touch_event(context, touched, [], []),
+                                      change_map(frame, numpy_render(scene, context, lit, [])))
     top = max((k for k in range(N_OBSTACLES) if bits[k]), default=None,
               key=lambda k: boxes[k][1][2])
     if top is not None:                 # the highest box shows its whole closed rectangle
@@ -372,3 +376,13 @@ def test_check_context_rejects_a_bit_above_one_even_as_uint8():
         with pytest.raises(ValueError, match="context bits must be 0 or 1"):
             check_context(bad)
     assert check_context(NONE) is NONE and check_context(ALL) is ALL   # the fast path
+
+
+def test_each_targets_left_box_lies_left_of_its_right_box():
+    """Bit 3 t + side names the side as the camera sees it (columns along +y): the mirrored
+    right target of the pie gets its boxes in mirrored order."""
+    for name in SCENES:
+        scene = Scene(SceneConfig.preset(name))
+        y = (scene.box_lo[:, 1] + scene.box_hi[:, 1]) / 2
+        for t in range(N_TARGETS):
+            assert y[3 * t] < y[3 * t + 2], (name, t)
