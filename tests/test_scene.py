@@ -35,6 +35,9 @@ def test_bad_context_and_config_raise_clear_errors():
         check_context([0, 2, 0, 0, 0, 0, 0, 0, 0])
     with pytest.raises(ValueError, match="obstacle_prob"):
         SceneConfig(obstacle_prob=1.5)
+    for radius in (0.0, -0.04):
+        with pytest.raises(ValueError, match="target_radius must be positive"):
+            SceneConfig(target_radius=radius)
     with pytest.raises(ValueError, match="context must have 9 bits"):
         SCENE.render([1] * 8, np.zeros(3, bool), [])
     home = kin.both_arms_points(0, kin.HOME_ANGLES)
