@@ -389,3 +389,23 @@ def test_each_targets_left_box_lies_left_of_its_right_box():
         y = (scene.box_lo[:, 1] + scene.box_hi[:, 1]) / 2
         for t in range(N_TARGETS):
             assert y[3 * t] < y[3 * t + 2], (name, t)
+
+
+def test_every_box_lies_beside_its_own_target_in_every_scene():
+    """Boxes 3 t .. 3 t + 2 belong to target t: all their corners within 12 cm of its centre."""
+    for name in SCENES:
+        scene = Scene(SceneConfig.preset(name))
+        for k in range(N_OBSTACLES):
+            lo, hi = scene.box_lo[k], scene.box_hi[k]
+            corners = np.array([[(lo, hi)[(i >> d) & 1][d] for d in range(3)] for i in range(8)])
+            far = np.linalg.norm(corners - scene.target_centres[k // 3], axis=1).max()
+            assert far < 0.12, (name, k, far)
+
+
+def test_a_segment_starting_inside_a_target_touches_it_first():
+    """Inside a sphere at the start is a contact at t = 0, before any box it then enters."""
+    for k in range(N_OBSTACLES):
+        target = SCENE.target_centres[k // 3]
+        box_centre = (SCENE.box_lo[k] + SCENE.box_hi[k]) / 2
+        assert SCENE.contact(target, box_centre, ALL) == k // 3
+        assert SCENE.contact(box_centre, target, ALL) == FIRST_OBSTACLE_ID + k
