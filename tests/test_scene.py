@@ -41,8 +41,9 @@ def test_bad_context_and_config_raise_clear_errors():
     with pytest.raises(ValueError, match="context must have 9 bits"):
         SCENE.render([1] * 8, np.zeros(3, bool), [])
     home = kin.both_arms_points(0, kin.HOME_ANGLES)
-    with pytest.raises(ValueError, match="touched must be a target id"):
-        SCENE.touch_event(ALL, FIRST_OBSTACLE_ID, home, home)
+    for touched in (NO_CONTACT, FIRST_OBSTACLE_ID, FIRST_OBSTACLE_ID + 2):
+        with pytest.raises(ValueError, match="touched must be a target id"):
+            SCENE.touch_event(ALL, touched, home, home)
 
 
 def test_objects_are_disjoint():
@@ -372,12 +373,18 @@ def test_change_map_marks_every_changed_pixel_not_blue_in_either_frame():
     four = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 4), np.uint8)
     with pytest.raises(ValueError, match="frames must be two equal"):
         change_map(four, four)
+    taller = np.zeros((IMAGE_HEIGHT + 1, IMAGE_WIDTH, 3), np.uint8)
+    for a, b in ((before, taller), (taller, before)):
+        with pytest.raises(ValueError, match="frames must be two equal"):
+            change_map(a, b)
 
 
 def test_check_context_rejects_a_bit_above_one_even_as_uint8():
     for bad in (np.array([0, 2, 0, 0, 0, 0, 0, 0, 0], np.uint8), np.full(9, 7, np.uint8)):
         with pytest.raises(ValueError, match="context bits must be 0 or 1"):
             check_context(bad)
+    with pytest.raises(ValueError, match="context must have 9 bits"):
+        check_context(np.zeros(N_OBSTACLES + 1, np.uint8))
     assert check_context(NONE) is NONE and check_context(ALL) is ALL   # the fast path
 
 
