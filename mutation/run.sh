@@ -8,7 +8,7 @@
 #
 # Sessions (resumable: run again to finish one) and reports go to $MUTATION_WORK.
 # MUTATION_SAMPLE=N keeps a seeded random N of a new session's mutants (mutation/sample.py):
-# every one of scene.py's would take about 7 hours.
+# every one of scene.py's would take about 7 hours. MUTATION_RETRY=1 runs the survivors again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${MUTATION_WORK:-/tmp/cgrail-mutation}
@@ -32,8 +32,9 @@ for m in $modules; do
             python mutation/sample.py "$session" "$MUTATION_SAMPLE"
         fi
     fi
-    # A mutant whose worker failed (not its tests) is tried again.
-    python -c "import sqlite3, sys; db = sqlite3.connect(sys.argv[1]); db.execute(\"delete from work_results where worker_outcome = 'ABNORMAL'\"); db.commit()" "$session"
+    # A mutant whose worker failed (not its tests) is tried again; with MUTATION_RETRY=1 the
+    # survivors too (after new tests, to see them killed).
+    python -c "import sqlite3, sys; db = sqlite3.connect(sys.argv[1]); db.execute(\"delete from work_results where worker_outcome = 'ABNORMAL'\" + (\" or test_outcome = 'SURVIVED'\" if sys.argv[2] == '1' else '')); db.commit()" "$session" "${MUTATION_RETRY:-0}"
     cosmic-ray exec "mutation/$m.toml" "$session"
     cr-report "$session" --show-pending > "$work/$m.txt"
     tail -n 4 "$work/$m.txt"
