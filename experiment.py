@@ -276,13 +276,24 @@ def load_checkpoint(out: str, system: str, seed: int) -> dict:
 def load_agent(out: str, system: str, seed: int) -> Agent:
     """The agent of a saved run's checkpoint (its final one once the run has finished)."""
     if not os.path.exists(checkpoint_path(out, system, seed)):
-        held = sorted(name for name in os.listdir(os.path.join(out, "runs"))
-                      if os.path.exists(os.path.join(out, "runs", name, "checkpoint.pkl"))
-                      ) if os.path.isdir(os.path.join(out, "runs")) else []
-        raise CheckpointError(f"no saved run {checkpoint_path(out, system, seed)}; "
-                              + (f"{out} holds: {', '.join(held)}" if held else
-                                 f"run run_paper.py with --out {out} first"))
+        held = saved_runs(out)
+        raise CheckpointError(
+            f"no saved run {checkpoint_path(out, system, seed)}; "
+            + (f"{out} holds " + "; ".join(f"{name} (seeds {', '.join(map(str, seeds))})"
+                                            for name, seeds in held.items())
+               if held else f"run run_paper.py with --out {out} first"))
     return load_checkpoint(out, system, seed)["agent"]
+
+
+def saved_runs(out: str) -> dict[str, list[int]]:
+    """The systems with a checkpoint in ``out``, each with its seeds."""
+    runs = os.path.join(out, "runs")
+    held: dict[str, list[int]] = {}
+    for name in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
+        system, _, seed = name.rpartition("-seed")
+        if seed.isdigit() and os.path.exists(os.path.join(runs, name, "checkpoint.pkl")):
+            held.setdefault(system, []).append(int(seed))
+    return {system: sorted(seeds) for system, seeds in held.items()}
 
 
 # --------------------------------------------------------------------------- held-out trials

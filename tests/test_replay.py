@@ -88,7 +88,7 @@ def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
     folder = str(replay_file[0].parent)
     assert replay.main([folder, "--system", "bandit"]) == 2
     err = capsys.readouterr().err
-    assert "no saved run" in err and "c_grail-seed0" in err           # what the folder holds
+    assert "no saved run" in err and "holds c_grail (seeds 0)" in err   # what the folder holds
     assert replay.main([folder, "--out", str(tmp_path / "missing" / "r.html")]) == 2
     assert "does not exist" in capsys.readouterr().err
     broken = tmp_path / "broken"
