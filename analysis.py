@@ -367,17 +367,12 @@ def comparison_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summary_with_ceilings(out: str, exp: Experiment) -> dict:
-    """:func:`summarise`, with the scene's name and ceilings."""
+def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
+    """summary.json (:func:`summarise`, with the scene's name and ceilings) and
+    comparison.md of a finished folder: (the summary, their paths)."""
     summary = summarise(out, exp)
     summary["scene"] = exp.scene
     summary["ceilings"] = scene_ceilings(out, exp)
-    return summary
-
-
-def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
-    """summary.json and comparison.md of a finished folder: (the summary, their paths)."""
-    summary = summary_with_ceilings(out, exp)
     paths = [os.path.join(out, "summary.json"), os.path.join(out, "comparison.md")]
     ex.write_json(paths[0], summary)
     ex.save_atomically(paths[1], lambda f: f.write(comparison_markdown(summary).encode()))

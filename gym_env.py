@@ -88,7 +88,7 @@ class ICubReachEnv(gym.Env):
             context = self.scene.sample_context(self.np_random)
         self.context = check_context(context).copy()
         self.goal, self.arm = int(goal), arm
-        self.chain = kin.arm_chain(arm)
+        self.chain = kin.arm_chain(arm).arrays()      # as the compiled world step takes it
         self.q = kin.HOME_ANGLES.copy()
         kin._arm_points(self.chain.rotations, self.chain.translations, self.chain.axes,
                         self.chain.tip, self.q, self._points)
@@ -102,7 +102,7 @@ class ICubReachEnv(gym.Env):
         if self.touched != NO_CONTACT:
             raise RuntimeError("the episode has terminated; call reset()")
         start = self._p_prev.copy()
-        hit = _move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain.arrays(),
+        hit = _move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain,
                         self.scene.objects, self.context, self._points, self._p_prev)
         self.t += 1
         self.touched = int(hit)

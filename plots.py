@@ -287,7 +287,10 @@ def results_problem(folder: str | None) -> str | None:
         return "'results' needs a folder written by run_paper.py"
     if not os.path.exists(ex.experiment_path(folder)):
         return f"{folder} holds no experiment.json"
-    exp = Experiment.load(folder)
+    try:
+        exp = Experiment.load(folder)
+    except (OSError, ValueError, KeyError) as exc:
+        return f"{ex.experiment_path(folder)} is unreadable ({exc!r})"
     missing = [f"{s}-seed{k}" for s, k in exp.runs() if not ex.run_finished(folder, s, k)]
     if missing:
         return (f"unfinished runs in {folder}: {', '.join(missing)}; run the same "

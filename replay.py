@@ -84,7 +84,7 @@ def _stage(viewer, scene: Scene) -> None:
     """A camera in front of the robot, looking at the targets; no grid, no axes."""
     import meshcat.transformations as tf
     # Frame the targets and both arms at home: the centre of their points.
-    arms = np.vstack([points for points in kin.both_arms_points(0, kin.HOME_ANGLES)])
+    arms = np.vstack(kin.both_arms_points(0, kin.HOME_ANGLES))
     look_at = np.vstack([scene.target_centres, arms]).mean(axis=0)
     viewer["/Cameras/default"].set_transform(tf.translation_matrix(look_at))
     # The camera's own frame is y-up: (x, z, -y) of the world offset (front-left, above).

@@ -278,11 +278,6 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
     return out, exp
 
 
-def write_outputs(out: str, exp: Experiment) -> list[str]:
-    """summary.json, comparison.md and the figures of a finished folder; their paths."""
-    return plots.write_outputs(out, exp)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -296,7 +291,7 @@ def main(argv=None) -> int:
         with ex.FolderLock(out):
             t0 = time.time()
             run_sweep(out, exp, parallel, context, progress=not args.no_progress)
-            paths = write_outputs(out, exp)
+            paths = plots.write_outputs(out, exp)   # summary, comparison, figures
     except ResultsError as exc:
         print(f"run_paper.py: error: {exc}", file=sys.stderr)
         return 2

@@ -309,23 +309,23 @@ def test_compiled_camera_equals_the_numpy_rasteriser(bits, on, arm, u, du):
 
 
 # -- rules the mutants of scene.py showed untested (docs/mutation.md) --------------------
+def pixel_span(n: int):
+    """Two different pixel indices below n, in order: a box's first and last row (column)."""
+    return st.lists(st.integers(0, n - 1), min_size=2, max_size=2, unique=True).map(sorted)
+
+
 @settings(max_examples=40, deadline=None)
-@given(corners=st.lists(st.tuples(st.integers(0, IMAGE_HEIGHT - 1), st.integers(0, IMAGE_HEIGHT - 1),
-                                  st.integers(0, IMAGE_WIDTH - 1), st.integers(0, IMAGE_WIDTH - 1)),
-                        min_size=N_OBSTACLES, max_size=N_OBSTACLES),
+@given(spans=st.lists(st.tuples(pixel_span(IMAGE_HEIGHT), pixel_span(IMAGE_WIDTH)),
+                      min_size=N_OBSTACLES, max_size=N_OBSTACLES),
        bits=st.lists(st.integers(0, 1), min_size=9, max_size=9))
-def test_a_box_is_closed_its_faces_on_pixel_centres_painted(corners, bits):
+def test_a_box_is_closed_its_faces_on_pixel_centres_painted(spans, bits):
     """A box's footprint includes its faces: boxes whose faces lie exactly on pixel centres
-    (anywhere in the frame, any aspect) paint those pixels, as the numpy rasteriser does."""
+    (anywhere in the frame, any aspect) paint those pixels, as the numpy rasteriser does.
+    The boxes (tops 0.2-0.28 m) lie above the targets (tops at most 0.06 m)."""
     xs, ys = SCENE._pixel_xy
-    boxes = []
-    for k, (r0, r1, c0, c1) in enumerate(corners):
-        (r0, r1), (c0, c1) = sorted((r0, r1 + 1)), sorted((c0, c1 + 1))
-        r1, c1 = min(r1, IMAGE_HEIGHT - 1), min(c1, IMAGE_WIDTH - 1)
-        if r0 == r1 or c0 == c1:
-            r0, c0 = r1 - 1, c1 - 1
-        boxes.append(((xs[r0], ys[c0], 0.1 + 0.01 * k), (xs[r1], ys[c1], 0.2 + 0.01 * k)))
-    scene = Scene(SceneConfig(boxes=tuple(boxes)))
+    boxes = tuple(((xs[r0], ys[c0], 0.1 + 0.01 * k), (xs[r1], ys[c1], 0.2 + 0.01 * k))
+                  for k, ((r0, r1), (c0, c1)) in enumerate(spans))
+    scene = Scene(SceneConfig(boxes=boxes))
     context, off = np.array(bits, np.uint8), np.zeros(N_TARGETS, bool)
     frame = scene.render(context, off, [])
     np.testing.assert_array_equal(frame, numpy_render(scene, context, off, []))
@@ -336,8 +336,7 @@ def test_a_box_is_closed_its_faces_on_pixel_centres_painted(corners, bits):
     top = max((k for k in range(N_OBSTACLES) if bits[k]), default=None,
               key=lambda k: boxes[k][1][2])
     if top is not None:                 # the highest box shows its whole closed rectangle
-        (r0, c0), (r1, c1) = [(int(np.flatnonzero(xs == lo[0])[0]), int(np.flatnonzero(ys == lo[1])[0]))
-                              for lo in (boxes[top][0], boxes[top][1])]
+        (r0, r1), (c0, c1) = spans[top]
         assert np.all(frame[r0:r1 + 1, c0:c1 + 1] == OBSTACLE_COLOUR)
 
 
