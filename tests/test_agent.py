@@ -1,5 +1,6 @@
 """The agent as a whole: Algorithm 1 tags, presets, transfer, determinism, learning."""
 import dataclasses
+import inspect
 import math
 import os
 import re
@@ -42,14 +43,12 @@ def test_every_line_of_algorithm_1_is_tagged():
 
 
 def test_the_trial_function_carries_the_tags():
-    import inspect
     source = inspect.getsource(Agent.run_trial)
     assert len(source.splitlines()) < 45
     assert {6, 7, 10, 11, 15, 16, 17, 19, 20, 21, 25, 27, 31, 33, 35} <= tagged_lines(source)
 
 
 def test_run_trial_lists_the_steps_of_algorithm_1_in_its_order():
-    import inspect
     source = inspect.getsource(Agent.run_trial)
     firsts = [int(n) for n in re.findall(r"# Alg\.1 L(\d+)", source)]
     assert firsts == sorted(firsts), f"tags out of Algorithm 1's order: {firsts}"
