@@ -256,9 +256,12 @@ class TrialRecord:
     transfer_attempted: bool
     transfer_done: bool
     feature_added: int        # obstacle added to ucf_g, -1 if none
-    hit_px: float             # an obstacle hit's distance to the goal in the image (px), -1 if none
+    hit_px: float             # an obstacle hit's distance to the goal in the image (px, to
+                              # 0.001: its last bits depend on numpy's version), -1 if none
     contexts_created: int     # new (g, phi_g) pairs this trial
     new_goal: int             # goal discovered this trial, -1 if none
+    motivation: float         # Q(g|phi_g) after this trial: what the goal selector reads next
+    transfer_from: str        # the transfer source's context phi_k ("" if no transfer attempt)
 
 
 def trial_reward(config: Config, touched: int, goal_matched: bool) -> float:
@@ -362,7 +365,7 @@ class Agent:
         prior_prob = chi(record.outcomes, self.config.pt)             # Alg.1 L20
         # Section IV-B.7's transfer needs the selected goal and prior_prob, so it happens
         # here, after L19-L20: a competent expert of another context of g may act instead.
-        source = self.transfer_source(g, phi_g[g], prior_prob)
+        source_context, source = self.transfer_source(g, phi_g[g], prior_prob)
         acting = source if source is not None else self.select_expert(record)
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
         gm, new_goal = self.observe_outcome(attempt, phi, g)          # Alg.1 L25
@@ -377,8 +380,9 @@ class Agent:
             phi_g=phi_to_str(phi_g[g]), arm=kin.ARMS[acting.arm], expert_id=acting.expert_id,
             steps=attempt.steps, outcome=attempt.label(gm), gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
-            transfer_done=done, feature_added=added, hit_px=hit_px, contexts_created=created,
-            new_goal=new_goal)
+            transfer_done=done, feature_added=added, hit_px=round(hit_px, 3),
+            contexts_created=created, new_goal=new_goal, motivation=record.motivation,
+            transfer_from=phi_to_str(source_context) if source is not None else "")
 
     # ---------------------------------------------------------------- blocks of Algorithm 1
     def set_initial_configuration(self) -> np.ndarray:
@@ -424,23 +428,25 @@ class Agent:
         q = [goal.contexts[c].motivation for goal, c in zip(self.known_goals, phi_g)]
         return draw_index(self.rng, softmax(q, self.config.goal_tau))  # Alg.1 L19
 
-    def transfer_source(self, g: int, context: tuple, prior_prob: float) -> Expert | None:
+    def transfer_source(self, g: int, context: tuple,
+                        prior_prob: float) -> tuple[tuple | None, Expert | None]:
         """Transfer, first half: pick a competent expert of the same goal in another context.
 
         If chi(g|phi_g) < learning threshold and some other context phi_k of g has
         chi(g|phi_k) > transfer threshold, then with the transfer probability one such
         context is drawn uniformly and its best expert (expert selector value) acts.
+        Returns (the source context phi_k, its expert), or (None, None).
         """
         c = self.config
         if not c.transfer or prior_prob >= c.learning_threshold:
-            return None
-        candidates = sorted((rec for ctx, rec in self.known_goals[g].competent.items()
-                             if ctx != context), key=lambda rec: rec.serial)  # Phi_g's order
+            return None, None
+        candidates = sorted(((ctx, rec) for ctx, rec in self.known_goals[g].competent.items()
+                             if ctx != context), key=lambda item: item[1].serial)  # Phi_g's order
         if not candidates or self.rng.random() >= c.transfer_prob:
-            return None
-        source = candidates[int(self.rng.integers(len(candidates)))]
-        arm = int(np.argmax(source.expert_values))
-        return source.experts[arm] if source.experts[arm] is not None else None
+            return None, None
+        source_context, source = candidates[int(self.rng.integers(len(candidates)))]
+        expert = source.experts[int(np.argmax(source.expert_values))]
+        return (source_context, expert) if expert is not None else (None, None)
 
     def select_expert(self, record: ContextRecord) -> Expert:
         """Expert selector: softmax (tau) over the arms' success EMAs for (g, phi_g)."""
@@ -580,7 +586,7 @@ class Agent:
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,
             outcome=attempt.label(0), gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
             transfer_attempted=False, transfer_done=False, feature_added=-1, hit_px=-1.0,
-            contexts_created=0, new_goal=new_goal)
+            contexts_created=0, new_goal=new_goal, motivation=0.0, transfer_from="")
 
     # ---------------------------------------------------------------- for tests and replays
     def best_expert(self, goal: "Goal", phi: np.ndarray, rng: np.random.Generator) -> Expert:

@@ -211,20 +211,20 @@ def agent_with_competent_source(system="c_grail"):
 
 def test_transfer_picks_the_best_expert_of_a_competent_context_half_of_the_time():
     agent, source, target = agent_with_competent_source()
-    picks = [agent.transfer_source(0, ((1, 1),), prior_prob=0.0) for _ in range(400)]
+    picks = [agent.transfer_source(0, ((1, 1),), prior_prob=0.0)[1] for _ in range(400)]
     chosen = [p for p in picks if p is not None]
     assert 150 < len(chosen) < 250                        # transfer probability 0.5
     assert all(p is source.experts[1] for p in chosen)
-    assert agent.transfer_source(0, ((1, 1),), prior_prob=0.5) is None    # competent enough
+    assert agent.transfer_source(0, ((1, 1),), prior_prob=0.5)[1] is None    # competent enough
     agent_sb, _, _ = agent_with_competent_source("smart_c_bandit")
-    assert all(agent_sb.transfer_source(0, ((1, 1),), 0.0) is None for _ in range(50))
+    assert all(agent_sb.transfer_source(0, ((1, 1),), 0.0)[1] is None for _ in range(50))
 
 
 def test_transfer_is_attempted_with_the_transfer_probability():
     for p, low, high in ((0.9, 330, 390), (0.1, 15, 70)):
         agent, source, _ = agent_with_competent_source()
         agent.config = Config.preset("c_grail", transfer_prob=p)
-        picks = [agent.transfer_source(0, ((1, 1),), prior_prob=0.0) for _ in range(400)]
+        picks = [agent.transfer_source(0, ((1, 1),), prior_prob=0.0)[1] for _ in range(400)]
         assert low < sum(s is not None for s in picks) < high
 
 
@@ -252,7 +252,7 @@ def test_a_transfer_source_is_any_other_competent_context_and_strictly_above_07(
         agent.update_competence(0, ((1, 1),), 1)
     target.expert_values[:] = [0.1, 0.8]
     best = agent._expert_of(target, 1)
-    picks = {id(agent.transfer_source(0, ((1, 0),), 0.0)) for _ in range(200)}
+    picks = {id(agent.transfer_source(0, ((1, 0),), 0.0)[1]) for _ in range(200)}
     assert picks == {id(None), id(best)}
     # chi = 14/20 = 0.7 exactly is not above the threshold; 15/20 is.
     for wins, competent in ((14, False), (15, True)):

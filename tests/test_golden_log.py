@@ -14,9 +14,9 @@ from cgrail import Agent, Config, TrialRecord
 GM = [f.name for f in dataclasses.fields(TrialRecord)].index("gm")
 
 GOLDEN = {
-    "c_grail": "dc39982d028f3e2a0481090d28bd334765568a2120c2ab27a4ac766148bfb942",
-    "c_transfer": "27fa9aeca6b726d0a23f5cf7dfb698eddbbf475587242040e91fa18de7a3fa52",
-    "smart_c_bandit": "82116545d6b8b2424ba8f47a07196ba58cfde421de351883a3d62319d46649fb",
+    "c_grail": "2faa6c1f4b82c11a738bf8364a5aee91a56c65786f1b52a00b0a4fcd3d2988d5",
+    "c_transfer": "369a5b8abb4cf652c266173f77819a4fdc99e1f2eaa301b25c514b11add5d78a",
+    "smart_c_bandit": "e4b395c0781aa9da86ffb3f88e9b2acd1e12be00770dd937565d44ebcaeb4657",
 }
 
 
