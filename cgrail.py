@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import checks as check
 import kinematics as kin
 from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, rbf_grid,
                     _run_steps, _td_update)
@@ -75,36 +76,48 @@ class Config:
     max_steps: int = 700               # T, steps per trial
 
     def __post_init__(self):
-        if self.goal_signal not in GOAL_SIGNALS:
-            raise ValueError(f"goal_signal must be one of {GOAL_SIGNALS}, got {self.goal_signal!r}")
-        if self.context_detection not in CONTEXT_DETECTION:
-            raise ValueError(f"context_detection must be one of {CONTEXT_DETECTION}, "
-                             f"got {self.context_detection!r}")
+        """Every field checked where it is made (docs/robustness.md): a ValueError names the
+        field, the value and what is allowed."""
+        check.choice("goal_signal", self.goal_signal, GOAL_SIGNALS)
+        check.choice("context_detection", self.context_detection, CONTEXT_DETECTION)
+        for name in ("transfer", "inherit_at_split"):
+            check.switch(name, getattr(self, name))
         for name in ("max_goals", "pt", "max_steps"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+            check.whole(name, getattr(self, name))
         for name in ("competence_threshold", "learning_threshold", "transfer_threshold",
                      "transfer_prob", "goal_value_smoothing", "expert_value_smoothing",
                      "noise_smoothing", "noise_decrease_smoothing", "gamma"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be a probability/rate in [0, 1], got {value!r}")
-        for name in ("goal_tau", "expert_tau", "detector_proximity"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+            check.number(name, getattr(self, name), 0.0, 1.0)
+        for name in ("goal_tau", "expert_tau"):
+            check.number(name, getattr(self, name), 0.0, low_open=True)
+        check.number("detector_proximity", self.detector_proximity, 0.0, low_open=True,
+                     infinite="no proximity rule")
         for name in ("noise_sd", "lr_critic", "lr_actor"):
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)!r}")
+            check.number(name, getattr(self, name), 0.0)
+        for name in ("reward_goal", "reward_obstacle", "reward_timeout"):
+            check.number(name, getattr(self, name))
+        self._check_system()
+
+    def _check_system(self) -> None:
+        """The label is the system the two switches of section V-B make (context detection
+        and transfer), so that a run never reports one system while it runs another's rules.
+        ``inherit_at_split`` (ours, docs/deviations.md) is a variant of any of them."""
+        check.choice("system", self.system, tuple(PRESETS))
+        wanted = PRESETS[self.system]
+        made = system_of(self.context_detection, self.transfer)
+        if made != self.system:
+            raise ValueError(
+                f"system {self.system!r} is context_detection={wanted['context_detection']!r} "
+                f"with transfer={wanted['transfer']}, got context_detection="
+                f"{self.context_detection!r} with transfer={self.transfer}: "
+                + (f"those are the switches of {made!r}, run by that name" if made
+                   else "no compared system has these switches"))
 
     @classmethod
     def preset(cls, system: str, **overrides) -> "Config":
         """One of the four compared systems, optionally with some numbers changed."""
-        if system not in PRESETS:
-            raise ValueError(f"system must be one of {tuple(PRESETS)}, got {system!r}")
-        unknown = set(overrides) - {f.name for f in dataclasses.fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown config field(s): {sorted(unknown)}")
+        check.choice("system", system, tuple(PRESETS))
+        check.known_fields(cls, overrides)
         return cls(system=system, **{**PRESETS[system], **overrides})
 
 
@@ -116,6 +129,14 @@ PRESETS = {
     "c_grail": dict(context_detection="smart", transfer=True, inherit_at_split=True),
 }
 SYSTEMS = tuple(PRESETS)
+
+
+def system_of(context_detection: str, transfer: bool) -> str | None:
+    """The compared system that these two switches make (None: none of the four)."""
+    for name, switches in PRESETS.items():
+        if (switches["context_detection"], switches["transfer"]) == (context_detection, transfer):
+            return name
+    return None
 SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
                  "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
 

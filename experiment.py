@@ -4,8 +4,9 @@ Harness code, not algorithm code: the agent is ``cgrail.py``. This module alone 
 layout of a results folder,
 
     <out>/experiment.json            what was asked (:class:`Experiment`), with the code's hash
-    <out>/.lock                      held while a process writes into the folder
+    <out>/.lock                      held by the run_paper.py that computes into the folder
     <out>/runs/<system>-seed<k>/
+        .lock                        held by the task that computes the run
         checkpoint.pkl               the run's whole state (agent, Generator, log so far, held-out)
         progress.txt                 trials done, for the progress bar
         log.csv.gz                   one line per trial (cgrail.TrialRecord)
@@ -28,6 +29,8 @@ import json
 import operator
 import os
 import pickle
+import re
+import time
 import tokenize
 from typing import Iterator
 
@@ -40,6 +43,8 @@ FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of 
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
 CODE_FILES = ("cgrail.py", "expert.py", "kinematics.py", "scene.py")   # what the hash covers
+TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
+RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 # The paper's protocol (section V-B) and the short look for CI and a first try.
 PAPER_PROTOCOL = dict(seeds=10, trials=50_000, checkpoint_every=5_000, eval_every=1_000,
                       eval_trials=20, final_eval_trials=1_000)
@@ -190,7 +195,7 @@ def save_atomically(path: str, write) -> None:
     A failing write (a full disk, a permission) removes the temporary file and raises
     ResultsError naming ``path``.
     """
-    tmp = f"{path}.tmp{os.getpid()}"
+    tmp = f"{path}{TEMPORARY}{os.getpid()}"
     try:
         with open(tmp, "wb") as f:
             write(f)
@@ -198,9 +203,18 @@ def save_atomically(path: str, write) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as exc:
+        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:                      # a failed or interrupted write (Ctrl-C) leaves nothing
         if os.path.exists(tmp):
             os.remove(tmp)
-        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def remove_temporary_files(folder: str) -> None:
+    """Remove the temporary files (``*.tmp<pid>``) that a killed writer left in ``folder``;
+    only a holder of the folder's lock calls it, when no other process can be writing."""
+    for name in os.listdir(folder) if os.path.isdir(folder) else ():
+        if re.fullmatch(rf".+{re.escape(TEMPORARY)}\d+", name):
+            os.remove(os.path.join(folder, name))
 
 
 def write_json(path: str, data) -> None:
@@ -435,6 +449,8 @@ def prepare(out: str, exp: Experiment) -> None:
     if os.path.isdir(out) and os.listdir(out):
         raise ResultsError(f"{out} is not empty and holds no experiment.json; choose another --out")
     parent = _existing_parent(out)
+    if not os.path.isdir(parent):
+        raise ResultsError(f"cannot create {out}: {parent} is a file, not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ResultsError(f"cannot create {out}: {parent} is not writable")
     try:
@@ -457,12 +473,13 @@ def _check_writable(out: str) -> None:
             raise ResultsError(f"{folder} is not writable")
 
 
-class FolderLock:
-    """An exclusive lock on a results folder (``<out>/.lock``, flock), so that two processes
-    never compute into the same folder at once."""
+class FileLock:
+    """An exclusive lock (flock) on the file ``path``, held from ``with`` to its end, or to
+    its holder's death: the kernel releases it then. Taken at once, or retried for ``wait``
+    seconds; ResultsError(``busy``) if another process holds it still."""
 
-    def __init__(self, out: str):
-        self.path = os.path.join(out, ".lock")
+    def __init__(self, path: str, busy: str, wait: float = 0.0):
+        self.path, self.busy, self.wait = path, busy, wait
         self._file = None
 
     def __enter__(self):
@@ -471,14 +488,39 @@ class FolderLock:
             self._file = open(self.path, "a+")
         except OSError as exc:
             raise ResultsError(f"cannot create the lock {self.path}: {exc.strerror or exc}") from None
-        try:
-            fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self._file.close()
-            raise ResultsError(f"{os.path.dirname(self.path)} is in use by another run_paper.py "
-                               f"(it holds the lock {self.path}); wait for it or choose "
-                               "another --out") from None
-        return self
+        deadline = time.monotonic() + self.wait
+        while True:
+            try:
+                fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return self
+            except OSError:
+                if time.monotonic() >= deadline:
+                    self._file.close()
+                    raise ResultsError(self.busy) from None
+                time.sleep(0.05)
 
     def __exit__(self, *exc):
         self._file.close()        # releases the lock
+
+
+class FolderLock(FileLock):
+    """The results folder's lock (``<out>/.lock``), held by the main process of
+    run_paper.py, so that two invocations never compute into the same folder at once."""
+
+    def __init__(self, out: str):
+        path = os.path.join(out, ".lock")
+        super().__init__(path, f"{out} is in use by another run_paper.py (it holds the lock "
+                               f"{path}); wait for it or choose another --out")
+
+
+class RunLock(FileLock):
+    """A run's lock (``runs/<system>-seed<k>/.lock``), held by the task computing the run,
+    so that a run's files have one writer at a time: a task that finds it held (by a worker
+    of a run_paper.py that was killed, and is itself being ended) waits ``wait`` seconds."""
+
+    def __init__(self, out: str, system: str, seed: int, wait: float = RUN_LOCK_WAIT):
+        folder = run_dir(out, system, seed)
+        path = os.path.join(folder, ".lock")
+        super().__init__(path, f"{folder} is still being written by another process (it "
+                               f"holds the lock {path} after {wait:g} s): a worker of an "
+                               "earlier run_paper.py? Wait for it to end", wait)

@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+import checks as check
 import kinematics as kin
 from cgrail import Config, trial_reward
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene, SceneConfig,
@@ -48,9 +49,8 @@ class ICubReachEnv(gym.Env):
         self.render_mode = render_mode
         self.scene = Scene(scene_config)
         self.rewards = Config()                  # the paper's reward numbers
-        self.max_steps = self.rewards.max_steps if max_steps is None else int(max_steps)
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be positive, got {max_steps!r}")
+        self.max_steps = self.rewards.max_steps if max_steps is None else \
+            int(check.whole("max_steps", max_steps))
         lower = np.minimum(*(kin.arm_chain(a).lower for a in kin.ARMS))
         upper = np.maximum(*(kin.arm_chain(a).upper for a in kin.ARMS))
         goal_box = spaces.Box(-WORKSPACE, WORKSPACE, (3,), dtype=np.float64)
@@ -69,6 +69,8 @@ class ICubReachEnv(gym.Env):
     # -- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict (or None), got {options!r}")
         options = dict(options or {})
         unknown = set(options) - {"context", "goal", "arm"}
         if unknown:
@@ -77,7 +79,8 @@ class ICubReachEnv(gym.Env):
         goal = options.get("goal")
         if goal is None:
             goal = int(self.np_random.integers(N_TARGETS))
-        elif not isinstance(goal, (int, np.integer)) or not 0 <= goal < N_TARGETS:
+        elif not isinstance(goal, (int, np.integer)) or isinstance(goal, bool) \
+                or not 0 <= goal < N_TARGETS:
             raise ValueError(f"options['goal'] must be a target index 0, 1 or 2, got {goal!r}")
         arm = options.get("arm")
         if arm is None:
@@ -98,9 +101,14 @@ class ICubReachEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
-        command = np.clip(np.asarray(action, dtype=np.float64).reshape(4), 0.0, 1.0)
+        """One control step. ``action``: 4 finite commands (shape (4,), the action space's);
+        values outside [0, 1] are clipped to it, as the agent's loop clips its commands."""
+        if not hasattr(self, "q"):
+            raise RuntimeError("call reset() before step()")
         if self.touched != NO_CONTACT:
             raise RuntimeError("the episode has terminated; call reset()")
+        command = np.clip(check.array("action", action, self.action_space.shape,
+                                      "4 commands in [0, 1], 0.5 = rest"), 0.0, 1.0)
         start = self._p_prev.copy()
         hit = _move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain,
                         self.scene.objects, self.context, self._points, self._p_prev)
@@ -118,11 +126,20 @@ class ICubReachEnv(gym.Env):
         """Vectorised reward: +1 where the achieved goal lies on the desired target, else the
         paper's penalties read from ``info`` (-1 obstacle hit, -0.5 time-out), else 0.
 
-        ``info`` is one step's info dict or a sequence (array) of them, one per goal pair.
+        ``info`` is one step's info dict (goals of shape (3,)) or a sequence (array) of
+        them, one per goal pair (goals of shape (N, 3)).
         """
-        achieved, desired = np.asarray(achieved_goal, float), np.asarray(desired_goal, float)
+        one = isinstance(info, dict)                  # one goal pair, or a batch of them
+        achieved = check.array("achieved_goal", achieved_goal, (3,) if one else (None, 3),
+                               "x, y, z" if one else "one x, y, z per info dict")
+        desired = check.array("desired_goal", desired_goal, achieved.shape,
+                              "as achieved_goal's")
         on_target = np.linalg.norm(achieved - desired, axis=-1) <= self.scene.target_radius + 1e-9
-        infos = [info] if isinstance(info, dict) else list(np.ravel(info))
+        infos = [info] if one else list(np.ravel(info))
+        if len(infos) != on_target.size or not all(
+                isinstance(i, dict) and {"touched", "timed_out"} <= set(i) for i in infos):
+            raise ValueError(f"info must be one step's info dict (with 'touched' and "
+                             f"'timed_out') per goal pair: {on_target.size} pair(s), got {info!r}")
         touched = np.array([i["touched"] for i in infos]).reshape(on_target.shape)
         timed_out = np.array([i["timed_out"] for i in infos]).reshape(on_target.shape)
 

@@ -26,6 +26,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+import checks as check
+
 ARMS = ("left", "right")
 JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow")
 N_JOINTS = len(JOINTS)
@@ -64,21 +66,30 @@ def check_arm(arm: str) -> int:
 
 def check_q(q, name: str = "q") -> np.ndarray:
     """A float array of the 4 joint angles of one arm; ValueError naming ``name`` otherwise."""
-    arr = np.asarray(q, dtype=float)
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f"{name} must have shape ({N_JOINTS},) (one arm's joint angles), "
-                         f"got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} must be finite, got {arr}")
-    return arr
+    return check.array(name, q, (N_JOINTS,), "one arm's joint angles")
+
+
+def check_arm_angles(arm_q) -> dict:
+    """``{arm: 4 joint angles}`` for some of the arms, each checked."""
+    if not isinstance(arm_q, dict):
+        raise ValueError(f"arm_q must be a dict {{arm: 4 joint angles}}, got {arm_q!r}")
+    checked = {}
+    for arm, angles in arm_q.items():
+        check_arm(arm)
+        checked[arm] = check_q(angles, f"arm_q[{arm!r}]")
+    return checked
 
 
 def joint_name(arm: str, joint: str) -> str:
+    check_arm(arm)
+    if joint not in JOINTS:
+        raise ValueError(f"joint must be one of {JOINTS}, got {joint!r}")
     return f"{arm[0]}_{joint}"
 
 
 def scoop_frame(arm: str) -> str:
     """The frame whose origin is the scoop's contact point (the palm of the hand)."""
+    check_arm(arm)
     return f"{arm[0]}_hand_dh_frame"
 
 
@@ -111,20 +122,19 @@ def reduced_model():
 def full_configuration(arm_q: dict[str, np.ndarray]) -> np.ndarray:
     """Full-model configuration (for meshcat): half_sitting with the given arms' angles."""
     model, q_ref = _full_model()
-    q = q_ref.copy()
-    for arm, angles in arm_q.items():
-        check_arm(arm)
-        for joint, value in zip(JOINTS, check_q(angles, f"arm_q[{arm!r}]")):
-            q[model.idx_qs[model.getJointId(joint_name(arm, joint))]] = value
-    return q
+    return _set_arms(model, q_ref.copy(), check_arm_angles(arm_q))
 
 
 def reduced_q(arm_q: dict[str, np.ndarray]) -> np.ndarray:
     """Reduced-model configuration: both arms at home except those given."""
     model = reduced_model()
-    q = np.empty(model.nq)
-    for arm in ARMS:
-        angles = check_q(arm_q.get(arm, HOME_ANGLES), f"arm_q[{arm!r}]")
+    return _set_arms(model, np.empty(model.nq),
+                     {**{arm: HOME_ANGLES for arm in ARMS}, **check_arm_angles(arm_q)})
+
+
+def _set_arms(model, q: np.ndarray, arm_q: dict) -> np.ndarray:
+    """``q`` with each given arm's joints set to its (checked) angles."""
+    for arm, angles in arm_q.items():
         for joint, value in zip(JOINTS, angles):
             q[model.idx_qs[model.getJointId(joint_name(arm, joint))]] = value
     return q
@@ -156,11 +166,15 @@ class ArmChain:
                            self.lower, self.upper)
 
 
-@lru_cache(maxsize=None)
 def arm_chain(arm: str) -> ArmChain:
-    """Extract ``arm``'s chain (placements, axes, scoop point, limits) from Pinocchio."""
+    """``arm``'s chain (placements, axes, scoop point, limits), extracted from Pinocchio
+    once per arm."""
+    return _arm_chain(ARMS[check_arm(arm)])
+
+
+@lru_cache(maxsize=None)
+def _arm_chain(arm: str) -> ArmChain:
     import pinocchio as pin
-    check_arm(arm)
     model = reduced_model()
     data = model.createData()
     pin.forwardKinematics(model, data, pin.neutral(model))
@@ -251,7 +265,8 @@ def scoop_point(arm: str, q) -> np.ndarray:
 def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
     """(5, 3) FK points of each arm (for the camera): ``acting_arm`` (0 left, 1 right) at q,
     the other at home."""
-    if acting_arm not in range(len(ARMS)) or isinstance(acting_arm, bool):
+    if not isinstance(acting_arm, (int, np.integer)) or isinstance(acting_arm, bool) \
+            or acting_arm not in range(len(ARMS)):
         raise ValueError(f"acting_arm must be an arm index 0..{len(ARMS) - 1}, got {acting_arm!r}")
     out = []
     for index, arm in enumerate(ARMS):
@@ -277,15 +292,21 @@ def _home_points(arm: str) -> np.ndarray:
 def pinocchio_scoop_point(arm: str, q) -> np.ndarray:
     """The oracle: the scoop point by ``pin.forwardKinematics`` on the reduced model."""
     import pinocchio as pin
+    check_arm(arm)
     model = reduced_model()
     data = model.createData()
     pin.framesForwardKinematics(model, data, reduced_q({arm: q}))
     return np.array(data.oMf[model.getFrameId(scoop_frame(arm))].translation)
 
 
-@njit(cache=True)
-def command_to_velocity(command, max_speed):
+def command_to_velocity(command: float, max_speed: float) -> float:
     """Actor command in [0, 1] -> joint velocity in [-max_speed, +max_speed] (rad/s)."""
+    return _command_to_velocity(check.number("command", command, 0.0, 1.0),
+                                check.number("max_speed", max_speed, 0.0))
+
+
+@njit(cache=True)
+def _command_to_velocity(command, max_speed):
     return (2.0 * command - 1.0) * max_speed
 
 
@@ -294,5 +315,5 @@ def _integrate(q, command, max_speed, dt, lower, upper):
     """One Euler step of the joint angles under velocity commands, clipped to the limits
     (in place; compiled and unchecked: the step loop calls it)."""
     for i in range(q.shape[0]):
-        v = q[i] + command_to_velocity(command[i], max_speed) * dt
+        v = q[i] + _command_to_velocity(command[i], max_speed) * dt
         q[i] = min(max(v, lower[i]), upper[i])

@@ -29,7 +29,7 @@ from scene import N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConf
 
 def _save(fig, path: str, dpi: int) -> str:
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    ex.save_atomically(path, lambda f: fig.savefig(f, format="png", dpi=dpi))  # never half
     plt.close(fig)
     return path
 

@@ -216,6 +216,10 @@ def main(argv=None) -> int:
     if args.trials_per_goal < 1:
         print("replay.py: error: --trials-per-goal must be positive", file=sys.stderr)
         return 2
+    if not os.path.isdir(args.results):
+        print(f"replay.py: error: RESULTS {args.results} is not a folder (a results folder of "
+              "run_paper.py)", file=sys.stderr)
+        return 2
     out = args.out or os.path.join(args.results, f"replay-{args.system}-seed{args.seed}.html")
     if not args.live and not os.path.isdir(os.path.dirname(os.path.abspath(out))):
         print(f"replay.py: error: --out {out}: the folder {os.path.dirname(out) or '.'} does "

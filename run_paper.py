@@ -18,9 +18,11 @@ from __future__ import annotations
 import argparse
 import ast
 import contextlib
+import ctypes
 import dataclasses
-import math
 import os
+import signal
+import socket
 import sys
 import threading
 import time
@@ -41,32 +43,117 @@ class UsageError(Exception):
     """Bad command-line input or a cluster that cannot be reached: exit code 2."""
 
 
+# --------------------------------------------------------------------------- stopping
+# What stops a run from outside: Ctrl-C, kill or a job scheduler, a closed terminal.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+PR_SET_PDEATHSIG = 1        # prctl(2): the signal a process gets when its parent ends
+
+
+class Stopped(BaseException):
+    """A stop signal reached the main process (a BaseException, as KeyboardInterrupt is,
+    so that no ``except Exception`` swallows it); the exit code is 128 + its number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def stop_signals():
+    """While it lasts, each of :data:`STOP_SIGNALS` raises :class:`Stopped` in the main
+    thread, once (later ones are ignored: the stop is under way)."""
+    def stop(signum, frame):
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+        raise Stopped(signum)
+    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+class MainProcessGone(Exception):
+    """A task found that the run_paper.py process it works for has ended."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MainProcess:
+    """The run_paper.py process of a sweep, as its tasks see it: a task writes into the
+    folder only while this process lives (docs/robustness.md, "workers end with their run")."""
+    host: str
+    pid: int
+
+    @classmethod
+    def this(cls) -> "MainProcess":
+        return cls(socket.gethostname(), os.getpid())
+
+    def adopt(self) -> None:
+        """Tie the calling process, a worker running one of this main's tasks, to the main:
+        the kernel kills it the moment the main ends (PR_SET_PDEATHSIG, Linux), and it leaves
+        the stop signals to the main, which ends its workers itself."""
+        if os.getpid() != self.pid and os.getppid() == self.pid:      # a worker of ours
+            if sys.platform.startswith("linux"):
+                ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+            if threading.current_thread() is threading.main_thread():   # loky's, not dask's
+                for s in STOP_SIGNALS:
+                    signal.signal(s, signal.SIG_IGN)
+        self.check_alive()                  # it may have ended before the prctl
+
+    def check_alive(self) -> None:
+        """Raise MainProcessGone if the main has ended; a task calls it before each write.
+        A worker's parent is its main until the main ends (it is then re-parented); a
+        worker of another machine cannot tell, and goes on."""
+        if self.host != socket.gethostname() or os.getppid() == self.pid:
+            return
+        try:
+            os.kill(self.pid, 0)            # signal 0: does the process exist?
+        except ProcessLookupError:
+            raise MainProcessGone(f"run_paper.py (pid {self.pid}) has ended") from None
+        except PermissionError:
+            pass                            # it exists, as another user's process
+
+
 # --------------------------------------------------------------------------- one run
-def advance_run(out: str, system: str, seed: int, exp: Experiment) -> tuple:
+def advance_run(out: str, system: str, seed: int, exp: Experiment,
+                main: MainProcess | None = None) -> tuple:
     """Run (system, seed) from its checkpoint to the end, saving a checkpoint every
     ``exp.checkpoint_every`` trials and the trials done every ``PROGRESS_EVERY``.
 
     The state stays in memory between checkpoints: a checkpoint is only written, never read
     back, except when a run starts (resume). Returns (system, seed, trials run now). A
     finished run writes its log and ``final.json`` and keeps its checkpoint (the final
-    agent, for replay).
+    agent, for replay). The run's folder has one writer at a time: this task holds its
+    lock throughout, and writes only while ``main`` (the process that started the sweep;
+    this one by default) lives.
     """
+    main = main or MainProcess.this()
+    main.adopt()
+
+    def write(save, *args):
+        main.check_alive()
+        save(*args)
+
     ex.make_run_dir(out, system, seed)
-    resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
-    state = ex.load_checkpoint(out, system, seed) if resumed else ex.fresh_state(exp, system, seed)
-    agent, log = state["agent"], state["log"]
-    start = agent.trial
-    state["started_at"].append(start)          # 0, then each resume's checkpoint
-    while agent.trial < exp.trials:
-        log.append(ex.log_row(agent.run_trial()))
-        if exp.eval_every and agent.trial % exp.eval_every == 0:
-            state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
-        if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
-            ex.save_checkpoint(out, state)
-        if agent.trial % PROGRESS_EVERY == 0:
-            ex.write_progress(out, system, seed, agent.trial)
-    ex.write_final(out, state, exp)
-    ex.write_progress(out, system, seed, agent.trial)
+    with ex.RunLock(out, system, seed):
+        ex.remove_temporary_files(ex.run_dir(out, system, seed))    # a killed writer's
+        resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
+        state = ex.load_checkpoint(out, system, seed) if resumed else \
+            ex.fresh_state(exp, system, seed)
+        agent, log = state["agent"], state["log"]
+        start = agent.trial
+        state["started_at"].append(start)          # 0, then each resume's checkpoint
+        while agent.trial < exp.trials:
+            log.append(ex.log_row(agent.run_trial()))
+            if exp.eval_every and agent.trial % exp.eval_every == 0:
+                state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
+            if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
+                write(ex.save_checkpoint, out, state)
+            if agent.trial % PROGRESS_EVERY == 0:
+                write(ex.write_progress, out, system, seed, agent.trial)
+        write(ex.write_final, out, state, exp)
+        write(ex.write_progress, out, system, seed, agent.trial)
     return system, seed, agent.trial - start
 
 
@@ -91,7 +178,9 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
     """(joblib.Parallel, context) on loky (local), or on a dask / ray cluster (optional
     extras). A cluster is reached here, before anything is written."""
     import joblib
+    scheduler = scheduler_address(backend, scheduler)
     if backend == "loky":
+        start_resource_trackers()
         return (joblib.Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered"),
                 contextlib.nullcontext())
     if backend == "dask":
@@ -99,6 +188,7 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise UsageError("--backend dask needs the dask extra: pip install -e '.[dask]'") from None
+        stack = contextlib.ExitStack()
         if scheduler:
             try:
                 client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
@@ -106,10 +196,10 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
                 raise UsageError(f"--scheduler {scheduler}: no dask scheduler answered within "
                                  f"{SCHEDULER_TIMEOUT} s ({type(exc).__name__})") from None
         else:
-            client = Client(LocalCluster(n_workers=jobs if jobs > 0 else os.cpu_count(),
-                                         threads_per_worker=1, processes=True,
-                                         dashboard_address=None))
-        stack = contextlib.ExitStack()
+            cluster = LocalCluster(n_workers=jobs if jobs > 0 else os.cpu_count(),
+                                   threads_per_worker=1, processes=True, dashboard_address=None)
+            stack.callback(cluster.close)             # its workers end with the sweep
+            client = Client(cluster)
         stack.callback(client.close)
         stack.enter_context(joblib.parallel_config(backend="dask"))
         return joblib.Parallel(return_as="generator_unordered"), stack
@@ -125,41 +215,127 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
     raise UsageError(f"unknown backend {backend!r}")
 
 
+def start_resource_trackers() -> None:
+    """Start the helper processes that loky and multiprocessing use to clean up shared
+    memory, with SIGHUP ignored (an ignored signal stays ignored in a child). They ignore
+    SIGINT and SIGTERM themselves; a closed terminal's SIGHUP would kill them mid-run, and
+    loky would restart them with a warning and tracebacks."""
+    from multiprocessing import resource_tracker as multiprocessing_tracker
+
+    from joblib.externals.loky.backend import resource_tracker as loky_tracker
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        loky_tracker.ensure_running()
+        multiprocessing_tracker.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+
+
+# The form of a cluster's address for each backend: its scheme and its other words.
+ADDRESS_FORMS = {"dask": ("tcp", ()), "ray": ("ray", ("auto",))}
+
+
+def scheduler_address(backend: str, address: str | None) -> str | None:
+    """``--scheduler`` checked against the backend's form (:data:`ADDRESS_FORMS`):
+    tcp://HOST:PORT or HOST:PORT for dask (the scheduler's address, not its dashboard's
+    http:// one), ray://HOST:PORT, HOST:PORT or auto for ray; None when not given (a local
+    cluster)."""
+    if address is None:
+        return None
+    if backend not in ADDRESS_FORMS:
+        raise UsageError(f"--scheduler {address}: a scheduler needs --backend dask or ray "
+                         f"(--backend {backend} runs on this machine)")
+    scheme, words = ADDRESS_FORMS[backend]
+    if address in words:
+        return address
+    forms = " or ".join([f"{scheme}://HOST:PORT", "HOST:PORT", *words])
+    given, sep, rest = address.rpartition("://")
+    host, colon, port = (rest if sep else address).rpartition(":")
+    if (sep and given != scheme) or not colon or not host or not port.isdigit() \
+            or not 0 < int(port) < 65536:
+        hint = " (http:// is the dashboard's address; the scheduler's is usually port 8786)" \
+            if given in ("http", "https") else ""
+        raise UsageError(f"--scheduler {address}: expected {forms}{hint}")
+    return address
+
+
 def run_sweep(out: str, exp: Experiment, parallel, context, progress: bool = True) -> None:
-    """Run every unfinished run, one task per run; the bar polls the runs' progress files."""
+    """Run every unfinished run, one task per run.
+
+    This thread (the main one) reads the tasks' results, so that a stop signal raises
+    :class:`Stopped` inside joblib's loop, which then kills the workers and waits for them
+    before the exception goes on; a thread redraws the progress bar meanwhile.
+    """
     from joblib import delayed
-    from tqdm import tqdm
-    runs = exp.runs()
     # Longest runs first, so that no core idles through a long run at the end.
-    pending = sorted((run for run in runs if not ex.run_finished(out, *run)),
+    pending = sorted((run for run in exp.runs() if not ex.run_finished(out, *run)),
                      key=lambda run: LONGEST_FIRST.index(run[0]))
     reset_progress(out, pending)
-    finished = [len(runs) - len(pending)]
-    outcome: dict = {}
+    main = MainProcess.this()
+    with context, progress_bar(out, exp, progress):
+        for _ in parallel(delayed(advance_run)(out, s, k, exp, main) for s, k in pending):
+            pass
 
-    def sweep():
+
+def trials_done(out: str, exp: Experiment) -> int:
+    """The trials the runs have done, from their progress files (finished runs: all)."""
+    return sum(exp.trials if ex.run_finished(out, *run) else ex.read_progress(out, *run)
+               for run in exp.runs())
+
+
+@contextlib.contextmanager
+def progress_bar(out: str, exp: Experiment, enabled: bool):
+    """A bar of the trials done and the runs finished, redrawn every second by a thread
+    from the runs' files."""
+    from tqdm import tqdm
+    runs = exp.runs()
+    bar = tqdm(total=exp.trials * len(runs), initial=trials_done(out, exp), unit="trial",
+               disable=not enabled, dynamic_ncols=True, smoothing=0.05)
+    finished = threading.Event()
+
+    def redraw():
+        while not finished.wait(1.0):
+            bar.n = max(bar.n, trials_done(out, exp))
+            bar.set_postfix_str(f"runs {sum(ex.run_finished(out, *r) for r in runs)}"
+                                f"/{len(runs)}")              # refreshes the bar
+
+    thread = threading.Thread(target=redraw, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        finished.set()
+        thread.join()
+        bar.close()
+
+
+def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[str]:
+    """The sweep and its outputs (their paths), holding the folder's lock. On a stop signal
+    the workers are already ended when :class:`Stopped` arrives here (joblib killed them);
+    the temporary files they were writing are removed before it goes on, the lock held."""
+    ex.prepare(out, exp)
+    with ex.FolderLock(out):
         try:
-            with context:
-                for _ in parallel(delayed(advance_run)(out, s, k, exp) for s, k in pending):
-                    finished[0] += 1
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
-            outcome["error"] = exc
+            run_sweep(out, exp, parallel, context, progress)
+        except Stopped:
+            for system, seed in exp.runs():
+                with contextlib.suppress(ResultsError), ex.RunLock(out, system, seed, wait=0):
+                    ex.remove_temporary_files(ex.run_dir(out, system, seed))
+            raise
+        return plots.write_outputs(out, exp)   # summary, comparison, figures
 
-    def trials_done():
-        return sum(exp.trials if ex.run_finished(out, *run) else ex.read_progress(out, *run)
-                   for run in runs)
 
-    bar = tqdm(total=exp.trials * len(runs), initial=trials_done(), unit="trial",
-               disable=not progress, dynamic_ncols=True, smoothing=0.05)
-    worker = threading.Thread(target=sweep, daemon=True)
-    worker.start()
-    while worker.is_alive():
-        worker.join(timeout=1.0)
-        bar.n = max(bar.n, trials_done())
-        bar.set_postfix_str(f"runs {finished[0]}/{len(runs)}")   # refreshes the bar
-    bar.close()
-    if "error" in outcome:
-        raise outcome["error"]
+def stop_message(out: str | None, exp: Experiment | None, signum: int) -> str:
+    """The one line a stopped run prints: where it stopped and how to resume."""
+    name = signal.Signals(signum).name
+    if exp is None or not os.path.exists(ex.experiment_path(out)):
+        return f"stopped by {name} before any run started"
+    runs = exp.runs()
+    finished = sum(ex.run_finished(out, *run) for run in runs)
+    return (f"stopped by {name} at {trials_done(out, exp):,} of {exp.trials * len(runs):,} "
+            f"trials ({finished} of {len(runs)} runs finished) in {out}; run the same command "
+            f"again to resume from each run's last checkpoint (every {exp.checkpoint_every:,} "
+            "trials)")
 
 
 # --------------------------------------------------------------------------- CLI
@@ -169,6 +345,10 @@ def parse_systems(text: str) -> tuple:
     if not names or unknown:
         raise UsageError(f"--systems: unknown system(s) {unknown or [text]}; "
                          f"choose from {', '.join(SYSTEMS)}")
+    twice = sorted({s for s in names if names.count(s) > 1})
+    if twice:
+        raise UsageError(f"--systems: {', '.join(twice)} given more than once; each system "
+                         "runs once per seed")
     return names
 
 
@@ -185,8 +365,15 @@ def parse_scene(name: str) -> str:
     return name
 
 
+# The words --set reads as a switch's value, in both cases.
+SWITCH_WORDS = {"true": True, "yes": True, "on": True, "1": True,
+                "false": False, "no": False, "off": False, "0": False}
+
+
 def parse_override(text: str) -> tuple:
-    """``FIELD=VALUE`` -> (key, value): VALUE a Python literal, or inf / true / false."""
+    """``FIELD=VALUE`` -> (key, value), VALUE read by the field's kind: a switch from
+    :data:`SWITCH_WORDS`, a number (``nan`` and ``inf`` too: the field's own check then
+    refuses what it does not allow), a name as written, a tuple as a Python literal."""
     key, sep, value = text.partition("=")
     key, value = key.strip(), value.strip()
     if not sep or not key or not value:
@@ -195,17 +382,33 @@ def parse_override(text: str) -> tuple:
     if owner and owner != "scene" and owner not in SYSTEMS:
         raise UsageError(f"--set {text!r}: {owner!r} is neither a system ({', '.join(SYSTEMS)}) "
                          "nor 'scene'")
-    fields = {f.name for f in dataclasses.fields(SceneConfig if owner == "scene" else Config)}
-    if name not in fields - {"system"}:
-        raise UsageError(f"--set {text!r}: no field {name!r} in "
-                         f"{'SceneConfig' if owner == 'scene' else 'Config'}")
-    words = {"inf": math.inf, "true": True, "false": False}
-    if value.lower() in words:
-        return key, words[value.lower()]
+    kind = SceneConfig if owner == "scene" else Config
+    defaults = {f.name: f.default for f in dataclasses.fields(kind) if f.name != "system"}
+    if name not in defaults:
+        raise UsageError(f"--set {text!r}: no field {name!r} in {kind.__name__}")
+    return key, parse_value(f"--set {key}={value}", name, defaults[name], value)
+
+
+def parse_value(where: str, name: str, default, text: str):
+    """``text`` read as a value of the kind of ``default`` (see :func:`parse_override`)."""
+    if isinstance(default, bool):
+        if text.lower() not in SWITCH_WORDS:
+            raise UsageError(f"{where}: {name} is a switch: write one of "
+                             f"{'/'.join(SWITCH_WORDS)}")
+        return SWITCH_WORDS[text.lower()]
+    if isinstance(default, (int, float)):
+        try:
+            return int(text) if text.lstrip("+-").isdigit() else float(text)
+        except ValueError:
+            raise UsageError(f"{where}: {name} takes a number (such as 3, 0.25, 1e-3, inf "
+                             "or nan)") from None
+    if isinstance(default, str):
+        return text
     try:
-        return key, ast.literal_eval(value)
+        return ast.literal_eval(text)
     except (ValueError, SyntaxError):
-        return key, value                # a string (e.g. goal_signal=signed)
+        raise UsageError(f"{where}: {name} takes a Python {type(default).__name__} "
+                         "literal") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -237,12 +440,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="default",
                    help=f"the scene: {', '.join(SCENES)} (default: default; docs/deviations.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="change a number: a Config field for every system (detector_proximity=inf), "
+                   help="change a setting: a Config field for every system (detector_proximity=inf), "
                    "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "
-                   "scene (scene.obstacle_prob=0.2); repeatable")
+                   f"scene (scene.obstacle_prob=0.2); a switch reads {'/'.join(SWITCH_WORDS)}, a "
+                   "number also nan and inf, and each field refuses what it does not allow; "
+                   "repeatable")
     p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
                    help="joblib backend: loky (local processes), dask or ray (clusters; optional extras)")
-    p.add_argument("--scheduler", help="dask scheduler / ray address (default: start a local cluster)")
+    p.add_argument("--scheduler", help="with --backend dask, the scheduler's address "
+                   "tcp://HOST:PORT or HOST:PORT; with ray, ray://HOST:PORT, HOST:PORT or auto "
+                   "(default: start a local cluster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -265,14 +472,16 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
         final_eval_trials=given("final_eval_trials", args.final_eval_trials, allow_zero=True),
         scene=parse_scene(args.scene),
         overrides=tuple(parse_override(text) for text in args.set))
-    for system in exp.systems:           # every number checked before anything runs
+    for system in exp.systems:           # every setting checked before anything runs
         try:
             exp.config(system)
             exp.scene_config()
-        except (TypeError, ValueError) as exc:
+        except ValueError as exc:
             raise UsageError(f"--set: {exc}") from None
     if args.jobs == 0 or args.jobs < -1:
         raise UsageError(f"--jobs must be a positive count or -1 (all cores), got {args.jobs}")
+    if args.out is not None and not args.out.strip():
+        raise UsageError("--out must name a folder, got an empty string")
     name = "run-quick" if args.quick else "run-paper"
     out = args.out or os.path.join("results", name if exp.scene == "default" else f"{name}-{exp.scene}")
     return out, exp
@@ -280,30 +489,33 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        out, exp = experiment_from_args(args)
-        parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
-    except UsageError as exc:
-        print(f"run_paper.py: error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        ex.prepare(out, exp)
-        with ex.FolderLock(out):
+    out = exp = context = None
+    with stop_signals():
+        try:
+            out, exp = experiment_from_args(args)
+            parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
             t0 = time.time()
-            run_sweep(out, exp, parallel, context, progress=not args.no_progress)
-            paths = plots.write_outputs(out, exp)   # summary, comparison, figures
-    except ResultsError as exc:
-        print(f"run_paper.py: error: {exc}", file=sys.stderr)
-        return 2
-    except CheckpointError as exc:
-        print(f"run_paper.py: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        getattr(context, "close", lambda: None)()       # a dask client, if any
+            paths = run(out, exp, parallel, context, progress=not args.no_progress)
+        except (UsageError, ResultsError) as exc:
+            return report(str(exc), 2)
+        except CheckpointError as exc:
+            return report(str(exc), 1)
+        except Stopped as stop:
+            return report(stop_message(out, exp, stop.signum), 128 + stop.signum)
+        finally:
+            getattr(context, "close", lambda: None)()       # a dask client, if any
     print(f"done in {time.time() - t0:.0f} s; results in {out}:")
     for p in paths:
         print("  ", p)
     return 0
+
+
+def report(message: str, code: int) -> int:
+    """Print the error (or the stop) on one line; the exit code. A closed terminal (SIGHUP)
+    cannot be written to any more: then nothing is printed."""
+    with contextlib.suppress(OSError):
+        print(f"run_paper.py: {'error: ' if code in (1, 2) else ''}{message}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+import checks as check
 from kinematics import _arm_points, _integrate
 
 N_TARGETS = 3
@@ -124,24 +125,26 @@ class SceneConfig:
     camera_y_range: tuple = (-0.36, 0.36)
 
     def __post_init__(self):
-        if not 0.0 <= self.obstacle_prob <= 1.0:
-            raise ValueError(f"obstacle_prob must be in [0, 1], got {self.obstacle_prob}")
-        if np.shape(self.target_centres) != (N_TARGETS, 3):
-            raise ValueError("target_centres must be 3 (x, y, z) triples")
-        if self.target_radius <= 0:
-            raise ValueError(f"target_radius must be positive, got {self.target_radius}")
-        if np.shape(self.boxes) != (N_OBSTACLES, 2, 3):
-            raise ValueError(f"boxes must be {N_OBSTACLES} (lo, hi) pairs of (x, y, z) corners, "
-                             f"got shape {np.shape(self.boxes)}")
-        corners = np.asarray(self.boxes, float)
+        """Every field checked where it is made: a ValueError names the field, the value and
+        what is allowed."""
+        check.array("target_centres", self.target_centres, (N_TARGETS, 3), "3 (x, y, z) centres")
+        check.number("target_radius", self.target_radius, 0.0, low_open=True)
+        corners = check.array("boxes", self.boxes, (N_OBSTACLES, 2, 3),
+                              f"{N_OBSTACLES} (lo, hi) pairs of (x, y, z) corners")
         if not np.all(corners[:, 1] > corners[:, 0]):
             raise ValueError("boxes: every hi corner must exceed its lo corner in x, y and z")
+        check.number("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
+        for name in ("camera_x_range", "camera_y_range"):
+            low, high = check.array(name, getattr(self, name), (2,), "low, high in metres")
+            if not low < high:
+                raise ValueError(f"{name} must be (low, high) with low < high, "
+                                 f"got {getattr(self, name)!r}")
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "SceneConfig":
         """A named scene (``SCENES``), optionally with some fields changed."""
-        if name not in SCENES:
-            raise ValueError(f"scene must be one of {tuple(SCENES)}, got {name!r}")
+        check.choice("scene", name, tuple(SCENES))
+        check.known_fields(cls, overrides)
         return cls(**{**SCENES[name], **overrides})
 
 
@@ -162,6 +165,9 @@ class Scene:
     """Objects of the scene as arrays the compiled step loop reads, plus the camera."""
 
     def __init__(self, config: SceneConfig | None = None):
+        if config is not None and not isinstance(config, SceneConfig):
+            raise ValueError(f"config must be a SceneConfig (or None: the default scene), "
+                             f"got {config!r}")
         self.config = config or SceneConfig()
         c = self.config
         self.target_centres = np.array(c.target_centres, dtype=float)
@@ -182,26 +188,31 @@ class Scene:
     # -- contexts -------------------------------------------------------------------------
     def sample_context(self, rng: np.random.Generator) -> np.ndarray:
         """The 9 presence bits of a new trial, each 1 with ``obstacle_prob``."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng must be a numpy.random.Generator, got {rng!r}")
         return (rng.random(N_OBSTACLES) < self.config.obstacle_prob).astype(np.uint8)
 
     # -- where things are seen ---------------------------------------------------------
     def image_position(self, point) -> tuple[float, float]:
         """(row, column) of a world point seen by the top-down camera (pixel units)."""
+        x, y, _ = check.array("point", point, (3,), "x, y, z in metres")
         (x0, x1), (y0, y1) = self.config.camera_x_range, self.config.camera_y_range
-        return ((point[0] - x0) * IMAGE_HEIGHT / (x1 - x0) - 0.5,
-                (point[1] - y0) * IMAGE_WIDTH / (y1 - y0) - 0.5)
+        return ((x - x0) * IMAGE_HEIGHT / (x1 - x0) - 0.5,
+                (y - y0) * IMAGE_WIDTH / (y1 - y0) - 0.5)
 
     def image_distance(self, point, pixel: tuple[float, float]) -> float:
         """Distance in pixels between a world point, as the camera sees it, and a pixel."""
         row, col = self.image_position(point)
-        return math.hypot(row - pixel[0], col - pixel[1])
+        pixel_row, pixel_col = check.array("pixel", pixel, (2,), "row, column")
+        return math.hypot(row - pixel_row, col - pixel_col)
 
     # -- contact --------------------------------------------------------------------------
     def contact(self, p_from, p_to, context) -> int:
         """Id of the first object the scoop touches moving p_from -> p_to (-1 if none)."""
-        return int(_first_contact(np.asarray(p_from, float), np.asarray(p_to, float),
-                                 self.target_centres, self.target_radius,
-                                 self.box_lo, self.box_hi, check_context(context)))
+        return int(_first_contact(check.array("p_from", p_from, (3,), "x, y, z in metres"),
+                                  check.array("p_to", p_to, (3,), "x, y, z in metres"),
+                                  self.target_centres, self.target_radius,
+                                  self.box_lo, self.box_hi, check_context(context)))
 
     # -- camera ---------------------------------------------------------------------------
     def render(self, context, targets_on, arm_points_list) -> np.ndarray:
@@ -214,7 +225,7 @@ class Scene:
         targets_on = np.asarray(targets_on, dtype=bool)
         if targets_on.shape != (N_TARGETS,):
             raise ValueError(f"targets_on must have {N_TARGETS} entries, got {targets_on.shape}")
-        arms = np.array(arm_points_list, dtype=float).reshape(-1, 5, 3)
+        arms = check_arm_points("arm_points_list", arm_points_list)
         image = np.empty((IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
         xs, ys = self._pixel_xy
         _rasterise(image, xs, ys, self._painter_order, context, targets_on, self.box_lo,
@@ -234,14 +245,14 @@ class Scene:
         rendered frames, tested).
         """
         context = check_context(context)
-        if not 0 <= touched < N_TARGETS:
+        if not isinstance(touched, (int, np.integer)) or not 0 <= touched < N_TARGETS:
             raise ValueError(f"touched must be a target id 0..{N_TARGETS - 1}, got {touched!r}")
         out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
         xs, ys = self._pixel_xy
         _touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
                       self.target_centres, self.target_radius ** 2, int(touched),
-                      np.array(arms_before, dtype=float).reshape(-1, 5, 3),
-                      np.array(arms_after, dtype=float).reshape(-1, 5, 3), out)
+                      check_arm_points("arms_before", arms_before),
+                      check_arm_points("arms_after", arms_after), out)
         return out
 
 
@@ -387,13 +398,25 @@ def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radiu
             out[r, k] = visible
 
 
+def check_arm_points(name: str, arm_points) -> np.ndarray:
+    """Some arms' (5, 3) points (a list from ``kinematics.both_arms_points``, or [] for no
+    arm) as one (arms, 5, 3) array."""
+    if isinstance(arm_points, (list, tuple)) and not arm_points:
+        return np.empty((0, 5, 3))
+    return check.array(name, arm_points, (None, 5, 3), "per arm, its 4 joints and its scoop")
+
+
 def is_blue(image: np.ndarray) -> np.ndarray:
     """Pixels of the arms' colour (the Appendix's blue, used by no other element)."""
+    image = np.asarray(image)
+    if image.ndim < 1 or image.shape[-1] != 3:
+        raise ValueError(f"image must be RGB, of shape (..., 3), got shape {image.shape}")
     return np.all(image == ARM_BLUE, axis=-1)
 
 
 def change_map(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """Binary difference of two consecutive frames, ignoring pixels blue in either."""
+    before, after = np.asarray(before), np.asarray(after)
     if before.shape != after.shape or before.ndim != 3 or before.shape[2] != 3:
         raise ValueError(f"frames must be two equal (H, W, 3) images, got {before.shape} "
                          f"and {after.shape}")

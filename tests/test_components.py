@@ -167,7 +167,7 @@ def test_config_accepts_the_edges_of_each_range_and_nothing_beyond():
     Config(pt=1, max_steps=1, max_goals=1, transfer_prob=0.0, gamma=1.0, competence_threshold=1.0,
            noise_smoothing=0.0, noise_sd=0.0, lr_actor=0.0, lr_critic=0.0,
            detector_proximity=1e-9, goal_tau=1e-9, expert_tau=1e-9, goal_signal="signed",
-           context_detection="all")
+           system="c_transfer", context_detection="all")
     for field, value in [("transfer_prob", 1.0 + 1e-9), ("gamma", -1e-9), ("noise_sd", -1e-9),
                          ("goal_tau", -0.5), ("detector_proximity", -3.0),
                          ("lr_critic", -1e-9), ("detector_proximity", 0.0), ("expert_tau", 0.0),
@@ -186,7 +186,7 @@ def test_presets_and_unknown_system():
     assert Config.preset("c_grail", pt=10).pt == 10
     with pytest.raises(ValueError, match="system"):
         Config.preset("grail")
-    with pytest.raises(ValueError, match="unknown config field"):
+    with pytest.raises(ValueError, match="unknown field"):
         Config.preset("c_grail", temperature=3)
 
 

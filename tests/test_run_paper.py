@@ -1,7 +1,9 @@
 """The experiment harness: bad input, outputs, checkpoints, kill-and-resume, dask."""
 import dataclasses
+import glob
 import gzip
 import json
+import math
 import os
 import pickle
 import signal
@@ -34,6 +36,7 @@ def log_text(out, system, seed=0):
 
 @pytest.mark.parametrize("args,message", [
     (["--systems", "c_grail,grail"], "unknown system"),
+    (["--systems", "c_grail,bandit,c_grail"], "--systems: c_grail given more than once"),
     (["--trials", "0"], "--trials must be positive"),
     (["--seeds", "-2"], "--seeds must be positive"),
     (["--jobs", "0"], "--jobs"),
@@ -42,15 +45,84 @@ def log_text(out, system, seed=0):
     (["--scene", "moon"], "unknown scene 'moon'"),
     (["--set", "detector_proximty=3"], "no field 'detector_proximty' in Config"),
     (["--set", "c_grial.pt=3"], "neither a system"),
-    (["--set", "scene.obstacle_prob=1.5"], "obstacle_prob must be in [0, 1]"),
-    (["--set", "pt=-1"], "pt must be a positive integer"),
+    (["--set", "scene.obstacle_prob=1.5"], "obstacle_prob must be a number in [0, 1], got 1.5"),
+    (["--set", "pt=-1"], "pt must be a positive integer, got -1"),
     (["--set", "pt"], "expected FIELD=VALUE"),
+    # switches: a stated set of words, nothing else
+    (["--set", "transfer=maybe"], "--set transfer=maybe: transfer is a switch: write one of "
+                                  "true/yes/on/1/false/no/off/0"),
+    (["--set", "c_grail.inherit_at_split=2"], "inherit_at_split is a switch"),
+    # a switch read right, then refused where it would make the label lie
+    (["--systems", "c_grail", "--set", "transfer=no"],
+     "system 'c_grail' is context_detection='smart' with transfer=True, got context_detection="
+     "'smart' with transfer=False: those are the switches of 'smart_c_bandit'"),
+    (["--set", "transfer=off"], "no compared system has these switches"),
+    # numbers: words too, then the field's own range
+    (["--set", "goal_tau=abc"], "--set goal_tau=abc: goal_tau takes a number"),
+    (["--set", "gamma=nan"], "gamma must be a number in [0, 1], got nan"),
+    (["--set", "noise_sd=inf"], "noise_sd must be a finite number >= 0, got inf"),
+    (["--set", "lr_actor=Infinity"], "lr_actor must be a finite number >= 0, got inf"),
+    (["--set", "detector_proximity=nan"], "detector_proximity must be a number > 0, or inf"),
+    (["--set", "pt=2.5"], "pt must be a positive integer, got 2.5"),
+    (["--set", "scene.obstacle_prob=abc"], "--set scene.obstacle_prob=abc: obstacle_prob takes "
+                                           "a number"),
+    (["--set", "scene.camera_x_range=(0.1, 0.1)"], "camera_x_range must be (low, high) with "
+                                                   "low < high"),
+    (["--set", "scene.boxes=[1, 2"], "boxes takes a Python tuple literal"),
+    # folders and clusters
+    (["--out", ""], "--out must name a folder, got an empty string"),
+    (["--scheduler", "localhost:8786"], "--scheduler localhost:8786: a scheduler needs "
+                                        "--backend dask or ray (--backend loky runs on this "
+                                        "machine)"),
+    (["--backend", "dask", "--scheduler", "localhost:nonsense"],
+     "--scheduler localhost:nonsense: expected tcp://HOST:PORT or HOST:PORT"),
+    (["--backend", "dask", "--scheduler", "http://127.0.0.1:8787"],
+     "expected tcp://HOST:PORT or HOST:PORT (http:// is the dashboard's address"),
+    (["--backend", "ray", "--scheduler", "ray://head"], "expected ray://HOST:PORT or HOST:PORT "
+                                                        "or auto"),
 ])
-def test_bad_input_exits_2_with_a_clear_message(tmp_path, args, message):
-    result = cli(*args, "--out", str(tmp_path / "x"))
-    assert result.returncode == 2
-    assert message in result.stderr and "Traceback" not in result.stderr
+def test_bad_input_exits_2_with_a_clear_message(tmp_path, capsys, args, message):
+    out = [] if "--out" in args else ["--out", str(tmp_path / "x")]
+    assert run_paper.main([*args, *out]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("run_paper.py: error: ") and err.count("\n") == 1
+    assert message in err
     assert not (tmp_path / "x").exists()
+
+
+def test_bad_input_from_the_command_line_gets_no_traceback(tmp_path):
+    result = cli("--set", "goal_tau=abc", "--out", str(tmp_path / "x"))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "goal_tau takes a number" in result.stderr
+
+
+def test_switch_words_and_number_words_are_read_by_the_fields_kind():
+    words = {"true": True, "Yes": True, "ON": True, "1": True,
+             "false": False, "no": False, "Off": False, "0": False}
+    for word, value in words.items():
+        assert run_paper.parse_override(f"c_grail.inherit_at_split={word}") == (
+            "c_grail.inherit_at_split", value)
+    assert run_paper.parse_override("detector_proximity=inf") == ("detector_proximity", math.inf)
+    assert run_paper.parse_override("detector_proximity=Infinity")[1] == math.inf
+    assert math.isnan(run_paper.parse_override("gamma=NaN")[1])
+    assert run_paper.parse_override("pt=10") == ("pt", 10)          # an int for an int field
+    assert run_paper.parse_override("goal_tau=1e-3") == ("goal_tau", 0.001)
+    assert run_paper.parse_override("goal_signal=signed") == ("goal_signal", "signed")
+    assert run_paper.parse_override("scene.camera_y_range=(-0.3, 0.3)") == (
+        "scene.camera_y_range", (-0.3, 0.3))
+    help_text = run_paper.build_parser().format_help().replace("\n", " ")
+    assert "true/yes/on/1/false/no/off/0" in " ".join(help_text.split())
+
+
+def test_a_switch_given_as_no_reaches_the_run_as_false(tmp_path):
+    out = str(tmp_path / "res")
+    args = ["--systems", "c_grail", "--seeds", "1", "--trials", "5", "--eval-every", "0",
+            "--final-eval-trials", "0", "--set", "c_grail.inherit_at_split=no", "--out", out]
+    _, exp = run_paper.experiment_from_args(run_paper.build_parser().parse_args(args))
+    assert exp.config("c_grail").inherit_at_split is False
+    experiment.prepare(out, exp)
+    held = json.load(open(os.path.join(out, "experiment.json")))
+    assert held["configs"]["c_grail"]["inherit_at_split"] is False
 
 
 def test_tiny_sweep_writes_every_output_and_refuses_another_experiment(tmp_path):
@@ -169,31 +241,107 @@ def test_the_progress_of_a_killed_run_restarts_from_its_checkpoint(tmp_path):
     assert experiment.read_progress(out, "bandit", 0) == 0
 
 
-def test_killed_run_resumes_to_identical_results(tmp_path):
-    args = ["--systems", "c_grail", "--seeds", "1", "--trials", "900", "--checkpoint-every",
-            "60", "--eval-every", "300", "--eval-trials", "2", "--jobs", "1", "--no-progress"]
-    whole = str(tmp_path / "whole")
-    assert cli(*args, "--out", whole).returncode == 0
-    broken = str(tmp_path / "broken")
-    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "run_paper.py"), *args,
-                             "--out", broken], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    ckpt = os.path.join(broken, "runs", "c_grail-seed0", "checkpoint.pkl")
+# A sweep of two runs on two workers, long enough to be stopped in its middle.
+SWEEP = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", "700",
+         "--checkpoint-every", "100", "--eval-every", "350", "--eval-trials", "2",
+         "--final-eval-trials", "5", "--jobs", "2", "--no-progress"]
+SWEEP_SYSTEMS = ("c_grail", "smart_c_bandit")
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_sweep(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("whole") / "res")
+    assert cli(*SWEEP, "--out", out).returncode == 0
+    return out
+
+
+def folder_state(out):
+    """Every file below ``out`` (hidden ones too) with its size and modification time."""
+    files = glob.glob(os.path.join(out, "**"), recursive=True) + \
+        glob.glob(os.path.join(out, "**", ".*"), recursive=True)
+    return {f: (os.stat(f).st_size, os.stat(f).st_mtime_ns) for f in files if os.path.isfile(f)}
+
+
+def child_processes(pid):
+    """The pids of a process's children (Linux's /proc)."""
+    return [int(k) for path in glob.glob(f"/proc/{pid}/task/*/children")
+            for k in open(path).read().split()]
+
+
+def alive(pid):
+    """The process exists and is not a zombie (ended, not yet reaped)."""
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def stopped_mid_sweep(out, how, to_group):
+    """Start the sweep, wait for its first checkpoint and a little more, stop its main
+    process with ``how`` (to it alone, or to its process group as a terminal does), then
+    check that no process of the run lives on and that nothing in the folder changes."""
+    stderr = open(f"{out}.stderr", "w+")         # a file: a pipe would wait for the helpers
+    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "run_paper.py"), *SWEEP,
+                             "--out", out], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=stderr, start_new_session=True)
     deadline = time.time() + 300
-    while not os.path.exists(ckpt) and time.time() < deadline:
+    while not glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl")) and time.time() < deadline:
         time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done_before = pickle.load(open(ckpt, "rb"))["agent"].trial
-    assert done_before < 900, "the run finished before it could be killed"
-    assert not os.path.exists(os.path.join(broken, "runs", "c_grail-seed0", "final.json"))
-    assert cli(*args, "--out", broken).returncode == 0        # the same command resumes
-    assert log_text(broken, "c_grail") == log_text(whole, "c_grail")
-    a = json.load(open(os.path.join(whole, "runs", "c_grail-seed0", "final.json")))
-    b = json.load(open(os.path.join(broken, "runs", "c_grail-seed0", "final.json")))
-    # Resumed, not restarted: the second invocation began at the checkpoint's trial.
-    assert a.pop("started_at") == [0] and b.pop("started_at") == [0, done_before] and done_before > 0
-    assert a == b
+    time.sleep(0.3)
+    helpers = child_processes(proc.pid)            # the workers and loky's helpers
+    assert len(helpers) >= 2
+    (os.killpg if to_group else os.kill)(proc.pid, how)
+    proc.wait(timeout=60)
+    after_kill = folder_state(out)
+    deadline = time.time() + 10
+    while any(alive(pid) for pid in helpers) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(alive(pid) for pid in helpers), "a process of the run outlived its main"
+    time.sleep(2)
+    assert folder_state(out) == after_kill, "something wrote into the folder after the kill"
+    assert not any(experiment.run_finished(out, system, 0) for system in SWEEP_SYSTEMS), \
+        "the sweep ended before the kill"
+    stderr.seek(0)
+    return proc.returncode, stderr.read()
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM])
+def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
+        tmp_path, uninterrupted_sweep, how):
+    out = str(tmp_path / "res")
+    code, stderr = stopped_mid_sweep(out, how, to_group=False)
+    assert code == (-9 if how == signal.SIGKILL else 143)
+    if how == signal.SIGTERM:                       # stopped cleanly: one line, no leftovers
+        assert stderr.startswith("run_paper.py: stopped by SIGTERM at ") and stderr.count("\n") == 1
+        assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+    saved = {system: pickle.load(open(path, "rb"))["agent"].trial for system in SWEEP_SYSTEMS
+             for path in glob.glob(experiment.checkpoint_path(out, system, 0))}
+    assert saved and all(0 < trial < 700 for trial in saved.values())
+    result = cli(*SWEEP, "--out", out)               # the same command resumes
+    assert result.returncode == 0, result.stderr
+    assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+    for system in SWEEP_SYSTEMS:
+        assert log_text(out, system) == log_text(uninterrupted_sweep, system)
+        a = json.load(open(experiment.final_path(uninterrupted_sweep, system, 0)))
+        b = json.load(open(experiment.final_path(out, system, 0)))
+        # Resumed, not restarted, by this invocation alone: from the checkpoint the kill left.
+        assert a.pop("started_at") == [0]
+        assert b.pop("started_at") == [0] + ([saved[system]] if system in saved else [])
+        assert a == b
+
+
+@pytest.mark.parametrize("how,code", [(signal.SIGINT, 130), (signal.SIGHUP, 129)])
+def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftovers(
+        tmp_path, how, code):
+    """Ctrl-C and a closed terminal signal the whole foreground process group."""
+    out = str(tmp_path / "res")
+    returncode, stderr = stopped_mid_sweep(out, how, to_group=True)
+    assert returncode == code
+    name = signal.Signals(how).name
+    assert stderr.startswith(f"run_paper.py: stopped by {name} at ") and stderr.count("\n") == 1
+    assert f"runs finished) in {out}; run the same command again to resume" in stderr
+    assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+    assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl"))
 
 
 def test_corrupt_checkpoint_is_reported_and_kept(tmp_path):

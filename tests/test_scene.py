@@ -36,7 +36,7 @@ def test_bad_context_and_config_raise_clear_errors():
     with pytest.raises(ValueError, match="obstacle_prob"):
         SceneConfig(obstacle_prob=1.5)
     for radius in (0.0, -0.04):
-        with pytest.raises(ValueError, match="target_radius must be positive"):
+        with pytest.raises(ValueError, match="target_radius must be a finite number > 0"):
             SceneConfig(target_radius=radius)
     with pytest.raises(ValueError, match="context must have 9 bits"):
         SCENE.render([1] * 8, np.zeros(3, bool), [])

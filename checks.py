@@ -1,0 +1,89 @@
+"""Checks of what a setting or a public function is given, shared by every module.
+
+Each check returns the value it was given (as an array, for arrays) or raises a ValueError
+that names the argument, the value and what is allowed, so that bad input is refused where
+it enters, never by a traceback from deep inside. The compiled kernels (names starting with
+``_``) trust their inputs: they are called only by code that checked them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+
+import numpy as np
+
+
+def is_number(value) -> bool:
+    """A real number (int, float or numpy's), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def switch(name: str, value) -> bool:
+    """A switch is True or False, never a word or a number that merely reads as one."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return value
+
+
+def choice(name: str, value, allowed: tuple):
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+    return value
+
+
+def whole(name: str, value, low: int = 1) -> int:
+    """An integer (not a bool) of at least ``low``."""
+    if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)) \
+            or value < low:
+        wanted = "a positive integer" if low == 1 else f"an integer >= {low}"
+        raise ValueError(f"{name} must be {wanted}, got {value!r}")
+    return value
+
+
+def number(name: str, value, low: float = -math.inf, high: float = math.inf,
+           low_open: bool = False, infinite: str = "") -> float:
+    """A real number in [low, high] ((low, high] with ``low_open``), finite unless
+    ``infinite`` says what an infinite value means (then +inf is allowed too)."""
+    ok = is_number(value) and not math.isnan(value) and (
+        low < value if low_open else low <= value) and value <= high and (
+        math.isfinite(value) or (infinite and value == math.inf))
+    if not ok:
+        raise ValueError(f"{name} must be {describe(low, high, low_open, infinite)}, "
+                         f"got {value!r}")
+    return value
+
+
+def describe(low: float, high: float, low_open: bool, infinite: str) -> str:
+    """What :func:`number` allows, in words: "a finite number > 0", "a number in [0, 1]"."""
+    if math.isfinite(low) and math.isfinite(high):
+        return f"a number in {'(' if low_open else '['}{low:g}, {high:g}]"
+    bound = f" {'>' if low_open else '>='} {low:g}" if math.isfinite(low) else ""
+    return (f"a number{bound}, or inf ({infinite})" if infinite
+            else f"a finite number{bound}")
+
+
+def array(name: str, value, shape: tuple, meaning: str) -> np.ndarray:
+    """``value`` as a finite float array of ``shape`` (None: any length on that axis).
+
+    ``meaning`` says in words what the array is, for the message: "(x, y, z)".
+    """
+    wanted = "(" + ", ".join("N" if n is None else str(n) for n in shape) + \
+        ("," if len(shape) == 1 else "") + ")"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers of shape {wanted} ({meaning}), "
+                         f"got {value!r}") from None
+    if arr.ndim != len(shape) or any(n is not None and n != k for n, k in zip(shape, arr.shape)):
+        raise ValueError(f"{name} must have shape {wanted} ({meaning}), got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def known_fields(kind: type, overrides: dict) -> None:
+    """Every name in ``overrides`` is a field of the dataclass ``kind``."""
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(kind)}
+    if unknown:
+        raise ValueError(f"unknown field(s) of {kind.__name__}: {sorted(unknown)}")
