@@ -47,6 +47,9 @@ class ICubReachEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
+        if scene_config is not None and not isinstance(scene_config, SceneConfig):
+            raise ValueError(f"scene_config must be a SceneConfig (SceneConfig.preset(name) for "
+                             f"a named scene) or None, got {scene_config!r}")
         self.scene = Scene(scene_config)
         self.rewards = Config()                  # the paper's reward numbers
         self.max_steps = self.rewards.max_steps if max_steps is None else \

@@ -70,8 +70,12 @@ def boxes_beside(target_centres, middle_offset=(0.05, 0.02, -0.05), middle_size=
     left / right boxes ``side_offset[1]`` to either side. Returns 9 (lo, hi) corner pairs in
     bit order (3 * target + side).
     """
+    target_centres = check.array("target_centres", target_centres, (None, 3), "x, y, z each")
+    for name, value in (("middle_offset", middle_offset), ("middle_size", middle_size),
+                        ("side_offset", side_offset), ("side_size", side_size)):
+        check.array(name, value, (3,), "x, y, z in metres")
     boxes = []
-    for centre in np.asarray(target_centres, float):
+    for centre in target_centres:
         towards_midline = -np.sign(centre[1])            # 0 for the centre target
         dx, inner, dz = middle_offset
         mids = {"left": (centre + (side_offset[0], -side_offset[1], side_offset[2]), side_size),

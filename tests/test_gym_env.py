@@ -122,3 +122,46 @@ def test_render_is_the_colour_camera_with_the_touched_target_green():
     assert np.all(env.render() == TARGET_ON, axis=-1).sum() > 10
     with pytest.raises(ValueError, match="render_mode"):
         gym_env.ICubReachEnv(render_mode="human")
+
+
+@pytest.mark.parametrize("action,message", [
+    ([np.nan, 0.5, 0.5, 0.5], "action must be finite"),
+    ([np.inf, 0.5, 0.5, 0.5], "action must be finite"),
+    (np.full((2, 2), 0.5), r"action must have shape \(4,\) \(4 commands in \[0, 1\], 0.5 = rest\), got shape \(2, 2\)"),
+    (np.full(3, 0.5), r"action must have shape \(4,\).*got shape \(3,\)"),
+    (np.full(5, 0.5), r"action must have shape \(4,\).*got shape \(5,\)"),
+    ("left", "action must be numbers of shape"),
+])
+def test_a_bad_action_is_refused_by_name_and_leaves_the_episode_as_it_was(action, message):
+    env = gym_env.ICubReachEnv()
+    env.reset(seed=0, options={"goal": 0, "arm": "left"})
+    env.step(np.full(4, 0.9, np.float32))
+    q, t = env.q.copy(), env.t
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+    np.testing.assert_array_equal(env.q, q)
+    assert env.t == t and np.isfinite(env.step(np.full(4, 1.7))[0]["observation"]).all()  # clipped
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda env: gym_env.ICubReachEnv().step(np.full(4, 0.5)), r"call reset\(\) before step\(\)"),
+    (lambda env: gym_env.ICubReachEnv(max_steps=2.5), "max_steps must be a positive integer"),
+    (lambda env: gym_env.ICubReachEnv(max_steps=True), "max_steps must be a positive integer"),
+    (lambda env: gym_env.ICubReachEnv(scene_config="pie"), "scene_config must be a SceneConfig"),
+    (lambda env: env.reset(options=[("goal", 1)]), "options must be a dict"),
+    (lambda env: env.reset(options={"goal": True}), "goal"),
+    (lambda env: env.compute_reward(np.zeros(2), np.zeros(2), {"touched": -1, "timed_out": False}),
+     r"achieved_goal must have shape \(3,\)"),
+    (lambda env: env.compute_reward(np.zeros((2, 3)), np.zeros((3, 3)), [{}] * 2),
+     r"desired_goal must have shape \(2, 3\)"),
+    (lambda env: env.compute_reward(np.zeros((2, 3)), np.zeros((2, 3)),
+                                    [{"touched": -1, "timed_out": False}]),
+     "info must be one step's info dict .* per goal pair: 2 pair"),
+    (lambda env: env.compute_reward(np.full(3, np.nan), np.zeros(3), {"touched": -1, "timed_out": False}),
+     "achieved_goal must be finite"),
+])
+def test_the_envs_other_doors_refuse_bad_input_by_name(call, message):
+    env = gym_env.ICubReachEnv()
+    env.reset(seed=0)
+    with pytest.raises((ValueError, RuntimeError), match=message):
+        call(env)

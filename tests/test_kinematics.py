@@ -123,3 +123,30 @@ def test_checked_inputs_and_shared_state_cannot_be_changed_by_mistake():
     idle = kin.both_arms_points(0, kin.HOME_ANGLES)[1]        # the other arm's home points
     with pytest.raises(ValueError, match="read-only"):
         idle[4, 0] = 1.0
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda: kin.pinocchio_scoop_point("middle", kin.HOME_ANGLES), "arm must be one of"),
+    (lambda: kin.pinocchio_scoop_point(5, kin.HOME_ANGLES), "arm must be one of"),
+    (lambda: kin.pinocchio_scoop_point("left", [0.0, 0.3]), r"arm_q\['left'\] must have shape \(4,\)"),
+    (lambda: kin.reduced_q({"middle": kin.HOME_ANGLES}), "arm must be one of"),
+    (lambda: kin.reduced_q([kin.HOME_ANGLES]), r"arm_q must be a dict \{arm: 4 joint angles\}"),
+    (lambda: kin.full_configuration({"left": [np.inf, 0, 0, 0.5]}), r"arm_q\['left'\] must be finite"),
+    (lambda: kin.arm_chain(["left"]), "arm must be one of"),
+    (lambda: kin.scoop_frame("l"), "arm must be one of"),
+    (lambda: kin.joint_name("left", "wrist"), "joint must be one of"),
+    (lambda: kin.both_arms_points(1.0, kin.HOME_ANGLES), "acting_arm must be an arm index"),
+    (lambda: kin.scoop_point("left", "0 0 0 0"), r"q must be numbers of shape \(4,\)"),
+    (lambda: kin.command_to_velocity(np.nan, 1.0), r"command must be a number in \[0, 1\]"),
+    (lambda: kin.command_to_velocity(0.5, -1.0), "max_speed must be a finite number >= 0"),
+])
+def test_public_functions_refuse_bad_arms_shapes_and_values_by_name(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_the_checked_doors_still_take_what_they_took():
+    assert kin.arm_chain(np.str_("right")) is kin.arm_chain("right")      # one chain per arm
+    np.testing.assert_allclose(kin.pinocchio_scoop_point("left", list(kin.HOME_ANGLES)),
+                               kin.scoop_point("left", kin.HOME_ANGLES), atol=1e-9)
+    assert kin.reduced_q({}).shape == (8,) and kin.both_arms_points(np.int64(1), kin.HOME_ANGLES)

@@ -85,6 +85,9 @@ def test_chromium_draws_the_robot_and_the_objects(replay_file):
 
 
 def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
+    assert replay.main([str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert f"RESULTS {tmp_path / 'nowhere'} is not a folder" in err and "--out" not in err
     folder = str(replay_file[0].parent)
     assert replay.main([folder, "--system", "bandit"]) == 2
     err = capsys.readouterr().err

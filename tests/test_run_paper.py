@@ -7,6 +7,7 @@ import math
 import os
 import pickle
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -193,6 +194,7 @@ def test_an_output_folder_that_cannot_be_created_is_named(tmp_path):
         result = cli(*TINY, "--out", out)
         assert result.returncode == 2, result.stderr
         assert out in result.stderr and "Traceback" not in result.stderr
+    assert f"{blocker} is a file, not a folder" in cli(*TINY, "--out", str(blocker / "res")).stderr
     assert not os.path.exists("/proc/cgrail-results")
 
 
@@ -419,3 +421,50 @@ def test_the_same_log_is_the_same_bytes(tmp_path):
     experiment.write_log(b, rows)
     assert open(a, "rb").read() == open(b, "rb").read()
     assert [r["trial"] for r in experiment.read_log(a)] == ["1", "2"]
+
+
+def ended_process_pid():
+    """The pid of a process that has ended (and been reaped)."""
+    done = subprocess.Popen(["true"])
+    done.wait()
+    return done.pid
+
+
+def test_a_task_whose_main_has_ended_writes_nothing(tmp_path):
+    out = str(tmp_path / "res")
+    exp = prepared(out)
+    gone = run_paper.MainProcess(socket.gethostname(), ended_process_pid())
+    with pytest.raises(run_paper.MainProcessGone, match=f"pid {gone.pid}"):
+        run_paper.advance_run(out, "bandit", 0, exp, gone)
+    assert not os.path.exists(experiment.run_dir(out, "bandit", 0))     # not even its folder
+    run_paper.MainProcess.this().check_alive()                         # the main itself
+    run_paper.MainProcess("another-machine", gone.pid).check_alive()   # cannot tell: goes on
+
+
+def test_a_run_has_one_writer_at_a_time(tmp_path):
+    out = str(tmp_path / "res")
+    experiment.make_run_dir(out, "c_grail", 0)
+    with experiment.RunLock(out, "c_grail", 0):                 # a writer still alive
+        start = time.time()
+        with pytest.raises(experiment.ResultsError, match="c_grail-seed0 is still being written"):
+            with experiment.RunLock(out, "c_grail", 0, wait=0.3):
+                pass
+        assert time.time() - start >= 0.3                       # it waited for it first
+    with experiment.RunLock(out, "c_grail", 0, wait=0):         # gone: the lock is free
+        pass
+
+
+def test_temporary_files_go_with_an_interrupted_write_and_a_killed_writers_are_removed(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for name in ("checkpoint.pkl.tmp123", "progress.txt.tmp9", "notes.tmp", "log.csv.gz"):
+        (folder / name).write_text("x")
+    experiment.remove_temporary_files(str(folder))
+    assert sorted(os.listdir(folder)) == ["log.csv.gz", "notes.tmp"]
+
+    def interrupted(f):
+        f.write(b"half")
+        raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        experiment.save_atomically(str(folder / "final.json"), interrupted)
+    assert sorted(os.listdir(folder)) == ["log.csv.gz", "notes.tmp"]

@@ -5,9 +5,9 @@ from hypothesis import given, settings, strategies as st
 
 import kinematics as kin
 import planning
-from scene import (ARM_BLUE, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES,
-                   N_TARGETS, NO_CONTACT, OBSTACLE_COLOUR, SCENES, Scene, SceneConfig,
-                   change_map, check_context, _first_contact, is_blue)
+from scene import (ARM_BLUE, DEFAULT_TARGETS, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH,
+                   N_OBSTACLES, N_TARGETS, NO_CONTACT, OBSTACLE_COLOUR, SCENES, Scene, SceneConfig,
+                   boxes_beside, change_map, check_context, _first_contact, is_blue)
 
 SCENE = Scene()
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)
@@ -415,3 +415,45 @@ def test_a_segment_starting_inside_a_target_touches_it_first():
         box_centre = (SCENE.box_lo[k] + SCENE.box_hi[k]) / 2
         assert SCENE.contact(target, box_centre, ALL) == k // 3
         assert SCENE.contact(box_centre, target, ALL) == FIRST_OBSTACLE_ID + k
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda: SCENE.contact(np.zeros(2), np.zeros(3), NONE), r"p_from must have shape \(3,\)"),
+    (lambda: SCENE.contact(np.zeros(3), np.zeros(5), NONE), r"p_to must have shape \(3,\)"),
+    (lambda: SCENE.contact(np.zeros(1), np.zeros(3), NONE), r"p_from must have shape \(3,\)"),
+    (lambda: SCENE.contact([0, np.nan, 0], np.zeros(3), NONE), "p_from must be finite"),
+    (lambda: SCENE.contact("abc", np.zeros(3), NONE), "p_from must be numbers of shape"),
+    (lambda: SCENE.render(NONE, np.zeros(3, bool), [np.zeros((4, 3))]),
+     r"arm_points_list must have shape \(N, 5, 3\)"),
+    (lambda: SCENE.render(NONE, np.zeros(3, bool), [np.full((5, 3), np.inf)]),
+     "arm_points_list must be finite"),
+    (lambda: SCENE.touch_event(NONE, 1.5, [], []), "touched must be a target id"),
+    (lambda: SCENE.touch_event(NONE, 0, np.zeros((5, 2)), []), "arms_before must have shape"),
+    (lambda: SCENE.image_position(np.zeros(2)), r"point must have shape \(3,\)"),
+    (lambda: SCENE.image_distance(np.zeros(3), (1.0, np.nan)), "pixel must be finite"),
+    (lambda: SCENE.sample_context(3), "rng must be a numpy.random.Generator"),
+    (lambda: Scene("pie"), "config must be a SceneConfig"),
+    (lambda: is_blue(np.zeros((4, 4))), r"image must be RGB, of shape \(\.\.\., 3\)"),
+    (lambda: change_map(np.zeros((4, 4, 3)), np.zeros((4, 5, 3))), "frames must be two equal"),
+    (lambda: boxes_beside(np.zeros((3, 2))), r"target_centres must have shape \(N, 3\)"),
+    (lambda: boxes_beside(DEFAULT_TARGETS, side_size=(0.05, np.nan, 0.05)), "side_size must be finite"),
+    (lambda: SceneConfig(obstacle_prob=np.nan), r"obstacle_prob must be a number in \[0, 1\], got nan"),
+    (lambda: SceneConfig(obstacle_prob="0.2"), r"obstacle_prob must be a number in \[0, 1\], got '0.2'"),
+    (lambda: SceneConfig(target_radius=np.inf), "target_radius must be a finite number > 0"),
+    (lambda: SceneConfig(target_centres=((0, 0, np.nan),) * 3), "target_centres must be finite"),
+    (lambda: SceneConfig(camera_x_range=(0.1, -0.1)), "camera_x_range must be .low, high. with low < high"),
+    (lambda: SceneConfig.preset("pie", radius=1), r"unknown field\(s\) of SceneConfig: \['radius'\]"),
+    (lambda: SceneConfig.preset("moon"), "scene must be one of"),
+])
+def test_public_functions_refuse_bad_shapes_and_values_by_name(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_the_checked_doors_still_take_what_they_took():
+    assert SCENE.contact((0.0, 0.0, 0.0), [0.0, 0.0, 0.0], [0] * 9) == NO_CONTACT
+    home = kin.both_arms_points(0, kin.HOME_ANGLES)
+    assert SCENE.render(NONE, [False] * 3, home).shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
+    assert SCENE.render(NONE, [False] * 3, np.stack(home)).shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
+    assert SCENE.touch_event(NONE, np.int64(1), home, home).any()
+    assert len(boxes_beside([list(c) for c in DEFAULT_TARGETS])) == N_OBSTACLES
