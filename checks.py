@@ -66,20 +66,27 @@ def describe(low: float, high: float, low_open: bool, infinite: str) -> str:
 def array(name: str, value, shape: tuple, meaning: str) -> np.ndarray:
     """``value`` as a finite float array of ``shape`` (None: any length on that axis).
 
-    ``meaning`` says in words what the array is, for the message: "(x, y, z)".
+    ``meaning`` says in words what the array is, for the message: "x, y, z in metres".
+    About 3 us when it passes (``count_nonzero``, not ``.all()`` and its wrapper).
     """
-    wanted = "(" + ", ".join("N" if n is None else str(n) for n in shape) + \
-        ("," if len(shape) == 1 else "") + ")"
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numbers of shape {wanted} ({meaning}), "
+        raise ValueError(f"{name} must be numbers of shape {shape_text(shape)} ({meaning}), "
                          f"got {value!r}") from None
-    if arr.ndim != len(shape) or any(n is not None and n != k for n, k in zip(shape, arr.shape)):
-        raise ValueError(f"{name} must have shape {wanted} ({meaning}), got shape {arr.shape}")
-    if not np.isfinite(arr).all():
+    if arr.shape != shape and (arr.ndim != len(shape) or any(
+            n is not None and n != k for n, k in zip(shape, arr.shape))):
+        raise ValueError(f"{name} must have shape {shape_text(shape)} ({meaning}), "
+                         f"got shape {arr.shape}")
+    if np.count_nonzero(np.isfinite(arr)) != arr.size:
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr
+
+
+def shape_text(shape: tuple) -> str:
+    """A shape as the messages print it, N for any length: (3,), (N, 5, 3)."""
+    return "(" + ", ".join("N" if n is None else str(n) for n in shape) + \
+        ("," if len(shape) == 1 else "") + ")"
 
 
 def known_fields(kind: type, overrides: dict) -> None:
