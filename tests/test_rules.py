@@ -1,0 +1,241 @@
+"""Thirteen rules of the agent and the harness that no other test held (issue 20).
+
+Each of these rules could be changed, one at a time, with the whole suite still passing, or
+failing only in the golden log's hash, which says that something changed but not what.
+Each test here is named for its rule and fails when the rule is changed (docs/robustness.md
+lists the change made by hand for each and what the test then said). The transfer rules'
+tests are kept small, one rule each, so that a change of the transfer rule itself changes
+one test.
+"""
+import numpy as np
+import pytest
+
+import experiment
+import kinematics as kin
+import planning
+from cgrail import Agent, Attempt, Config, ContextRecord, Goal, trial_reward
+from expert import N_FEATURES
+from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig, change_map,
+                   is_blue)
+from test_agent import goal_seen_at, hit_attempt
+
+NONE = np.zeros(N_OBSTACLES, np.uint8)
+
+
+# --------------------------------------------------------------------------- transfer
+def goal_with_contexts(agent, wins: dict) -> Goal:
+    """Goal 0 with ucf = [1, 2] and one record per context, chi = wins / PT; each record's
+    right-arm expert is its best, with random weights."""
+    goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[1, 2])
+    agent.known_goals.append(goal)
+    for serial, (context, n) in enumerate(wins.items()):
+        goal.contexts[context] = ContextRecord(serial=serial)
+        for gm in [1] * n + [0] * (agent.config.pt - n):
+            agent.update_competence(0, context, gm)
+        record = goal.contexts[context]
+        record.expert_values[:] = [0.1, 0.9]
+        expert = agent._expert_of(record, 1)
+        expert.actor_w[:] = agent.rng.normal(size=expert.actor_w.shape)
+        expert.critic_w[:] = agent.rng.normal(size=expert.critic_w.shape)
+    return goal
+
+
+LOW, HIGH, NEW = ((1, 0), (2, 1)), ((1, 1), (2, 0)), ((1, 1), (2, 1))
+
+
+def test_rule_the_transfer_source_is_drawn_uniformly_not_the_most_competent():
+    """Section IV-B.7: one of the competent contexts, drawn uniformly (here chi 0.8 and 1.0,
+    each one feature away from the new context)."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    goal = goal_with_contexts(agent, {LOW: 16, HIGH: 20, NEW: 0})
+    assert set(goal.competent) == {LOW, HIGH}
+    picks = [agent.transfer_source(0, NEW, prior_prob=0.0)[0] for _ in range(2000)]
+    drawn = [p for p in picks if p is not None]
+    assert 400 < drawn.count(LOW) < 600 and 400 < drawn.count(HIGH) < 600
+
+
+def transfer_trial():
+    """One whole trial of C-GRAIL in which a source expert acts (every obstacle present, the
+    selected goal's context new, transfer certain): (agent, the source expert before the
+    trial, the source expert, the trial's record)."""
+    scene = Scene(SceneConfig(obstacle_prob=1.0))                    # phi = 9 ones: NEW
+    agent = Agent(Config.preset("c_grail", transfer_prob=1.0), np.random.default_rng(3), scene)
+    goal = goal_with_contexts(agent, {LOW: 20, NEW: 0})
+    source = goal.contexts[LOW].experts[1]
+    source.noise_decrease = 0.3                      # so that an update of d would show
+    before = {name: getattr(source, name).copy() for name in
+              ("actor_w", "actor_b", "critic_w", "critic_b")}
+    before["noise_decrease"] = source.noise_decrease
+    record = agent.run_trial()
+    assert record.transfer_attempted and record.expert_id == source.expert_id
+    return agent, before, source, record
+
+
+def test_rule_the_borrowed_source_expert_does_not_learn_in_a_transfer_trial():
+    _, before, source, record = transfer_trial()
+    assert record.steps > 1                          # steps it could have learnt from
+    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+        np.testing.assert_array_equal(getattr(source, name), before[name], err_msg=name)
+
+
+def test_rule_a_transfer_trial_leaves_the_source_experts_noise_state_d():
+    _, before, source, _ = transfer_trial()
+    assert source.noise_decrease == before["noise_decrease"] == 0.3
+
+
+# --------------------------------------------------------------------------- held-out trials
+def test_rule_the_final_evaluation_tables_a_goal_by_its_own_targets_boxes():
+    """Goal 0 is the right target's (2): its table is keyed by bits 6-8, not 0-2."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0),
+                  Scene(SceneConfig(obstacle_prob=0.5)))
+    agent.known_goals.append(Goal(0, np.zeros((60, 80)), target=2))
+    (table,) = experiment.held_out_evaluation(agent, np.random.default_rng(7), 40,
+                                              by_context=True)
+    expected = {}
+    for trial in experiment.held_out_trials(agent, np.random.default_rng(7), 40):
+        own = "".join(map(str, trial.context[6:9].tolist()))
+        expected[own] = expected.get(own, 0) + 1
+    assert {key: n for key, (n, _) in table["by_own_boxes"].items()} == expected
+
+
+def test_rule_held_out_trials_discover_no_goal():
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    while not agent.known_goals:
+        agent.run_trial()
+    known = [goal.target for goal in agent.known_goals]
+    trials = list(experiment.held_out_trials(agent, np.random.default_rng(1), 300))
+    touched_others = [t for t in trials if 0 <= t.attempt.touched < N_TARGETS
+                      and t.attempt.touched not in known]
+    assert touched_others                  # events a learning trial would make goals of
+    assert [goal.target for goal in agent.known_goals] == known
+
+
+# --------------------------------------------------------------------------- the detector
+def test_rule_the_detector_compares_prior_prob_with_the_competence_threshold():
+    """Not the learning threshold: both are 0.4 by default, so they are set apart here."""
+    config = Config.preset("smart_c_bandit", competence_threshold=0.6, learning_threshold=0.2)
+    agent = Agent(config, np.random.default_rng(0))
+    hit = hit_attempt(agent, 4)
+    g = goal_seen_at(agent, hit, 3.0)
+    assert agent.smart_context_detector(g, hit, prior_prob=0.5)[0] == -1     # 0.2 < 0.5 < 0.6
+    assert agent.smart_context_detector(g, hit, prior_prob=0.65)[0] == 4
+
+
+# --------------------------------------------------------------------------- goal selector
+def test_rule_the_goal_selector_draws_with_the_goal_temperature():
+    """P(goal 1) = softmax([0, 0.01] / goal_tau): e / (1 + e) at tau 0.01, e^0.5 / (1 +
+    e^0.5) at 0.02 (the expert selector's 0.05 would give 0.55)."""
+    for tau, p in ((0.01, np.e / (1 + np.e)), (0.02, np.exp(0.5) / (1 + np.exp(0.5)))):
+        agent = Agent(Config.preset("c_grail", goal_tau=tau), np.random.default_rng(0))
+        for index, q in enumerate((0.0, 0.01)):
+            goal = Goal(index, np.zeros((60, 80)), target=index)
+            goal.contexts[()] = ContextRecord(motivation=q)
+            agent.known_goals.append(goal)
+        draws = [agent.select_goal([(), ()]) for _ in range(4000)]
+        assert np.mean(draws) == pytest.approx(p, abs=0.03)
+
+
+# --------------------------------------------------------------------------- the last step
+def last_step(v_last: float, gm: int):
+    """One call of learn_last_step on a hand-made final transition: (config, the expert's
+    critic bias and actor bias changes, the TD error expected with V_t = 0)."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    expert = agent._new_expert(0)
+    y = np.zeros(N_FEATURES)
+    y[7] = 1.0
+    o, command = np.full(4, 0.5), np.full(4, 0.9)
+    attempt = Attempt(arm=0, steps=5, touched=0, q_trajectory=np.zeros((6, 4)),
+                      commands=np.zeros((5, 4)), v_last=v_last, y_last=y, o_last=o,
+                      command_last=command)
+    agent.learn_last_step(expert, attempt, gm, learn=True)
+    c = agent.config
+    delta = trial_reward(c, 0, bool(gm)) + c.gamma * 0.0 - v_last
+    return c, expert.critic_b[0], expert.actor_b[0], delta
+
+
+def test_rule_the_last_step_learns_at_the_critic_and_actor_rates():
+    c, critic_change, actor_change, delta = last_step(v_last=0.0, gm=1)
+    assert (c.lr_critic, c.lr_actor) == (0.02, 0.4)                   # set apart
+    assert critic_change == pytest.approx(c.lr_critic * delta)
+    assert actor_change == pytest.approx(c.lr_actor * delta * (0.9 - 0.5) * 0.5 * 0.5)
+
+
+def test_rule_the_last_step_bootstraps_from_a_zero_value():
+    c, critic_change, _, delta = last_step(v_last=0.3, gm=1)
+    assert delta == pytest.approx(0.7)                                 # 1 + gamma 0 - 0.3
+    assert critic_change == pytest.approx(c.lr_critic * 0.7)
+
+
+# --------------------------------------------------------------------------- exploration noise
+def test_rule_the_exploration_noise_is_scaled_by_1_minus_d():
+    """S = sd (1 - d): an expert with d = 0.75 under sd = 2 moves exactly as one with d = 0
+    under sd = 0.5, draw for draw."""
+    moves = []
+    for sd, d in ((2.0, 0.75), (0.5, 0.0)):
+        agent = Agent(Config.preset("c_grail", noise_sd=sd), np.random.default_rng(0))
+        expert = agent._new_expert(1)
+        expert.noise_decrease = d
+        attempt = agent.act(expert, NONE, learn=False, rng=np.random.default_rng(11))
+        moves.append(attempt.commands)
+    assert moves[0].shape[0] > 10
+    np.testing.assert_array_equal(moves[0], moves[1])
+
+
+# --------------------------------------------------------------------------- the world
+def test_rule_the_camera_masks_the_acting_arm_where_it_covers_the_target():
+    """The left arm touches the left target from above: the event is the target's disc less
+    the pixels the arm covers in the last two frames, not the whole disc."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    scene = agent.scene
+    top = scene.target_centres[0] + [0, 0, scene.target_radius]
+    q_after, _ = planning.solve_ik("left", top)
+    q_before, _ = planning.solve_ik("left", top + [0, 0, 0.02], q_after)
+    attempt = Attempt(arm=0, steps=2, touched=0,
+                      q_trajectory=np.array([kin.HOME_ANGLES, q_before, q_after]),
+                      commands=np.zeros((2, 4)), v_last=0.0, y_last=np.zeros(N_FEATURES),
+                      o_last=np.zeros(4), command_last=np.zeros(4))
+    event = agent.camera_event(attempt, NONE) > 0
+    off = np.zeros(N_TARGETS, bool)
+    on = np.array([True, False, False])
+    disc = change_map(scene.render(NONE, off, []), scene.render(NONE, on, []))
+    arm = [is_blue(scene.render(NONE, on, kin.both_arms_points(0, q)))
+           for q in (q_before, q_after)]
+    covered = disc & (arm[0] | arm[1])
+    assert covered.sum() > 5                               # the arm hides part of the disc
+    np.testing.assert_array_equal(event, disc & ~covered)
+
+
+def test_rule_contact_is_swept_from_the_previous_scoop_point():
+    """A plate 1 mm thick across the scoop's first step, both ends of the step outside it:
+    only the swept test sees the hit, on step 1."""
+    agent = Agent(Config.preset("c_grail", noise_sd=0.0), np.random.default_rng(0))
+    expert = agent._new_expert(1)
+    expert.actor_b[:] = 10.0                                # o = 1: full speed on each joint
+    start = kin.scoop_point("right", kin.HOME_ANGLES)
+    first = agent.act(expert, NONE, learn=False).q_trajectory[1]
+    end = kin.scoop_point("right", first)
+    middle, axis = 0.5 * (start + end), int(np.argmax(np.abs(end - start)))
+    half = np.full(3, 0.02)
+    half[axis] = 0.0005
+    assert abs(end - start)[axis] > 0.002                   # both ends well outside the plate
+    boxes = list(SceneConfig().boxes)
+    boxes[0] = (tuple(middle - half), tuple(middle + half))
+    agent.scene = Scene(SceneConfig(boxes=tuple(boxes)))
+    context = NONE.copy()
+    context[0] = 1
+    attempt = agent.act(expert, context, learn=False)
+    assert (attempt.steps, attempt.touched) == (1, FIRST_OBSTACLE_ID + 0)
+
+
+def test_rule_goal_matching_is_against_the_selected_goal_only():
+    """Touching target 1 achieves goal 1, not goal 0, though both are known goals."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    home = kin.both_arms_points(0, kin.HOME_ANGLES)
+    for target in (0, 1):
+        event = agent.scene.touch_event(NONE, target, home, home)
+        agent.known_goals.append(Goal(target, event / np.sqrt(event.sum()), target=target))
+    touch_1 = Attempt(arm=0, steps=3, touched=1, q_trajectory=np.array([kin.HOME_ANGLES] * 4),
+                      commands=np.zeros((3, 4)), v_last=0.0, y_last=np.zeros(N_FEATURES),
+                      o_last=np.zeros(4), command_last=np.zeros(4))
+    assert agent.observe_outcome(touch_1, NONE, 1, discover=False) == (1, -1)
+    assert agent.observe_outcome(touch_1, NONE, 0, discover=False) == (0, -1)
