@@ -244,3 +244,35 @@ def test_rbf_features_refuses_a_grid_or_output_of_another_size():
                               (centres, N_FEATURES - 1), (centres, N_FEATURES + 1)):
         with pytest.raises(ValueError, match="RBF_PER_DIM"):
             rbf_features(q, np.ascontiguousarray(bad_centres), inv, np.empty(size))
+
+
+@pytest.mark.parametrize("fields,message", [
+    (dict(transfer="yes"), "transfer must be True or False, got 'yes'"),
+    (dict(inherit_at_split=1), "inherit_at_split must be True or False, got 1"),
+    (dict(noise_sd=float("nan")), "noise_sd must be a finite number >= 0, got nan"),
+    (dict(lr_actor=float("inf")), "lr_actor must be a finite number >= 0, got inf"),
+    (dict(gamma="0.99"), r"gamma must be a number in \[0, 1\], got '0.99'"),
+    (dict(goal_tau=float("inf")), "goal_tau must be a finite number > 0, got inf"),
+    (dict(detector_proximity=float("nan")), r"detector_proximity must be a number > 0, or inf \(no proximity rule\)"),
+    (dict(reward_obstacle=float("-inf")), "reward_obstacle must be a finite number, got -inf"),
+    (dict(pt=20.0), "pt must be a positive integer, got 20.0"),
+    (dict(system="nonsense"), "system must be one of"),
+    (dict(system="bandit"), "system 'bandit' is context_detection='none' with transfer=False, got "
+                            "context_detection='smart' with transfer=True: those are the switches "
+                            "of 'c_grail'"),
+    (dict(context_detection="none", transfer=False), "those are the switches of 'bandit'"),
+    (dict(system="c_transfer", context_detection="all", transfer=False),
+     "no compared system has these switches"),
+])
+def test_config_refuses_a_field_by_name_and_a_label_its_switches_do_not_make(fields, message):
+    with pytest.raises(ValueError, match=message):
+        Config(**fields)
+
+
+def test_a_system_is_its_two_switches_and_inherit_at_split_a_variant_of_any():
+    from cgrail import SYSTEMS, system_of
+    for system in SYSTEMS:
+        config = Config.preset(system)
+        assert system_of(config.context_detection, config.transfer) == system
+        assert Config.preset(system, inherit_at_split=not config.inherit_at_split).system == system
+    assert Config.preset("c_grail", detector_proximity=float("inf")).detector_proximity == float("inf")
