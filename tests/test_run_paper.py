@@ -187,7 +187,7 @@ def prepared(out, args=TINY):
     return exp
 
 
-def test_an_output_folder_that_cannot_be_created_is_named(tmp_path):
+def test_an_output_folder_that_cannot_be_created_is_named(tmp_path, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
     for out in (str(blocker / "res"), "/proc/cgrail-results"):
@@ -196,6 +196,8 @@ def test_an_output_folder_that_cannot_be_created_is_named(tmp_path):
         assert out in result.stderr and "Traceback" not in result.stderr
     assert f"{blocker} is a file, not a folder" in cli(*TINY, "--out", str(blocker / "res")).stderr
     assert not os.path.exists("/proc/cgrail-results")
+    assert run_paper.main([*TINY, "--out", str(blocker)]) == 2         # --out is the file
+    assert f"--out {blocker} exists and is not a folder" in capsys.readouterr().err
 
 
 def test_a_write_failing_mid_run_is_named_and_leaves_no_half_file(tmp_path):
@@ -346,7 +348,7 @@ def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftover
     assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl"))
 
 
-def test_corrupt_checkpoint_is_reported_and_kept(tmp_path):
+def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
     out = str(tmp_path / "res")
     exp_args = TINY[:]
     assert cli(*exp_args, "--out", out).returncode == 0
@@ -359,6 +361,11 @@ def test_corrupt_checkpoint_is_reported_and_kept(tmp_path):
     assert result.returncode == 1
     assert ckpt in result.stderr and "corrupt" in result.stderr
     assert open(ckpt, "rb").read() == b"not a pickle"       # never silently overwritten
+    whole = open(os.path.join(out, "runs", "c_grail-seed0", "checkpoint.pkl"), "rb").read()
+    with open(ckpt, "wb") as f:                              # a truncated one
+        f.write(whole[:len(whole) // 2])
+    assert run_paper.main([*exp_args, "--out", out]) == 1
+    assert ckpt in capsys.readouterr().err
 
 
 def test_held_out_evaluation_leaves_the_agent_untouched():

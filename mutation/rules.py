@@ -1,0 +1,103 @@
+"""The thirteen rules of docs/robustness.md: make each rule's change, one at a time, run the
+test named for it, and put the file back.
+
+    python mutation/rules.py              # every change
+    python mutation/rules.py transfer     # the changes whose name contains a word
+
+Each change is one line replaced by another; the line must be in the code exactly once, so a
+rule whose code was rewritten fails loudly here and its change is to be written anew. numba's
+cache goes to a fresh folder for each change, so that every kernel is compiled from the
+changed source. A change its test does not notice prints "passed": that rule has lost its test.
+"""
+import os
+import subprocess
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# (name, file, the line's text, the changed text, the test that must fail)
+CHANGES = [
+    ("transfer source: the most competent", "cgrail.py",
+     "source_context, source = candidates[int(self.rng.integers(len(candidates)))]",
+     "source_context, source = max(candidates, key=lambda item: chi(item[1].outcomes, c.pt))",
+     "test_rule_the_transfer_source_is_drawn_uniformly_not_the_most_competent"),
+    ("source learns in its steps", "cgrail.py",
+     "attempt = self.act(acting, phi, learn=source is None)",
+     "attempt = self.act(acting, phi, learn=True)",
+     "test_rule_the_borrowed_source_expert_does_not_learn_in_a_transfer_trial"),
+    ("source learns its last step", "cgrail.py",
+     "self.learn_last_step(acting, attempt, gm, learn=source is None)",
+     "self.learn_last_step(acting, attempt, gm, learn=True)",
+     "test_rule_the_borrowed_source_expert_does_not_learn_in_a_transfer_trial"),
+    ("transfer updates the source's d", "cgrail.py",
+     "self.update_expert_selector(record, acting, gm, trained=source is None)",
+     "self.update_expert_selector(record, acting, gm, trained=True)",
+     "test_rule_a_transfer_trial_leaves_the_source_experts_noise_state_d"),
+    ("per-box table keyed by the goal's index", "experiment.py",
+     "t = trial.goal.target", "t = trial.goal.index",
+     "test_rule_the_final_evaluation_tables_a_goal_by_its_own_targets_boxes"),
+    ("held-out trials discover goals", "experiment.py",
+     "gm, _ = agent.observe_outcome(attempt, phi, goal.index, discover=False)",
+     "gm, _ = agent.observe_outcome(attempt, phi, goal.index, discover=True)",
+     "test_rule_held_out_trials_discover_no_goal"),
+    ("detector reads the learning threshold", "cgrail.py",
+     "prior_prob > c.competence_threshold", "prior_prob > c.learning_threshold",
+     "test_rule_the_detector_compares_prior_prob_with_the_competence_threshold"),
+    ("goal selector at the expert's temperature", "cgrail.py",
+     "softmax(q, self.config.goal_tau)", "softmax(q, self.config.expert_tau)",
+     "test_rule_the_goal_selector_draws_with_the_goal_temperature"),
+    ("last step: rates swapped", "cgrail.py",
+     "0.0, trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,",
+     "0.0, trial_reward(c, attempt.touched, gm), c.gamma, c.lr_actor, c.lr_critic,",
+     "test_rule_the_last_step_learns_at_the_critic_and_actor_rates"),
+    ("last step: V_t = V_{t-1}, not 0", "cgrail.py",
+     "0.0, trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,",
+     "attempt.v_last, trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,",
+     "test_rule_the_last_step_bootstraps_from_a_zero_value"),
+    ("noise factor (1 + d)", "cgrail.py",
+     "noise_sd = c.noise_sd * (1.0 - expert.noise_decrease)",
+     "noise_sd = c.noise_sd * (1.0 + expert.noise_decrease)",
+     "test_rule_the_exploration_noise_is_scaled_by_1_minus_d"),
+    ("camera: acting arm drawn at home", "cgrail.py",
+     "before_q, after_q = attempt.q_trajectory[-2], attempt.q_trajectory[-1]",
+     "before_q, after_q = kin.HOME_ANGLES, kin.HOME_ANGLES",
+     "test_rule_the_camera_masks_the_acting_arm_where_it_covers_the_target"),
+    ("contact tested at the new point only", "scene.py",
+     "hit = _first_contact(p_prev, points[4], objects.centres,",
+     "hit = _first_contact(points[4], points[4], objects.centres,",
+     "test_rule_contact_is_swept_from_the_previous_scoop_point"),
+    ("GM against any known goal", "cgrail.py",
+     "gm = GM(event, self.known_goals[g].goal_map) if g >= 0 else 0",
+     "gm = int(any(GM(event, k.goal_map) for k in self.known_goals)) if g >= 0 else 0",
+     "test_rule_goal_matching_is_against_the_selected_goal_only"),
+]
+
+
+def try_change(name: str, file: str, old: str, new: str, test: str) -> bool:
+    """Make the change, run its test, put the file back; whether the test failed."""
+    path = os.path.join(ROOT, file)
+    with open(path) as f:
+        text = f.read()
+    if text.count(old) != 1:
+        sys.exit(f"{name}: the line is in {file} {text.count(old)} times, not once: "
+                 "write this change anew")
+    with open(path, "w") as f:
+        f.write(text.replace(old, new))
+    try:
+        env = dict(os.environ, NUMBA_CACHE_DIR=tempfile.mkdtemp())
+        result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                                 f"tests/test_rules.py::{test}"], cwd=ROOT, env=env,
+                                capture_output=True, text=True)
+    finally:
+        with open(path, "w") as f:
+            f.write(text)
+    first = next((line for line in result.stdout.splitlines() if line.startswith("E ")), "")
+    print(f"{name:45s} {'FAILED' if result.returncode else 'passed'}  {first[:120]}", flush=True)
+    return result.returncode != 0
+
+
+if __name__ == "__main__":
+    words = sys.argv[1:]
+    chosen = [c for c in CHANGES if not words or any(w in c[0] for w in words)]
+    caught = [try_change(*change) for change in chosen]
+    sys.exit(0 if all(caught) else 1)
