@@ -167,10 +167,11 @@ def checkpointed_trials(out: str, system: str, seed: int) -> int:
 def reset_progress(out: str, runs: list) -> None:
     """Before a sweep, each unfinished run's progress file says what its checkpoint holds
     (a killed run counted further than its last checkpoint, and restarts from there), so
-    that the progress bar never runs backwards."""
+    that the progress bar never runs backwards; under the run's lock, as every write."""
     for system, seed in runs:
         ex.make_run_dir(out, system, seed)
-        ex.write_progress(out, system, seed, checkpointed_trials(out, system, seed))
+        with ex.RunLock(out, system, seed):
+            ex.write_progress(out, system, seed, checkpointed_trials(out, system, seed))
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -249,8 +250,8 @@ def scheduler_address(backend: str, address: str | None) -> str | None:
     if address in words:
         return address
     forms = " or ".join([f"{scheme}://HOST:PORT", "HOST:PORT", *words])
-    given, sep, rest = address.rpartition("://")
-    host, colon, port = (rest if sep else address).rpartition(":")
+    given, sep, rest = address.rpartition("://")        # rest: all of it without a scheme
+    host, colon, port = rest.rpartition(":")
     if (sep and given != scheme) or not colon or not host or not port.isdigit() \
             or not 0 < int(port) < 65536:
         hint = " (http:// is the dashboard's address; the scheduler's is usually port 8786)" \
@@ -497,11 +498,11 @@ def main(argv=None) -> int:
             t0 = time.time()
             paths = run(out, exp, parallel, context, progress=not args.no_progress)
         except (UsageError, ResultsError) as exc:
-            return report(str(exc), 2)
+            return say(f"error: {exc}", 2)
         except CheckpointError as exc:
-            return report(str(exc), 1)
+            return say(f"error: {exc}", 1)
         except Stopped as stop:
-            return report(stop_message(out, exp, stop.signum), 128 + stop.signum)
+            return say(stop_message(out, exp, stop.signum), 128 + stop.signum)
         finally:
             getattr(context, "close", lambda: None)()       # a dask client, if any
     print(f"done in {time.time() - t0:.0f} s; results in {out}:")
@@ -510,11 +511,11 @@ def main(argv=None) -> int:
     return 0
 
 
-def report(message: str, code: int) -> int:
-    """Print the error (or the stop) on one line; the exit code. A closed terminal (SIGHUP)
-    cannot be written to any more: then nothing is printed."""
+def say(line: str, code: int) -> int:
+    """Print one line on stderr and return the exit code; print nothing where nothing can be
+    written any more (a closed terminal, after its SIGHUP)."""
     with contextlib.suppress(OSError):
-        print(f"run_paper.py: {'error: ' if code in (1, 2) else ''}{message}", file=sys.stderr)
+        print(f"run_paper.py: {line}", file=sys.stderr)
     return code
 
 
