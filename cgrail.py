@@ -14,7 +14,6 @@ the experiment's files (logs, checkpoints, held-out trials) in ``experiment.py``
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -121,7 +120,8 @@ class Config:
         return cls(system=system, **{**PRESETS[system], **overrides})
 
 
-# The four systems of section V-B: one agent, three switches.
+# The four systems of section V-B: one agent, three switches. Context detection and transfer
+# make the system (Config checks its label against them); inherit_at_split is ours.
 PRESETS = {
     "bandit": dict(context_detection="none", transfer=False, inherit_at_split=False),
     "c_transfer": dict(context_detection="all", transfer=True, inherit_at_split=False),  # no splits
@@ -129,6 +129,8 @@ PRESETS = {
     "c_grail": dict(context_detection="smart", transfer=True, inherit_at_split=True),
 }
 SYSTEMS = tuple(PRESETS)
+SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
+                 "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
 
 
 def system_of(context_detection: str, transfer: bool) -> str | None:
@@ -137,8 +139,6 @@ def system_of(context_detection: str, transfer: bool) -> str | None:
         if (switches["context_detection"], switches["transfer"]) == (context_detection, transfer):
             return name
     return None
-SYSTEM_TITLES = {"bandit": "Bandit", "c_transfer": "C-Transfer",
-                 "smart_c_bandit": "Smart C-Bandit", "c_grail": "C-GRAIL"}
 
 
 # ---------------------------------------------------------------------------------------
