@@ -309,7 +309,7 @@ def stopped_mid_sweep(out, how, to_group):
     return proc.returncode, stderr.read()
 
 
-@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM])
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
         tmp_path, uninterrupted_sweep, how):
     out = str(tmp_path / "res")
@@ -334,7 +334,8 @@ def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
         assert a == b
 
 
-@pytest.mark.parametrize("how,code", [(signal.SIGINT, 130), (signal.SIGHUP, 129)])
+@pytest.mark.parametrize("how,code", [(signal.SIGINT, 130), (signal.SIGHUP, 129)],
+                         ids=["SIGINT", "SIGHUP"])
 def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftovers(
         tmp_path, how, code):
     """Ctrl-C and a closed terminal signal the whole foreground process group."""
