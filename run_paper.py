@@ -385,6 +385,8 @@ def parse_override(text: str) -> tuple:
                          "nor 'scene'")
     kind = SceneConfig if owner == "scene" else Config
     defaults = {f.name: f.default for f in dataclasses.fields(kind) if f.name != "system"}
+    if kind is Config and name == "system":
+        raise UsageError(f"--set {text!r}: a run's systems are chosen with --systems")
     if name not in defaults:
         raise UsageError(f"--set {text!r}: no field {name!r} in {kind.__name__}")
     return key, parse_value(f"--set {key}={value}", name, defaults[name], value)

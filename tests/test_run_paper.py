@@ -49,6 +49,7 @@ def log_text(out, system, seed=0):
     (["--set", "scene.obstacle_prob=1.5"], "obstacle_prob must be a number in [0, 1], got 1.5"),
     (["--set", "pt=-1"], "pt must be a positive integer, got -1"),
     (["--set", "pt"], "expected FIELD=VALUE"),
+    (["--set", "c_grail.system=bandit"], "a run's systems are chosen with --systems"),
     # switches: a stated set of words, nothing else
     (["--set", "transfer=maybe"], "--set transfer=maybe: transfer is a switch: write one of "
                                   "true/yes/on/1/false/no/off/0"),
@@ -301,7 +302,7 @@ def stopped_mid_sweep(out, how, to_group):
     while any(alive(pid) for pid in helpers) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(alive(pid) for pid in helpers), "a process of the run outlived its main"
-    time.sleep(2)
+    time.sleep(3)
     assert folder_state(out) == after_kill, "something wrote into the folder after the kill"
     assert not any(experiment.run_finished(out, system, 0) for system in SWEEP_SYSTEMS), \
         "the sweep ended before the kill"
