@@ -68,6 +68,12 @@ class Config:
     learning_threshold: float = 0.4    # chi(g|phi_g) below it: try transfer
     transfer_threshold: float = 0.7    # a source context needs chi(g|phi_k) above it
     transfer_prob: float = 0.5         # probability of a transfer attempt
+    transfer_test: bool = False        # a source is copied only after a test in phi_g: it acts
+                                       # transfer_tests times there and achieves the goal in at
+                                       # least transfer_threshold of them ("when it can achieve
+                                       # the goal", IV-B.7; docs/deviations.md). False: copied
+                                       # after its first success, as Algorithm 1 reads
+    transfer_tests: int = 5            # trials of a source in the test (ours)
     inherit_at_split: bool = True      # a new phi_g starts from the experts of its parent, the
                                        # known context of g without the newest feature (section
                                        # III, "the context most similar"; Alg.1 L15-L17)
@@ -79,9 +85,9 @@ class Config:
         field, the value and what is allowed."""
         check.choice("goal_signal", self.goal_signal, GOAL_SIGNALS)
         check.choice("context_detection", self.context_detection, CONTEXT_DETECTION)
-        for name in ("transfer", "inherit_at_split"):
+        for name in ("transfer", "inherit_at_split", "transfer_test"):
             check.switch(name, getattr(self, name))
-        for name in ("max_goals", "pt", "max_steps"):
+        for name in ("max_goals", "pt", "max_steps", "transfer_tests"):
             check.whole(name, getattr(self, name))
         for name in ("competence_threshold", "learning_threshold", "transfer_threshold",
                      "transfer_prob", "goal_value_smoothing", "expert_value_smoothing",
@@ -235,6 +241,7 @@ class ContextRecord:
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
     experts: list = field(default_factory=lambda: [None, None])   # allocated lazily
     serial: int = 0          # creation order within Phi_g
+    source_tests: dict = field(default_factory=dict)   # transfer test: phi_k -> its GM outcomes here
 
     def add_outcome(self, gm: int, pt: int) -> float:
         """Append GM to chi's window of PT attempts; returns the new chi(g|phi_g)."""
@@ -392,7 +399,7 @@ class Agent:
         gm, new_goal = self.observe_outcome(attempt, phi, g)          # Alg.1 L25
         self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
-        done = self.transfer(source, record, gm)        # IV-B.7: the source copied on success
+        done = self.transfer(source_context, source, record, gm)  # IV-B.7: the source copied on success
         self.update_expert_selector(record, acting, gm, trained=source is None)
         posterior_prob, delta_c = self.update_competence(g, phi_g[g], gm)  # Alg.1 L33-L35
         return TrialRecord(
@@ -453,16 +460,24 @@ class Agent:
                         prior_prob: float) -> tuple[tuple | None, Expert | None]:
         """Transfer, first half: pick a competent expert of the same goal in another context.
 
-        If chi(g|phi_g) < learning threshold and some other context phi_k of g has
-        chi(g|phi_k) > transfer threshold, then with the transfer probability one such
-        context is drawn uniformly and its best expert (expert selector value) acts.
+        If chi(g|phi_g) < learning threshold and some other live context phi_k of g (one seen
+        through the current ucf_g: a superseded context's record is frozen) has chi(g|phi_k)
+        > transfer threshold, then with the transfer probability one such context is drawn
+        uniformly and its best expert (expert selector value) acts. With the transfer test,
+        only the candidates not yet tested transfer_tests times in phi_g are drawn.
         Returns (the source context phi_k, its expert), or (None, None).
         """
         c = self.config
         if not c.transfer or prior_prob >= c.learning_threshold:
             return None, None
-        candidates = sorted(((ctx, rec) for ctx, rec in self.known_goals[g].competent.items()
-                             if ctx != context), key=lambda item: item[1].serial)  # Phi_g's order
+        goal = self.known_goals[g]
+        record = goal.contexts[context]
+        live = set(goal.ucf)
+        candidates = sorted(((ctx, rec) for ctx, rec in goal.competent.items()
+                             if ctx != context and {k for k, _ in ctx} == live
+                             and not (c.transfer_test and len(record.source_tests.get(ctx, ()))
+                                      >= c.transfer_tests)),
+                            key=lambda item: item[1].serial)  # Phi_g's order
         if not candidates or self.rng.random() >= c.transfer_prob:
             return None, None
         source_context, source = candidates[int(self.rng.integers(len(candidates)))]
@@ -562,9 +577,20 @@ class Agent:
                 return f_fail, hit_px
         return -1, hit_px
 
-    def transfer(self, source: Expert | None, record: ContextRecord, gm: int) -> bool:
-        """Transfer, second half: after a successful source trial copy it into phi_g."""
-        if source is None or not gm:
+    def transfer(self, source_context: tuple | None, source: Expert | None,
+                 record: ContextRecord, gm: int) -> bool:
+        """Transfer, second half: copy the source into phi_g once it has shown it can achieve
+        the goal there: after its first success, or, with the transfer test, once its
+        transfer_tests trials in phi_g succeeded at least transfer_threshold of the time."""
+        if source is None:
+            return False
+        c = self.config
+        if c.transfer_test:
+            tests = record.source_tests.setdefault(source_context, [])
+            tests.append(gm)
+            if len(tests) < c.transfer_tests or sum(tests) < c.transfer_threshold * len(tests):
+                return False
+        elif not gm:
             return False
         target = self._expert_of(record, source.arm)
         target.copy_policy_from(source)                               # Alg.1 L17

@@ -420,6 +420,7 @@ def load_run(out: str, system: str, seed: int) -> dict:
         "feature_added": col("feature_added"), "outcome": [r["outcome"] for r in rows],
         "obstacle": np.array([obstacle_of(r["outcome"]) for r in rows]),
         "prior": col("prior", float), "hit_px": col("hit_px", float),
+        "motivation": col("motivation", float), "transfer_from": [r["transfer_from"] for r in rows],
         "final": read_json(final_path(out, system, seed)),
     }
 

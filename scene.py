@@ -93,13 +93,18 @@ DEFAULT_TARGETS = ((-0.29, -0.19, 0.02),   # left: goal 1 of the paper
                    (-0.29, 0.19, 0.02))    # right
 
 
+def mirrored_boxes(left_boxes, centre_boxes) -> tuple:
+    """9 boxes of a left/right-symmetric scene: the left target's three given, the centre
+    target's, and the right target's mirrored in y (its left and right boxes swap places, so
+    that "left" stays on the robot's left)."""
+    mirror = lambda lo, hi: ((lo[0], -hi[1], lo[2]), (hi[0], -lo[1], hi[2]))  # noqa: E731
+    return tuple(left_boxes) + tuple(centre_boxes) + tuple(mirror(*box) for box in left_boxes[::-1])
+
+
 def _pie_boxes(left_boxes) -> tuple:
     """The pie's 9 boxes: the left target's three given, the centre target's as in the
-    default scene, the right target's mirrored in y (its left and right boxes swap places,
-    so that "left" stays on the robot's left)."""
-    mirror = lambda lo, hi: ((lo[0], -hi[1], lo[2]), (hi[0], -lo[1], hi[2]))  # noqa: E731
-    centre = boxes_beside(DEFAULT_TARGETS)[3:6]
-    return tuple(left_boxes) + centre + tuple(mirror(*box) for box in left_boxes[::-1])
+    default scene, the right target's mirrored."""
+    return mirrored_boxes(left_boxes, boxes_beside(DEFAULT_TARGETS)[3:6])
 
 
 # The "pie" (docs/results.md): each side target at the edge of its arm's reachable shell,
@@ -110,6 +115,20 @@ PIE_LEFT_BOXES = (((-0.365, -0.175, 0.150), (-0.325, -0.110, 0.260)),   # "left"
                   ((-0.365, -0.110, 0.150), (-0.325, -0.060, 0.205)),   # "middle": inner, low
                   ((-0.365, -0.110, 0.205), (-0.325, -0.060, 0.260)))   # "right": inner, high
 PIE_TARGETS = ((-0.392, -0.12, 0.208), DEFAULT_TARGETS[1], (-0.392, 0.12, 0.208))
+
+# The "sealed" scene (docs/scenes.md): every target reachable by both arms, as in the paper
+# (section IV-B.5), and sealed by its three boxes together. Each target sits where the two
+# arms reach different parts of it: the centre one just beyond both arms' reach, straight
+# ahead and 25 degrees down, so that each arm reaches the cap facing its shoulder (the two
+# caps share a band in the middle); the left one close to the left shoulder, where the left
+# arm reaches only its far side and the right arm, across the body, only its inner side.
+SEALED_TARGETS = ((-0.22, -0.14, 0.14), (-0.3373, 0.0, 0.0229), (-0.22, 0.14, 0.14))
+SEALED_LEFT_BOXES = (((-0.270, -0.185, 0.095), (-0.230, -0.164, 0.178)),  # "left": far side, outer strip (left arm)
+                     ((-0.270, -0.164, 0.095), (-0.230, -0.092, 0.178)),  # "middle": far side, inner part (left arm)
+                     ((-0.232, -0.145, 0.095), (-0.172, -0.092, 0.190)))  # "right": inner side (right arm)
+SEALED_CENTRE_BOXES = (((-0.345, -0.050, -0.010), (-0.288, -0.020, 0.0625)),  # "left": the left arm's own part
+                       ((-0.345, -0.020, -0.010), (-0.288, 0.020, 0.0625)),   # "middle": reached by both arms
+                       ((-0.345, 0.020, -0.010), (-0.288, 0.050, 0.0625)))    # "right": the right arm's
 
 
 @dataclass(frozen=True)
@@ -157,6 +176,8 @@ class SceneConfig:
 SCENES = {
     "default": {},
     "pie": dict(target_centres=PIE_TARGETS, boxes=_pie_boxes(PIE_LEFT_BOXES), obstacle_prob=0.15),
+    "sealed": dict(target_centres=SEALED_TARGETS,
+                   boxes=mirrored_boxes(SEALED_LEFT_BOXES, SEALED_CENTRE_BOXES), obstacle_prob=0.15),
 }
 
 

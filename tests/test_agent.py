@@ -276,9 +276,9 @@ def test_transfer_copies_the_policy_only_after_a_successful_source_trial():
     agent, source, target = agent_with_competent_source()
     src = source.experts[1]
     src.noise_decrease = 0.3                              # so that copying d would show
-    assert agent.transfer(src, target, gm=0) is False
+    assert agent.transfer(((1, 0),), src, target, gm=0) is False
     assert target.experts == [None, None]                 # nothing copied, nothing made
-    assert agent.transfer(src, target, gm=1) is True
+    assert agent.transfer(((1, 0),), src, target, gm=1) is True
     copied = target.experts[1]
     assert copied is not src and copied.arm == src.arm
     for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
