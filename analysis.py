@@ -17,7 +17,7 @@ import experiment as ex
 import reachability
 from cgrail import SYSTEM_TITLES
 from experiment import Experiment, load_run
-from scene import N_TARGETS, TARGET_NAMES, Scene
+from scene import MAIN_SCENE, N_TARGETS, TARGET_NAMES, Scene
 
 PAPER_GOAL_NAMES = [f"goal {t + 1} ({TARGET_NAMES[t]})" for t in range(N_TARGETS)]
 LOCAL = [0, 1, 2]          # the three obstacles around goal 1 (the left target)
@@ -347,7 +347,7 @@ def boxes_table(summary: dict, t: int) -> list[str]:
 def comparison_markdown(summary: dict) -> str:
     held = next((g["held_out_final"] for s in summary["systems"].values()
                  for g in s["goals"].values() if g["held_out_final"]), None)
-    lines = [f"# The paper's numbers beside ours: the {summary.get('scene', 'default')!r} scene", "",
+    lines = [f"# The paper's numbers beside ours: the {summary.get('scene', MAIN_SCENE)!r} scene", "",
              f"{summary['trials']} trials per run, seeds {summary['seeds']}. *Training* = the paper's "
              f"performance: success rate of the last {ATTEMPTS_WINDOW} attempts at a goal, read every "
              f"{summary['window']} trials; final = its mean over the last 10% of the run. *Held-out* "

@@ -68,12 +68,14 @@ class Config:
     learning_threshold: float = 0.4    # chi(g|phi_g) below it: try transfer
     transfer_threshold: float = 0.7    # a source context needs chi(g|phi_k) above it
     transfer_prob: float = 0.5         # probability of a transfer attempt
-    transfer_test: bool = False        # a source is copied only after a test in phi_g: it acts
+    transfer_test: bool = True         # a source is copied only after a test in phi_g: it acts
                                        # transfer_tests times there and achieves the goal in at
                                        # least transfer_threshold of them ("when it can achieve
                                        # the goal", IV-B.7; docs/deviations.md). False: copied
                                        # after its first success, as Algorithm 1 reads
     transfer_tests: int = 5            # trials of a source in the test (ours)
+    transfer_noise: bool = True        # a transfer also copies the source's noise state d,
+                                       # as a split does (docs/deviations.md)
     inherit_at_split: bool = True      # a new phi_g starts from the experts of its parent, the
                                        # known context of g without the newest feature (section
                                        # III, "the context most similar"; Alg.1 L15-L17)
@@ -85,7 +87,7 @@ class Config:
         field, the value and what is allowed."""
         check.choice("goal_signal", self.goal_signal, GOAL_SIGNALS)
         check.choice("context_detection", self.context_detection, CONTEXT_DETECTION)
-        for name in ("transfer", "inherit_at_split", "transfer_test"):
+        for name in ("transfer", "inherit_at_split", "transfer_test", "transfer_noise"):
             check.switch(name, getattr(self, name))
         for name in ("max_goals", "pt", "max_steps", "transfer_tests"):
             check.whole(name, getattr(self, name))
@@ -593,7 +595,7 @@ class Agent:
         elif not gm:
             return False
         target = self._expert_of(record, source.arm)
-        target.copy_policy_from(source)                               # Alg.1 L17
+        target.copy_policy_from(source, with_noise=c.transfer_noise)  # Alg.1 L17
         return True
 
     def update_expert_selector(self, record: ContextRecord, acting: Expert, gm: int,

@@ -37,7 +37,7 @@ from typing import Iterator
 import numpy as np
 
 from cgrail import Agent, Attempt, Config, Goal, TrialRecord
-from scene import SCENES, Scene, SceneConfig
+from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
 FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
@@ -72,7 +72,7 @@ class Experiment:
     eval_every: int
     eval_trials: int
     final_eval_trials: int = 1000    # held-out attempts per goal by the final agent
-    scene: str = "default"           # a name of scene.SCENES
+    scene: str = MAIN_SCENE          # a name of scene.SCENES
     # ("field", value) for every system's Config, ("system.field", value) for one system's,
     # ("scene.field", value) for the SceneConfig: run_paper's --set options.
     overrides: tuple = ()

@@ -32,8 +32,6 @@ from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene,
                    check_context, _move_arm)
 
 ENV_ID = "CGrail/ICubReach-v0"
-# Arms that reach each target (left, centre, right), as checked by tests/test_geometry.py.
-REACHING_ARMS = (("left",), ("left", "right"), ("right",))
 WORKSPACE = 1.0       # m, bound of the goal spaces (the scene fits in a 0.5 m cube)
 
 
@@ -87,7 +85,7 @@ class ICubReachEnv(gym.Env):
             raise ValueError(f"options['goal'] must be a target index 0, 1 or 2, got {goal!r}")
         arm = options.get("arm")
         if arm is None:
-            arm = REACHING_ARMS[goal][int(self.np_random.integers(len(REACHING_ARMS[goal])))]
+            arm = kin.ARMS[int(self.np_random.integers(2))]   # both reach every target (sealed scene)
         kin.check_arm(arm)
         context = options.get("context")
         if context is None:

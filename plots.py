@@ -24,7 +24,7 @@ import experiment as ex  # noqa: E402
 import kinematics as kin  # noqa: E402
 from cgrail import SYSTEM_TITLES  # noqa: E402
 from experiment import Experiment, load_run  # noqa: E402
-from scene import N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig  # noqa: E402
+from scene import MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig  # noqa: E402
 
 
 def _save(fig, path: str, dpi: int) -> str:
@@ -43,11 +43,11 @@ def _box_faces(lo, hi):
     return [v[i] for i in idx]
 
 
-def scene_figures(out_dir: str, scene: Scene | None = None, name: str = "default") -> list[str]:
+def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCENE) -> list[str]:
     """Write the camera frame (all obstacles present) and a 3-D view; return the paths
     (``scene_camera.png``, ``scene_3d.png``; ``scene_<name>_...`` for another scene)."""
     scene = scene or Scene()
-    prefix = "scene" if name == "default" else f"scene_{name}"
+    prefix = f"scene_{name}"
     os.makedirs(out_dir, exist_ok=True)
     context = np.ones(N_OBSTACLES, dtype=np.uint8)
     arms = kin.both_arms_points(0, kin.HOME_ANGLES)
@@ -265,7 +265,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("what", choices=["scene", "results"])
     parser.add_argument("folder", nargs="?", help="with 'results': a folder of run_paper.py")
-    parser.add_argument("--scene", default="default", choices=sorted(SCENES))
+    parser.add_argument("--scene", default=MAIN_SCENE, choices=sorted(SCENES))
     parser.add_argument("--out", default="docs", help="with 'scene': where the pictures go")
     args = parser.parse_args(argv)
     if args.what == "scene":

@@ -41,7 +41,7 @@ from numba import njit
 
 import kinematics as kin
 import planning
-from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, SCENES, SIDES,
+from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_OBSTACLES, N_TARGETS, NO_CONTACT, SCENES, SIDES,
                    TARGET_NAMES, Scene, SceneConfig, _first_contact)
 
 GRID_STEP = 0.05        # rad, the flood fill's joint-space resolution (the agent's full-speed step)
@@ -365,7 +365,7 @@ def report(scene_name: str, scene: Scene, analysis: list[TargetAnalysis],
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scene", default="default", help=f"one of {', '.join(SCENES)}")
+    parser.add_argument("--scene", default=MAIN_SCENE, help=f"one of {', '.join(SCENES)}")
     parser.add_argument("--out", default="docs", help="folder for reachability-<scene>.md")
     parser.add_argument("--no-planner", action="store_true", help="skip the RRT check")
     args = parser.parse_args(argv)

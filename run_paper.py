@@ -1,7 +1,7 @@
 """The paper's experiment: 4 systems x 10 seeds x 50,000 trials, in parallel and resumable.
 
-    python run_paper.py                      # the full protocol into results/run-paper
-    python run_paper.py --scene pie          # the sealed scene, into results/run-paper-pie
+    python run_paper.py                      # the full protocol in the sealed scene, into results/run-paper
+    python run_paper.py --scene open         # the open scene, into results/run-paper-open
     python run_paper.py --quick              # 2 seeds x 3,000 trials into results/run-quick
     python run_paper.py --systems c_grail,bandit --seeds 3 --trials 20000 --out results/x
 
@@ -31,7 +31,7 @@ import experiment as ex
 import plots
 from cgrail import SYSTEMS, Config
 from experiment import CheckpointError, Experiment, ResultsError
-from scene import SCENES, SceneConfig
+from scene import MAIN_SCENE, SCENES, SceneConfig
 
 PROGRESS_EVERY = 100        # trials between updates of a run's progress file
 # Scheduling order: mean steps per trial over whole reference runs 266, 326, 111 and 53.
@@ -428,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=-1, help="parallel workers: a positive count, "
                    "or -1 for all cores (default)")
     p.add_argument("--out", help="results folder (default results/run-paper[-SCENE]; "
-                   "results/run-quick[-SCENE] with --quick); results/paper and results/pie hold "
+                   "results/run-quick[-SCENE] with --quick); results/sealed and results/open hold "
                    "the committed reference runs")
     p.add_argument("--quick", action="store_true", help="a short look, for CI and a first try")
     p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default "
@@ -440,8 +440,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--final-eval-trials", type=int, help="held-out attempts per goal by each "
                    f"run's final agent (default {paper['final_eval_trials']:,}; "
                    f"{quick['final_eval_trials']} with --quick; 0 = none)")
-    p.add_argument("--scene", default="default",
-                   help=f"the scene: {', '.join(SCENES)} (default: default; docs/deviations.md)")
+    p.add_argument("--scene", default=MAIN_SCENE,
+                   help=f"the scene: {', '.join(SCENES)} (default: {MAIN_SCENE}; docs/scenes.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a setting: a Config field for every system (detector_proximity=inf), "
                    "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "
@@ -486,7 +486,7 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
     if args.out is not None and not args.out.strip():
         raise UsageError("--out must name a folder, got an empty string")
     name = "run-quick" if args.quick else "run-paper"
-    out = args.out or os.path.join("results", name if exp.scene == "default" else f"{name}-{exp.scene}")
+    out = args.out or os.path.join("results", name if exp.scene == MAIN_SCENE else f"{name}-{exp.scene}")
     return out, exp
 
 

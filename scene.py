@@ -88,7 +88,7 @@ def boxes_beside(target_centres, middle_offset=(0.05, 0.02, -0.05), middle_size=
     return tuple(boxes)
 
 
-DEFAULT_TARGETS = ((-0.29, -0.19, 0.02),   # left: goal 1 of the paper
+OPEN_TARGETS = ((-0.29, -0.19, 0.02),   # left: goal 1 of the paper
                    (-0.21, 0.00, -0.04),   # centre
                    (-0.29, 0.19, 0.02))    # right
 
@@ -104,7 +104,7 @@ def mirrored_boxes(left_boxes, centre_boxes) -> tuple:
 def _pie_boxes(left_boxes) -> tuple:
     """The pie's 9 boxes: the left target's three given, the centre target's as in the
     default scene, the right target's mirrored."""
-    return mirrored_boxes(left_boxes, boxes_beside(DEFAULT_TARGETS)[3:6])
+    return mirrored_boxes(left_boxes, boxes_beside(OPEN_TARGETS)[3:6])
 
 
 # The "pie" (docs/results.md): each side target at the edge of its arm's reachable shell,
@@ -114,7 +114,7 @@ def _pie_boxes(left_boxes) -> tuple:
 PIE_LEFT_BOXES = (((-0.365, -0.175, 0.150), (-0.325, -0.110, 0.260)),   # "left": outer, tall
                   ((-0.365, -0.110, 0.150), (-0.325, -0.060, 0.205)),   # "middle": inner, low
                   ((-0.365, -0.110, 0.205), (-0.325, -0.060, 0.260)))   # "right": inner, high
-PIE_TARGETS = ((-0.392, -0.12, 0.208), DEFAULT_TARGETS[1], (-0.392, 0.12, 0.208))
+PIE_TARGETS = ((-0.392, -0.12, 0.208), OPEN_TARGETS[1], (-0.392, 0.12, 0.208))
 
 # The "sealed" scene (docs/scenes.md): every target reachable by both arms, as in the paper
 # (section IV-B.5), and sealed by its three boxes together. Each target sits where the two
@@ -122,10 +122,10 @@ PIE_TARGETS = ((-0.392, -0.12, 0.208), DEFAULT_TARGETS[1], (-0.392, 0.12, 0.208)
 # ahead and 25 degrees down, so that each arm reaches the cap facing its shoulder (the two
 # caps share a band in the middle); the left one close to the left shoulder, where the left
 # arm reaches only its far side and the right arm, across the body, only its inner side.
-SEALED_TARGETS = ((-0.22, -0.14, 0.14), (-0.3373, 0.0, 0.0229), (-0.22, 0.14, 0.14))
-SEALED_LEFT_BOXES = (((-0.270, -0.185, 0.095), (-0.230, -0.164, 0.178)),  # "left": far side, outer strip (left arm)
-                     ((-0.270, -0.164, 0.095), (-0.230, -0.092, 0.178)),  # "middle": far side, inner part (left arm)
-                     ((-0.232, -0.145, 0.095), (-0.172, -0.092, 0.190)))  # "right": inner side (right arm)
+SEALED_TARGETS = ((-0.22, -0.14, 0.22), (-0.3373, 0.0, 0.0229), (-0.22, 0.14, 0.22))
+SEALED_LEFT_BOXES = (((-0.270, -0.185, 0.175), (-0.230, -0.156, 0.259)),  # "left": far side, outer strip (left arm)
+                     ((-0.270, -0.156, 0.175), (-0.230, -0.092, 0.259)),  # "middle": far side, inner part (left arm)
+                     ((-0.232, -0.145, 0.175), (-0.172, -0.092, 0.259)))  # "right": inner side (right arm)
 SEALED_CENTRE_BOXES = (((-0.345, -0.050, -0.010), (-0.288, -0.020, 0.0625)),  # "left": the left arm's own part
                        ((-0.345, -0.020, -0.010), (-0.288, 0.020, 0.0625)),   # "middle": reached by both arms
                        ((-0.345, 0.020, -0.010), (-0.288, 0.050, 0.0625)))    # "right": the right arm's
@@ -135,14 +135,14 @@ SEALED_CENTRE_BOXES = (((-0.345, -0.050, -0.010), (-0.288, -0.020, 0.0625)),  # 
 class SceneConfig:
     """Free parameters of the scene (not given by the paper; see docs/deviations.md).
 
-    ``SceneConfig()`` is the default scene; ``SceneConfig.preset("pie")`` the sealed one.
+    ``SceneConfig()`` is the main scene, "sealed"; ``SceneConfig.preset(name)`` any of SCENES.
     """
-    target_centres: tuple = DEFAULT_TARGETS
+    target_centres: tuple = SEALED_TARGETS
     target_radius: float = 0.04
     # The 9 obstacle boxes as (lo, hi) corners in bit order 3 * target + side (left, middle,
     # right), in metres.
-    boxes: tuple = boxes_beside(DEFAULT_TARGETS)
-    obstacle_prob: float = 0.25      # probability that an obstacle is present in a trial
+    boxes: tuple = mirrored_boxes(SEALED_LEFT_BOXES, SEALED_CENTRE_BOXES)
+    obstacle_prob: float = 0.15      # probability that an obstacle is present in a trial
     # Camera: top-down orthographic view of this rectangle (x rows, y columns).
     camera_x_range: tuple = (-0.48, 0.02)
     camera_y_range: tuple = (-0.36, 0.36)
@@ -171,13 +171,15 @@ class SceneConfig:
         return cls(**{**SCENES[name], **overrides})
 
 
-# The named scenes: "default", where one context-blind path serves every context, and "pie",
-# where each side target is sealed by its three boxes together (docs/reachability-pie.md).
+# The named scenes (docs/scenes.md): "sealed", the main one, where every target is sealed by
+# its three boxes together and a context-blind path serves at most 85% of the contexts;
+# "open", where one context-blind path reaches every target in every context; "pie", where
+# only the side targets are sealed, each reachable by one arm.
+MAIN_SCENE = "sealed"
 SCENES = {
-    "default": {},
+    "sealed": {},
+    "open": dict(target_centres=OPEN_TARGETS, boxes=boxes_beside(OPEN_TARGETS), obstacle_prob=0.25),
     "pie": dict(target_centres=PIE_TARGETS, boxes=_pie_boxes(PIE_LEFT_BOXES), obstacle_prob=0.15),
-    "sealed": dict(target_centres=SEALED_TARGETS,
-                   boxes=mirrored_boxes(SEALED_LEFT_BOXES, SEALED_CENTRE_BOXES), obstacle_prob=0.15),
 }
 
 

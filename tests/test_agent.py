@@ -272,18 +272,55 @@ def test_no_goal_is_discovered_beyond_the_goal_selectors_units():
     assert len(agent.known_goals) == 2
 
 
-def test_transfer_copies_the_policy_only_after_a_successful_source_trial():
+def assert_copied(copied, src):
+    assert copied is not src and copied.arm == src.arm
+    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+        np.testing.assert_array_equal(getattr(copied, name), getattr(src, name))
+
+
+def test_the_literal_transfer_copies_the_policy_after_the_sources_first_success():
+    """Algorithm 1 read literally (transfer_test=False, transfer_noise=False): a failed source
+    trial copies nothing, a successful one copies actor and critic, not d."""
     agent, source, target = agent_with_competent_source()
+    agent.config = Config.preset("c_grail", transfer_test=False, transfer_noise=False)
     src = source.experts[1]
     src.noise_decrease = 0.3                              # so that copying d would show
     assert agent.transfer(((1, 0),), src, target, gm=0) is False
     assert target.experts == [None, None]                 # nothing copied, nothing made
     assert agent.transfer(((1, 0),), src, target, gm=1) is True
-    copied = target.experts[1]
-    assert copied is not src and copied.arm == src.arm
-    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
-        np.testing.assert_array_equal(getattr(copied, name), getattr(src, name))
-    assert copied.noise_decrease == 0.0                   # d is the target's own
+    assert_copied(target.experts[1], src)
+    assert target.experts[1].noise_decrease == 0.0        # d is the target's own
+
+
+def test_the_transfer_test_copies_a_source_after_5_trials_with_4_successes():
+    """The transfer test (the default): a source is copied only once its transfer_tests (5)
+    trials in the target context achieved the goal at least transfer_threshold (0.7) of
+    the time, 4 of 5; the copy takes the source's d as well."""
+    agent, source, target = agent_with_competent_source()
+    src = source.experts[1]
+    src.noise_decrease = 0.3
+    for gm in (1, 1, 0, 1):                               # 4 trials: no verdict yet
+        assert agent.transfer(((1, 0),), src, target, gm=gm) is False
+    assert target.experts == [None, None]
+    assert agent.transfer(((1, 0),), src, target, gm=1) is True   # 4 of 5
+    assert_copied(target.experts[1], src)
+    assert target.experts[1].noise_decrease == 0.3
+    failing, _, other = agent_with_competent_source()
+    for gm in (1, 1, 0, 1, 0):                            # 3 of 5: not copied
+        assert failing.transfer(((1, 0),), failing.known_goals[0].contexts[((1, 0),)].experts[1],
+                                other, gm=gm) is False
+    assert other.experts == [None, None]
+
+
+def test_a_tested_source_is_not_drawn_again_in_that_context():
+    agent, source, target = agent_with_competent_source()
+    agent.config = Config.preset("c_grail", transfer_prob=1.0)
+    for _ in range(5):
+        context, expert = agent.transfer_source(0, ((1, 1),), prior_prob=0.0)
+        assert context == ((1, 0),)
+        agent.transfer(context, expert, target, gm=0)
+    assert agent.transfer_source(0, ((1, 1),), prior_prob=0.0) == (None, None)
+    assert target.source_tests == {((1, 0),): [0, 0, 0, 0, 0]}
 
 
 def test_a_split_context_starts_from_its_parents_experts():
@@ -325,14 +362,29 @@ def test_the_parent_is_the_context_without_the_newest_feature():
 
 
 def test_c_grail_transfers_in_a_run_and_only_copies_on_success():
-    # Thresholds that make transfers frequent in a short run; the rules stay the paper's.
-    agent, records = run("c_grail", 1500, competence_threshold=0.05, transfer_threshold=0.1)
+    # Thresholds that make transfers frequent in a short run; the rule is Algorithm 1's.
+    agent, records = run("c_grail", 1500, competence_threshold=0.05, transfer_threshold=0.1,
+                         transfer_test=False)
     attempted = [r for r in records if r.transfer_attempted]
     done = [r for r in records if r.transfer_done]
     assert attempted and done
     assert all(r.transfer_attempted and r.gm == 1 for r in done)
     assert all(r.prior < 0.4 for r in attempted)
     assert all(not r.transfer_done for r in attempted if r.gm == 0)
+
+
+def test_c_grail_copies_a_source_in_a_run_only_at_the_end_of_its_test():
+    """With the transfer test, a copy comes at the 5th transfer trial of its source in that
+    (goal, context), never before, and each source is tested at most 5 times there."""
+    agent, records = run("c_grail", 1500, competence_threshold=0.05, transfer_threshold=0.1)
+    trials = {}
+    for r in records:
+        if r.transfer_attempted:
+            key = (r.goal, r.phi_g, r.transfer_from)
+            trials[key] = trials.get(key, 0) + 1
+            assert trials[key] <= 5
+            assert not r.transfer_done or trials[key] == 5
+    assert any(r.transfer_done for r in records)
 
 
 def test_same_seed_same_records_different_seed_different_records():

@@ -6,9 +6,9 @@ import pytest
 
 import kinematics as kin
 import planning
-from scene import N_OBSTACLES, N_TARGETS, Scene
+from scene import N_OBSTACLES, N_TARGETS, Scene, SceneConfig
 
-SCENE = Scene()
+SCENE = Scene(SceneConfig.preset("open"))
 EMPTY = np.zeros(N_OBSTACLES, dtype=np.uint8)
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)
 CONTEXTS = [np.array(bits, dtype=np.uint8) for bits in itertools.product([0, 1], repeat=9)]

@@ -10,7 +10,7 @@ import gym_env  # noqa: E402  (registers CGrail/ICubReach-v0)
 import kinematics as kin  # noqa: E402
 from cgrail import Agent, Config, trial_reward  # noqa: E402
 from expert import Expert  # noqa: E402
-from scene import FIRST_OBSTACLE_ID, NO_CONTACT, TARGET_ON  # noqa: E402
+from scene import FIRST_OBSTACLE_ID, NO_CONTACT, TARGET_ON, Scene, SceneConfig  # noqa: E402
 
 
 def test_registered_and_passes_the_env_checker_without_warnings():
@@ -61,14 +61,15 @@ def test_options_are_used_and_drawn_when_missing():
     np.testing.assert_array_equal(obs["desired_goal"], env.scene.target_centres[1])
     drawn = {(env.reset(seed=s)[1]["goal"], env.reset(seed=s)[1]["arm"]) for s in range(40)}
     assert {g for g, _ in drawn} == {0, 1, 2}
-    assert all(arm in gym_env.REACHING_ARMS[g] for g, arm in drawn)
+    assert {arm for _, arm in drawn} == set(kin.ARMS)
 
 
 def test_contacts_and_rewards_agree_with_the_agents_step_loop():
     """Replay the commands of the agent's compiled loop in the env: same postures, same
     contact, same step count, and the reward the agent's rule gives."""
-    agent = Agent(Config(), np.random.default_rng(3))
-    env = gym_env.ICubReachEnv()
+    open_scene = SceneConfig.preset("open")     # random policies touch its targets often
+    agent = Agent(Config(), np.random.default_rng(3), Scene(open_scene))
+    env = gym_env.ICubReachEnv(scene_config=open_scene)
     rng = np.random.default_rng(4)
     seen = set()
     for trial in range(60):

@@ -11,7 +11,7 @@ import planning
 import reachability as R
 from scene import N_OBSTACLES, Scene, SceneConfig
 
-DEFAULT, PIE = Scene(), Scene(SceneConfig.preset("pie"))
+OPEN, PIE = Scene(SceneConfig.preset("open")), Scene(SceneConfig.preset("pie"))
 ALL = np.ones(N_OBSTACLES, np.uint8)
 SIDE_TARGETS = ((0, "left"), (2, "right"))
 
@@ -32,10 +32,10 @@ def test_the_grid_is_home_aligned_and_its_points_are_the_forward_kinematics():
                                    kin.scoop_point("right", q), atol=1e-12)
 
 
-def test_default_scene_every_target_reachable_with_all_nine_boxes_so_bandits_ceiling_is_100():
+def test_open_scene_every_target_reachable_with_all_nine_boxes_so_bandits_ceiling_is_100():
     for t in range(3):
-        assert any(R.flood_fill(DEFAULT, arm, ALL, stop_at=t).reachable(t) for arm in kin.ARMS)
-    assert all(c["context_blind"] == 1.0 for c in R.ceilings(DEFAULT))
+        assert any(R.flood_fill(OPEN, arm, ALL, stop_at=t).reachable(t) for arm in kin.ARMS)
+    assert all(c["context_blind"] == 1.0 for c in R.ceilings(OPEN))
 
 
 @pytest.mark.parametrize("t,arm", SIDE_TARGETS)

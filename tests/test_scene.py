@@ -5,11 +5,11 @@ from hypothesis import given, settings, strategies as st
 
 import kinematics as kin
 import planning
-from scene import (ARM_BLUE, DEFAULT_TARGETS, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH,
+from scene import (ARM_BLUE, OPEN_TARGETS, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH,
                    N_OBSTACLES, N_TARGETS, NO_CONTACT, OBSTACLE_COLOUR, SCENES, Scene, SceneConfig,
                    boxes_beside, change_map, check_context, _first_contact, is_blue)
 
-SCENE = Scene()
+SCENE = Scene(SceneConfig.preset("open"))   # the facts below are the open scene's geometry
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)
 NONE = np.zeros(N_OBSTACLES, dtype=np.uint8)
 
@@ -325,7 +325,7 @@ def test_a_box_is_closed_its_faces_on_pixel_centres_painted(spans, bits):
     xs, ys = SCENE._pixel_xy
     boxes = tuple(((xs[r0], ys[c0], 0.1 + 0.01 * k), (xs[r1], ys[c1], 0.2 + 0.01 * k))
                   for k, ((r0, r1), (c0, c1)) in enumerate(spans))
-    scene = Scene(SceneConfig(boxes=boxes))
+    scene = Scene(SceneConfig.preset("open", boxes=boxes))
     context, off = np.array(bits, np.uint8), np.zeros(N_TARGETS, bool)
     frame = scene.render(context, off, [])
     np.testing.assert_array_equal(frame, numpy_render(scene, context, off, []))
@@ -436,7 +436,7 @@ def test_a_segment_starting_inside_a_target_touches_it_first():
     (lambda: is_blue(np.zeros((4, 4))), r"image must be RGB, of shape \(\.\.\., 3\)"),
     (lambda: change_map(np.zeros((4, 4, 3)), np.zeros((4, 5, 3))), "frames must be two equal"),
     (lambda: boxes_beside(np.zeros((3, 2))), r"target_centres must have shape \(N, 3\)"),
-    (lambda: boxes_beside(DEFAULT_TARGETS, side_size=(0.05, np.nan, 0.05)), "side_size must be finite"),
+    (lambda: boxes_beside(OPEN_TARGETS, side_size=(0.05, np.nan, 0.05)), "side_size must be finite"),
     (lambda: SceneConfig(obstacle_prob=np.nan), r"obstacle_prob must be a number in \[0, 1\], got nan"),
     (lambda: SceneConfig(obstacle_prob="0.2"), r"obstacle_prob must be a number in \[0, 1\], got '0.2'"),
     (lambda: SceneConfig(target_radius=np.inf), "target_radius must be a finite number > 0"),
@@ -456,4 +456,4 @@ def test_the_checked_doors_still_take_what_they_took():
     assert SCENE.render(NONE, [False] * 3, home).shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
     assert SCENE.render(NONE, [False] * 3, np.stack(home)).shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
     assert SCENE.touch_event(NONE, np.int64(1), home, home).any()
-    assert len(boxes_beside([list(c) for c in DEFAULT_TARGETS])) == N_OBSTACLES
+    assert len(boxes_beside([list(c) for c in OPEN_TARGETS])) == N_OBSTACLES
