@@ -66,7 +66,9 @@ def bootstrap_band(curves: np.ndarray, n: int = 1000, seed: int = 0):
 def summarise(out: str, exp) -> dict:
     """Per system and goal: curves, trials to 0.9 / 0.95, final performance, contexts."""
     w = window_size(exp.trials)
-    summary = {"trials": exp.trials, "seeds": list(exp.seeds), "window": w, "systems": {}}
+    summary = {"trials": exp.trials, "seeds": list(exp.seeds), "window": w, "systems": {},
+               "evaluation": {"every": exp.eval_every, "attempts_per_goal": exp.eval_trials,
+                              "final_attempts_per_goal": exp.final_eval_trials}}
     for system in exp.systems:
         runs = [load_run(out, system, seed) for seed in exp.seeds]
         per_goal = {}
@@ -191,13 +193,47 @@ def held_out_curves(evaluations: list) -> dict:
 
 
 # --------------------------------------------------------------------------- comparison
+SYSTEM_ORDER = ("c_grail", "c_transfer", "smart_c_bandit", "bandit")   # the paper's ranking
+
+
 def _median(values):
     vals = [v for v in values if v is not None]
     return (float(np.median(vals)) if vals else None), len(vals), len(values)
 
 
-def _verdict(ok: bool, detail: str) -> str:
-    return f"{'matches' if ok else 'differs'} ({detail})"
+# The tolerances of a "matches" (issue 18): a count of contexts only if equal, a percentage
+# within 5 points, a trial count within a factor 1.5; "differs" says why otherwise.
+PERCENT_TOLERANCE = 0.05
+TRIALS_FACTOR = 1.5
+PAPER_CONTEXTS_WHY = ("each target here has three boxes that each block one of its paths, so "
+                      "all three are relevant: 2^3 contexts; the paper's goal 1 had two")
+
+
+def percent_verdict(ours: float, low: float, high: float | None = None, label: str = "") -> str:
+    """"matches" if ``ours`` lies within 5 points of the paper's value (or range)."""
+    high = low if high is None else high
+    paper = f"{low:.0%}" if high == low else f"{low:.0%}-{high:.0%}"
+    gap = max(low - ours, ours - high, 0.0)
+    if gap <= PERCENT_TOLERANCE:
+        return f"matches ({label}{ours:.0%} vs {paper}, within 5 points)"
+    return (f"differs ({label}{ours:.0%} vs {paper}: {gap * 100:.0f} points "
+            f"{'below' if ours < low else 'above'})")
+
+
+def trials_verdict(ours, paper: int) -> str:
+    """"matches" if a trial count is within a factor 1.5 of the paper's."""
+    if ours is None:
+        return f"differs (never reached; paper ~{paper:,})"
+    if paper / TRIALS_FACTOR <= ours <= paper * TRIALS_FACTOR:
+        return f"matches ({ours:,.0f} vs ~{paper:,}, within 1.5x)"
+    return f"differs ({ours:,.0f} vs ~{paper:,}: {ours / paper:.1f}x)"
+
+
+def count_verdict(ours: float, paper: int, why: str) -> str:
+    """"matches" only if a count of contexts equals the paper's."""
+    if ours == paper:
+        return f"matches ({ours:g} = {paper})"
+    return f"differs ({ours:g} vs {paper}: {why})"
 
 
 def _held(summary, system, t):
@@ -210,9 +246,10 @@ def _held_mean(summary, system, t) -> float:
 
 
 def comparison_rows(summary: dict) -> list[tuple]:
-    """(claim of the paper, ours, verdict) row by row. The paper's performance claims are
-    read on its measure (attempt-weighted success); the comparisons between systems on the
-    final agents' held-out evaluation (random contexts, learning off)."""
+    """(claim of the paper, ours, verdict) row by row, each verdict with its tolerance. The
+    paper's claims are read on its own measure, training performance (the success of the
+    last 50 attempts at a goal, final = the mean of the run's last 10%); the final agents'
+    held-out evaluation (random contexts, learning off) is given beside it."""
     rows = []
     systems = summary["systems"]
     ceilings = summary.get("ceilings")
@@ -223,90 +260,120 @@ def comparison_rows(summary: dict) -> list[tuple]:
     def final(system):
         return [goal(system, t)["final_performance"] for t in range(N_TARGETS)]
 
+    def held(system):
+        return [_held_mean(summary, system, t) for t in range(N_TARGETS)]
+
     fmt = lambda xs: ", ".join(f"{x:.0%}" for x in xs)  # noqa: E731
+    has_held = all(_held(summary, s, 0) for s in systems)
     if "c_grail" in systems:
         f = final("c_grail")
         reach = [_median(goal("c_grail", t)["trials_to_reach"]["0.95"]) for t in range(N_TARGETS)]
-        ours = (f"final {fmt(f)}; median trials to 95%: "
-                + ", ".join(f"{m:.0f} ({k}/{n} seeds)" if m is not None else f"never ({k}/{n})"
-                            for m, k, n in reach))
-        ok = min(f) >= 0.9 and all(m is not None and m <= 2 * 8000 for m, _, _ in reach)
-        rows.append(("C-GRAIL reaches ~100% on all 3 goals after ~8,000 trials", ours,
-                     _verdict(ok, f"lowest final {min(f):.0%}")))
+        rows.append(("C-GRAIL reaches ~100% on all 3 goals", f"training, final: {fmt(f)}"
+                     + (f"; held-out {fmt(held('c_grail'))}" if has_held else ""),
+                     percent_verdict(min(f), 1.0, label="lowest ")))
+        ours = ", ".join(f"{m:,.0f} ({k}/{n} seeds)" if m is not None else f"never ({k}/{n})"
+                         for m, k, n in reach)
+        rows.append(("C-GRAIL: ~100% after ~8,000 trials (the slowest goal)",
+                     f"median trials to 95% training performance: {ours}",
+                     trials_verdict(None if any(m is None for m, _, _ in reach) else
+                                    max(m for m, _, _ in reach), 8000)))
         m, k, n = reach[0]
         rows.append(("C-GRAIL: goal 1 at ~100% by ~4,000 trials",
-                     f"median {m:.0f} trials to 95% ({k}/{n} seeds)" if m is not None else "never 95%",
-                     _verdict(m is not None and m <= 8000, "within 2x of 4,000" if m and m <= 8000
-                              else "slower than 2x")))
+                     f"median {m:,.0f} trials to 95% ({k}/{n} seeds)" if m is not None else "never 95%",
+                     trials_verdict(m, 4000)))
         ctx = goal("c_grail", 0)["live_contexts_per_seed"]
         rows.append(("C-GRAIL: 4 contexts for goal 1", f"mean {np.mean(ctx):.1f} (per seed {ctx})",
-                     _verdict(2 <= np.mean(ctx) <= 8, f"{np.mean(ctx):.1f} vs 4")))
+                     count_verdict(float(np.mean(ctx)), 4, PAPER_CONTEXTS_WHY)))
         found = [goal("c_grail", t)["context_discoveries"] for t in range(N_TARGETS)]
         own = [d["own_obstacle_fraction"] for d in found if d["own_obstacle_fraction"] is not None]
         per_goal = [np.mean(d["features_per_seed"]) for d in found]
         rows.append(("C-GRAIL discovers only task-related obstacles",
                      f"{np.mean(own):.0%} of its features are the goal's own; "
                      f"{', '.join(f'{x:.1f}' for x in per_goal)} features per goal" if own else "none",
-                     _verdict(bool(own) and np.mean(own) >= 0.9,
-                              f"{np.mean(own):.0%} own" if own else "no features")))
+                     percent_verdict(float(np.mean(own)), 1.0) if own else "differs (no features)"))
         split = goal("c_grail", 0)["split"]
         if split["splits"]:
+            drop = split["before"] - split["after"]
             rows.append(("C-GRAIL: no drop in performance when new contexts are identified",
                          f"goal 1, {SPLIT_WINDOW} attempts before / after each of {split['splits']} "
                          f"splits: {split['before']:.0%} / {split['after']:.0%}",
-                         _verdict(split["after"] >= split["before"] - 0.05,
-                                  f"{split['after'] - split['before']:+.0%}")))
+                         f"matches (a change of {-drop:+.0%}, no drop beyond 5 points)"
+                         if drop <= PERCENT_TOLERANCE else f"differs (a drop of {drop:.0%})"))
 
-    def performance_and_contexts(system, claim, low, high, paper, ctx_claim, ctx_ok, ctx_paper):
+    def performance_and_contexts(system, claim, low, high, ctx_claim, ctx_paper, why):
         f = final(system)
-        rows.append((claim, f"final {fmt(f)}",
-                     _verdict(low <= np.mean(f) <= high, f"mean {np.mean(f):.0%} vs {paper}")))
-        ctx = np.mean(goal(system, 0)["live_contexts_per_seed"])
-        rows.append((ctx_claim, f"mean {ctx:.1f}", _verdict(ctx_ok(ctx), f"{ctx:.1f} vs {ctx_paper}")))
+        rows.append((claim, f"training, final: {fmt(f)}" + (f"; held-out {fmt(held(system))}"
+                                                             if has_held else ""),
+                     percent_verdict(float(np.mean(f)), low, high, label="mean ")))
+        ctx = float(np.mean(goal(system, 0)["live_contexts_per_seed"]))
+        rows.append((ctx_claim, f"mean {ctx:.1f}", count_verdict(round(ctx, 1), ctx_paper, why)))
 
     if "c_transfer" in systems:
         performance_and_contexts("c_transfer", "C-Transfer: ~80% on all goals only at the end",
-                                 0.7, 0.9, "~80%", "C-Transfer: all 512 contexts for goal 1",
-                                 lambda c: c >= 400, "512")
+                                 0.8, None, "C-Transfer: all 512 contexts for goal 1", 512,
+                                 "only the contexts met in the run are counted")
     if "smart_c_bandit" in systems:
         performance_and_contexts("smart_c_bandit", "Smart C-Bandit: 45-75% (goal 2 ~75%, goal 3 ~45%)",
-                                 0.4, 0.8, "45-75%", "Smart C-Bandit: 16 contexts for goal 1",
-                                 lambda c: 4 <= c <= 32, "16")
-    held_ok = all(_held(summary, s, 0) for s in systems)
-    if {"bandit", "c_grail"} <= set(systems) and held_ok:
-        gaps = []
-        for t in range(N_TARGETS):
-            b, c = _held(summary, "bandit", t), _held(summary, "c_grail", t)
-            gaps.append(c["ci95"][0] > b["ci95"][1])
-        worse = [PAPER_GOAL_NAMES[t] for t in range(N_TARGETS) if gaps[t]]
-        ours = "held-out " + ", ".join(f"{_held_mean(summary, 'bandit', t):.1%}" for t in range(N_TARGETS))
+                                 0.45, 0.75, "Smart C-Bandit: 16 contexts for goal 1", 16,
+                                 "its detector adds only the goal's own boxes here (the proximity "
+                                 "rule), the paper's added two of other targets")
+    if {"bandit", "c_grail"} <= set(systems):
+        b, c = final("bandit"), final("c_grail")
+        ours = f"training, final: Bandit {fmt(b)}, C-GRAIL {fmt(c)}"
         if ceilings:
-            ours += " (context-blind ceilings " + ", ".join(f"{c['context_blind']:.1%}" for c in ceilings) + ")"
+            ours += " (context-blind ceilings " + ", ".join(f"{x['context_blind']:.0%}" for x in ceilings) + ")"
+        if has_held:
+            ours += "; held-out Bandit " + fmt(held("bandit"))
+        below = [t for t in range(N_TARGETS) if c[t] - b[t] > PERCENT_TOLERANCE]
         rows.append(("Bandit fails (insufficient performance)", ours,
-                     _verdict(bool(worse), "below C-GRAIL beyond the 95% intervals on "
-                              + (", ".join(worse) if worse else "no goal"))))
-    if {"c_grail", "c_transfer", "smart_c_bandit"} <= set(systems) and held_ok:
-        beaten = [all(_held_mean(summary, "c_grail", t) > _held_mean(summary, s, t)
-                      for s in ("c_transfer", "smart_c_bandit")) for t in range(N_TARGETS)]
+                     f"matches (more than 5 points below C-GRAIL on {len(below)} of 3 goals)"
+                     if len(below) == N_TARGETS else
+                     f"differs (more than 5 points below C-GRAIL on {len(below)} of 3 goals)"))
+    if {"c_grail", "c_transfer", "smart_c_bandit"} <= set(systems):
+        beaten = [all(final("c_grail")[t] > final(s)[t] for s in ("c_transfer", "smart_c_bandit"))
+                  for t in range(N_TARGETS)]
         rows.append(("C-GRAIL above C-Transfer and Smart C-Bandit on every goal",
-                     "held-out: " + "; ".join(
+                     "training, final: " + "; ".join(
                          f"{PAPER_GOAL_NAMES[t]} " + " / ".join(
-                             f"{_held_mean(summary, s, t):.0%}" for s in ("c_grail", "c_transfer", "smart_c_bandit"))
+                             f"{goal(s, t)['final_performance']:.0%}" for s in ("c_grail", "c_transfer", "smart_c_bandit"))
                          for t in range(N_TARGETS)) + " (C-GRAIL / C-Transfer / Smart C-Bandit)",
-                     _verdict(all(beaten), f"{sum(beaten)} of 3 goals")))
-    if {"c_grail", "c_transfer", "smart_c_bandit", "bandit"} <= set(systems) and held_ok:
-        mean = {s: np.mean([_held_mean(summary, s, t) for t in range(N_TARGETS)]) for s in systems}
+                     f"{'matches' if all(beaten) else 'differs'} ({sum(beaten)} of 3 goals)"))
+    if set(SYSTEM_ORDER) <= set(systems):
+        mean = {s: float(np.mean(final(s))) for s in systems}
         order = sorted(systems, key=lambda s: -mean[s])
-        rows.append(("Ranking: C-GRAIL > C-Transfer > Smart C-Bandit > Bandit",
-                     " > ".join(f"{s} ({mean[s]:.1%})" for s in order) + " (held-out, mean of the goals)",
-                     _verdict(order == ["c_grail", "c_transfer", "smart_c_bandit", "bandit"],
-                              "same order" if order == ["c_grail", "c_transfer", "smart_c_bandit", "bandit"]
-                              else ("C-GRAIL first, the others in another order" if order[0] == "c_grail"
-                                    else "C-GRAIL not first"))))
-    rows.append(("(protocol) 50,000 trials, 10 seeds", f"{summary['trials']} trials, {len(summary['seeds'])} seeds",
+        same = order == list(SYSTEM_ORDER)
+        held_mean = {s: float(np.mean(held(s))) for s in systems} if has_held else {}
+        held_order = sorted(systems, key=lambda s: -held_mean[s]) if has_held else []
+        ours = " > ".join(f"{SYSTEM_TITLES[s]} ({mean[s]:.0%})" for s in order) + \
+            " by training performance, mean of the goals"
+        if has_held:
+            ours += "; held-out: " + " > ".join(f"{SYSTEM_TITLES[s]} ({held_mean[s]:.0%})" for s in held_order)
+        rows.append(("Ranking: C-GRAIL > C-Transfer > Smart C-Bandit > Bandit", ours,
+                     "matches (the same order by training performance)" if same else
+                     f"differs (by training performance: {' > '.join(SYSTEM_TITLES[s] for s in order)})"))
+    rows.append(("(protocol) 50,000 trials, 10 seeds", f"{summary['trials']:,} trials, {len(summary['seeds'])} seeds",
                  "matches" if summary["trials"] == 50000 and len(summary["seeds"]) == 10
-                 else "differs: shorter run"))
+                 else "differs: a shorter run"))
     return rows
+
+
+def findings(summary: dict, out: str) -> list[str]:
+    """What a finished run found, for the terminal: each system's held-out and training
+    success per goal, the paper's claims with their verdicts, and the files to open first."""
+    lines = [f"{summary['trials']:,} trials x {len(summary['seeds'])} seeds, scene "
+             f"{summary.get('scene', MAIN_SCENE)!r}; per goal (left / centre / right), held-out "
+             "success of the final agents and training performance (the paper's, final 10%):"]
+    for system, result in summary["systems"].items():
+        goals = list(result["goals"].values())
+        held = " / ".join(f"{g['held_out_final']['mean']:.0%}" if g["held_out_final"] else "-"
+                          for g in goals)
+        train = " / ".join(f"{g['final_performance']:.0%}" for g in goals)
+        lines.append(f"  {SYSTEM_TITLES.get(system, system):15s} held-out {held}   training {train}")
+    lines.append("The paper's claims:")
+    lines += [f"  {claim}: {verdict}" for claim, _, verdict in comparison_rows(summary)]
+    lines.append("Open first: " + ", ".join(os.path.join(out, name) for name in (
+        "comparison.md", "fig3_performance.png", "held_out_evaluation.png")))
+    return lines
 
 
 def systems_table(summary: dict) -> list[str]:

@@ -32,8 +32,8 @@ import kinematics as kin
 from cgrail import Agent, Config, ContextRecord
 from experiment import Experiment, load_run
 from expert import Expert
-from reachability import combination_name, combinations, context_of
-from scene import FIRST_OBSTACLE_ID, NO_CONTACT, SCENES, TARGET_NAMES, Scene, SceneConfig
+from reachability import combination_name, combinations, context_of, flood_fill
+from scene import FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene, SceneConfig
 
 COMBOS = combinations()              # the 8 own-box combinations, fewest boxes first
 WINDOW = 50                          # attempts of the moving success rate
@@ -126,6 +126,60 @@ def capacity(scene: Scene, target: int, arm: int, seed: int, attempts: int,
     return out
 
 
+def reaching_arms(scene: Scene, target: int) -> list[int]:
+    """The arms that touch ``target`` in the empty context (reachability's flood fill)."""
+    empty = context_of(target, (0, 0, 0), 0)
+    return [a for a, arm in enumerate(kin.ARMS) if flood_fill(scene, arm, empty, stop_at=target).reachable(target)]
+
+
+def tested_capacity(scene: Scene, target: int, seed: int, attempts: int, parent_attempts: int,
+                    tests: int = 40, config: Config | None = None) -> dict:
+    """What C-GRAIL's own mechanisms could reach in each own-box combination, per arm: the
+    no-box expert trained from scratch, each one-box context from a copy of it (a split),
+    each two-box context from the best of those experts in a test of ``tests`` attempts
+    there (the transfer test). Returns {arm: {combination: (Training, start, its test)}}."""
+    config = config or Config()
+    agent = Agent(config, np.random.default_rng([seed, 17, target]), scene)
+    bits = {own: context_of(target, own, 0) for own in COMBOS}
+    out = {}
+    for arm in reaching_arms(scene, target):
+        base = Expert(arm, -1)
+        rows = {(0, 0, 0): (train_in_context(agent, base, target, bits[(0, 0, 0)], parent_attempts),
+                            "scratch", None)}
+        experts = {"none": base}
+        for own in COMBOS[1:4]:
+            expert = copy_of(agent, base)
+            rows[own] = (train_in_context(agent, expert, target, bits[own], parent_attempts), "none", None)
+            experts[combination_name(own)] = expert
+        for own in COMBOS[4:7]:
+            scores = {name: np.mean([agent.act(e, bits[own], learn=False).touched == target
+                                     for _ in range(tests)]) for name, e in experts.items()}
+            best = max(scores, key=scores.get)
+            rows[own] = (train_in_context(agent, copy_of(agent, experts[best]), target, bits[own],
+                                          attempts), best, float(scores[best]))
+        out[arm] = rows
+    return out
+
+
+def tested_capacity_table(results: list, attempts: int) -> list[str]:
+    """Markdown: per combination, each arm's final success per seed (its start; the start's
+    tested success for two-box contexts)."""
+    arms = sorted({arm for per_seed in results for arm in per_seed})
+    lines = ["| own boxes present | " + " | ".join(f"{kin.ARMS[a]} arm" for a in arms) + " |",
+             "|---|" + "---|" * len(arms)]
+    for own in COMBOS[:7]:
+        cells = []
+        for arm in arms:
+            runs = [per_seed[arm][own] for per_seed in results]
+            cells.append(", ".join(f"{t.final_success():.0%}" + (f" ({start} {test:.0%})" if test is not None else "")
+                                   for t, start, test in runs))
+        lines.append(f"| {combination_name(own)} | " + " | ".join(cells) + " |")
+    lines += ["", f"(Final success = the last 200 attempts, one number per seed; the no-box and "
+              f"one-box experts trained {attempts} attempts, the two-box ones from the named start, "
+              "whose success in 40 test attempts there is in brackets.)"]
+    return lines
+
+
 def capacity_table(results: dict, attempts: int) -> list[str]:
     """Markdown: per combination and start, final success [first success; attempts to 80%]
     over seeds."""
@@ -149,6 +203,55 @@ def capacity_table(results: dict, attempts: int) -> list[str]:
     lines.append(f"(Final success = the last 200 of {attempts} attempts, one number per seed; "
                  "[80% at ...] the attempt at which 50 in a row first succeed 80%, - never.)")
     return lines
+
+
+def paths_figure(scene: Scene, target: int, seed: int, path: str, attempts: int = 2000,
+                 shown: int = 15) -> str:
+    """Where the experts of one arm go: the scoop's paths of the no-box expert and of each
+    one-box expert trained from its copy, seen from the front (y, z) and from above (y, x),
+    with the target's boxes. It shows the routes a split hands on (docs/diagnosis.md)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    arm = reaching_arms(scene, target)[0]
+    agent = Agent(Config(), np.random.default_rng([seed, target, 7]), scene)
+    none = context_of(target, (0, 0, 0), 0)
+    experts = {"no box": Expert(arm, -1)}
+    train_in_context(agent, experts["no box"], target, none, attempts)
+    for own in COMBOS[1:4]:
+        expert = copy_of(agent, experts["no box"])
+        train_in_context(agent, expert, target, context_of(target, own, 0), attempts)
+        experts[f"{combination_name(own)} box"] = expert
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+    colours = dict(zip(experts, ("black", "tab:red", "tab:green", "tab:blue")))
+    c, r = scene.target_centres[target], scene.target_radius
+    for name, expert in experts.items():
+        for k in range(shown):
+            q = agent.act(expert, none, learn=False).q_trajectory
+            p = np.array([kin.scoop_point(kin.ARMS[arm], qi) for qi in q])
+            for ax, (i, j) in zip(axes, ((1, 2), (1, 0))):
+                ax.plot(p[:, i], p[:, j], color=colours[name], lw=0.6, alpha=0.6,
+                        label=f"trained with the {name}" if k == 0 and ax is axes[0] else None)
+    for ax, (i, j), labels in zip(axes, ((1, 2), (1, 0)), (("y (m)", "z (m)"), ("y (m)", "x (m)"))):
+        for side in range(3):
+            lo, hi = scene.box_lo[3 * target + side], scene.box_hi[3 * target + side]
+            ax.add_patch(plt.Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False,
+                                       ec="saddlebrown"))
+            ax.text(0.5 * (lo[i] + hi[i]), 0.5 * (lo[j] + hi[j]), "LMR"[side], color="saddlebrown")
+        ax.add_patch(plt.Circle((c[i], c[j]), r, fill=False, ec="red"))
+        ax.set_xlim(c[1] - 0.15, c[1] + 0.15)
+        ax.set_ylim(c[j] - (0.2 if j == 2 else 0.05), c[j] + (0.1 if j == 2 else 0.3))
+        ax.set_aspect("equal")
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+    axes[0].set_title("seen from the front")
+    axes[1].set_title("seen from above")
+    axes[0].legend(fontsize=8, loc="lower left")
+    fig.suptitle(f"Target {target + 1}, {kin.ARMS[arm]} arm: 15 attempts of each expert, no box present")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 # --------------------------------------------------------------------------- the runs' logs
@@ -232,31 +335,83 @@ def runs_table(out: str, system: str, seeds, target: int) -> list[str]:
     return lines
 
 
+def contexts_figure(folders: dict, path: str, system: str = "c_grail") -> str:
+    """Held-out success of ``system`` per goal and own-box combination, one bar per results
+    folder ({label: folder}, read from their summary.json), pooled over seeds."""
+    import json
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = [combination_name(own) for own in COMBOS]
+    keys = ["".join(map(str, own)) for own in COMBOS]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    width = 0.8 / len(folders)
+    for k, (label, folder) in enumerate(folders.items()):
+        with open(f"{folder}/summary.json") as f:
+            goals = json.load(f)["systems"][system]["goals"]
+        for t, (ax, goal) in enumerate(zip(axes, goals.values())):
+            by = goal["held_out_final"]["by_own_boxes"]
+            values = [by[key]["success"] if key in by else np.nan for key in keys]
+            ax.bar(np.arange(len(keys)) + (k - (len(folders) - 1) / 2) * width, values, width,
+                   label=label)
+            ax.set_ylabel(f"goal {t + 1} ({TARGET_NAMES[t]})")
+            ax.set_ylim(0, 1.05)
+            ax.axhline(0.9, color="grey", lw=0.6, ls="--")
+    axes[0].legend(fontsize=8, loc="lower left")
+    axes[0].set_title(f"Held-out success of {system} by the goal's own boxes present "
+                      "(pooled over seeds; dashed: 90%)")
+    axes[-1].set_xticks(np.arange(len(keys)), names, rotation=20)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 # --------------------------------------------------------------------------- command line
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     cap = sub.add_parser("capacity", help="train single experts in fixed contexts")
-    cap.add_argument("--scene", default="pie", choices=tuple(SCENES))
+    cap.add_argument("--scene", default=MAIN_SCENE, choices=tuple(SCENES))
     cap.add_argument("--targets", default="0,1,2")
     cap.add_argument("--seeds", type=int, default=2)
     cap.add_argument("--attempts", type=int, default=2000)
     cap.add_argument("--parent-attempts", type=int, default=2000)
-    cap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                     help="a Config field for the experts (numbers only)")
     cap.add_argument("--copy-noise", choices=tuple(COPY_NOISE), default="inherit",
                      help="a copy's noise state d: the source's, or reset to 0")
+    cap.add_argument("--tested", action="store_true", help="per arm, two-box contexts from the "
+                     "best tested start (what splits and the transfer test can reach)")
     cap.add_argument("--out")
+    paths = sub.add_parser("paths", help="draw where the experts of one arm go")
+    paths.add_argument("--scene", default=MAIN_SCENE, choices=tuple(SCENES))
+    paths.add_argument("--target", type=int, default=0)
+    paths.add_argument("--seed", type=int, default=0)
+    paths.add_argument("--out", required=True)
+    figure = sub.add_parser("figure", help="per-context held-out bars of several folders")
+    figure.add_argument("folders", nargs="+", metavar="LABEL=FOLDER")
+    figure.add_argument("--out", required=True)
     runs = sub.add_parser("runs", help="read a results folder's logs")
     runs.add_argument("folder")
     runs.add_argument("--system", default="c_grail")
     runs.add_argument("--out")
     args = p.parse_args(argv)
     lines: list[str] = []
+    if args.command == "figure":
+        print(contexts_figure(dict(item.split("=", 1) for item in args.folders), args.out))
+        return 0
+    if args.command == "paths":
+        print(paths_figure(Scene(SceneConfig.preset(args.scene)), args.target, args.seed, args.out))
+        return 0
     if args.command == "capacity":
         scene = Scene(SceneConfig.preset(args.scene))
-        config = Config(**{k: float(v) for k, v in (s.split("=", 1) for s in args.set)})
+        config = Config()
         for t in (int(x) for x in args.targets.split(",")):
+            if args.tested:
+                results = [tested_capacity(scene, t, seed, args.attempts, args.parent_attempts,
+                                           config=config) for seed in range(args.seeds)]
+                lines += [f"## Target {t + 1} ({TARGET_NAMES[t]})", ""]
+                lines += tested_capacity_table(results, args.attempts) + [""]
+                continue
             arm = 0 if scene.target_centres[t, 1] <= 0 else 1
             results = [capacity(scene, t, arm, seed, args.attempts, args.parent_attempts, config,
                                 args.copy_noise)

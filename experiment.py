@@ -226,17 +226,35 @@ def read_json(path: str):
         return json.load(f)
 
 
-def write_log(path: str, log: list) -> None:
+def log_text(log: list) -> bytes:
+    """The per-trial log as CSV bytes: what log.csv.gz holds and log_sha256 hashes."""
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow(LOG_FIELDS)
+    writer.writerows(log)
+    return text.getvalue().encode("utf-8")
+
+
+def write_log(path: str, log: list) -> str:
+    """Write the log gzipped; returns the sha256 of its CSV text (final.json keeps it, so that
+    a regenerated log can be checked against the committed results)."""
+    data = log_text(log)
+
     def write(f):
         # No name and no time in the gzip header, so that the same log is the same bytes.
         with gzip.GzipFile(filename="", fileobj=f, mode="wb", mtime=0) as gz:
-            text = io.TextIOWrapper(gz, encoding="utf-8", newline="")
-            writer = csv.writer(text)
-            writer.writerow(LOG_FIELDS)
-            writer.writerows(log)
-            text.flush()
-            text.detach()
+            gz.write(data)
     save_atomically(path, write)
+    return hashlib.sha256(data).hexdigest()
+
+
+def log_digest(path: str) -> str | None:
+    """The sha256 of a log file's CSV text (None if there is no readable log)."""
+    try:
+        with gzip.open(path, "rb") as f:
+            return hashlib.sha256(f.read()).hexdigest()
+    except (OSError, EOFError):
+        return None
 
 
 def read_log(path: str) -> list[dict]:
@@ -392,11 +410,11 @@ def goal_summaries(agent: Agent) -> list[dict]:
 def write_final(out: str, state: dict, exp: Experiment) -> None:
     """A finished run's log and final.json (held-out evaluations, the goals' summaries)."""
     system, seed, agent = state["system"], state["seed"], state["agent"]
-    write_log(log_path(out, system, seed), state["log"])
+    digest = write_log(log_path(out, system, seed), state["log"])
     write_json(final_path(out, system, seed),
                {"evaluation": state["evaluation"], "goals": goal_summaries(agent),
                 "final_evaluation": final_evaluation(agent, exp, seed),
-                "started_at": state["started_at"]})
+                "started_at": state["started_at"], "log_sha256": digest})
 
 
 # --------------------------------------------------------------------------- reading a run

@@ -200,9 +200,11 @@ def held_out_figure(out: str, summary: dict) -> str:
     for ax in list(axes.flat)[len(systems):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8, loc="lower right")
-    fig.suptitle("Held-out evaluation (dashed: 20 attempts per goal every 1,000 trials; square: "
-                 "the final agent, with its 95% interval) over training performance (faint)",
-                 fontsize=9)
+    ev = summary.get("evaluation", {})
+    fig.suptitle(f"Held-out evaluation (dashed: {ev.get('attempts_per_goal', '?')} attempts per goal "
+                 f"every {ev.get('every', 0):,} trials; square: the final agent, "
+                 f"{ev.get('final_attempts_per_goal', '?'):,} attempts per goal, with its 95% "
+                 "interval) over training performance (faint)", fontsize=9)
     return _save(fig, os.path.join(out, "held_out_evaluation.png"), dpi=110)
 
 

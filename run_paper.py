@@ -21,12 +21,15 @@ import contextlib
 import ctypes
 import dataclasses
 import os
+import shutil
 import signal
 import socket
 import sys
+import tempfile
 import threading
 import time
 
+import analysis
 import experiment as ex
 import plots
 from cgrail import SYSTEMS, Config
@@ -326,6 +329,52 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
         return plots.write_outputs(out, exp)   # summary, comparison, figures
 
 
+def regenerate(folder: str, systems: tuple | None, parallel, context, progress: bool) -> list[str]:
+    """Recompute the logs and checkpoints a results folder does not commit (their runs are
+    deterministic): each selected run whose log is missing is rerun from its seed in a
+    temporary folder beside ``folder``; its log and final agent are moved in only if its
+    final.json equals the committed one, the log's sha256 included. Returns a line per run."""
+    exp = ex.Experiment.load(folder)
+    if ex.read_json(ex.experiment_path(folder)) != exp.fingerprint():
+        raise ResultsError(f"{folder} was computed by other code or settings (its experiment.json "
+                           "differs from this checkout's); check out the commit that made it")
+    wanted = [(s, k) for s, k in exp.runs() if systems is None or s in systems]
+    missing = [(s, k) for s, k in wanted if ex.log_digest(ex.log_path(folder, s, k)) is None
+               or not os.path.exists(ex.checkpoint_path(folder, s, k))]
+    lines = [f"{s} seed {k}: log and checkpoint present" for s, k in wanted if (s, k) not in missing]
+    if not missing:
+        return lines
+    tmp = tempfile.mkdtemp(prefix=".regenerate-", dir=os.path.dirname(os.path.abspath(folder)))
+    try:
+        for system in dict.fromkeys(s for s, _ in missing):     # one sweep per system
+            part = dataclasses.replace(exp, systems=(system,),
+                                       seeds=tuple(k for s, k in missing if s == system))
+            out = os.path.join(tmp, system)
+            ex.prepare(out, part)
+            with ex.FolderLock(out):
+                run_sweep(out, part, parallel, context, progress)
+            lines += [adopt_run(out, folder, system, seed) for seed in part.seeds]
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return lines
+
+
+def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
+    """Move a regenerated run's log and checkpoint into ``folder`` if its final.json is the
+    committed one (the trials each invocation started from aside); a ResultsError if not."""
+    committed = ex.read_json(ex.final_path(folder, system, seed))
+    again = ex.read_json(ex.final_path(tmp, system, seed))
+    same = {k: v for k, v in again.items() if k != "started_at"} == \
+        {k: v for k, v in committed.items() if k != "started_at"}
+    if not same:
+        raise ResultsError(f"{system} seed {seed} rerun differs from {ex.final_path(folder, system, seed)} "
+                           f"(log sha256 {again.get('log_sha256')} vs {committed.get('log_sha256')}): "
+                           "this machine's libraries compute other numbers")
+    for path in (ex.log_path, ex.checkpoint_path):
+        shutil.move(path(tmp, system, seed), path(folder, system, seed))
+    return f"{system} seed {seed}: regenerated, identical to the committed final.json (log sha256 {committed['log_sha256'][:12]}...)"
+
+
 def stop_message(out: str | None, exp: Experiment | None, signum: int) -> str:
     """The one line a stopped run prints: where it stopped and how to resume."""
     name = signal.Signals(signum).name
@@ -431,6 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "results/run-quick[-SCENE] with --quick); results/sealed and results/open hold "
                    "the committed reference runs")
     p.add_argument("--quick", action="store_true", help="a short look, for CI and a first try")
+    p.add_argument("--regenerate", metavar="FOLDER", help="recompute the per-trial logs and final "
+                   "agents that a committed results folder leaves out (--systems selects), each "
+                   "checked against the folder's final.json before it is kept")
     p.add_argument("--checkpoint-every", type=int, help="trials between checkpoints (default "
                    f"{paper['checkpoint_every']:,}; {quick['checkpoint_every']:,} with --quick)")
     p.add_argument("--eval-every", type=int, help="trials between held-out evaluations (default "
@@ -498,6 +550,13 @@ def main(argv=None) -> int:
             out, exp = experiment_from_args(args)
             parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
             t0 = time.time()
+            if args.regenerate:
+                out, exp = args.regenerate, None
+                for line in regenerate(out, parse_systems(args.systems), parallel, context,
+                                       progress=not args.no_progress):
+                    print(line)
+                print(f"done in {time.time() - t0:.0f} s")
+                return 0
             paths = run(out, exp, parallel, context, progress=not args.no_progress)
         except (UsageError, ResultsError) as exc:
             return say(f"error: {exc}", 2)
@@ -507,9 +566,9 @@ def main(argv=None) -> int:
             return say(stop_message(out, exp, stop.signum), 128 + stop.signum)
         finally:
             getattr(context, "close", lambda: None)()       # a dask client, if any
-    print(f"done in {time.time() - t0:.0f} s; results in {out}:")
-    for p in paths:
-        print("  ", p)
+    print(f"done in {time.time() - t0:.0f} s; {len(paths)} files in {out}")
+    for line in analysis.findings(ex.read_json(os.path.join(out, "summary.json")), out):
+        print(line)
     return 0
 
 
