@@ -22,12 +22,13 @@ import numpy as np
 
 import checks as check
 import kinematics as kin
-from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, rbf_grid,
-                    _run_steps, _td_update)
+from actor_critic import Transition, noise_scale, td_update
+from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, draw_index,
+                    rbf_grid, _run_steps)
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")
-GOAL_SIGNALS = ("absolute", "signed")
+MOTIVATION_SIGNALS = ("absolute", "signed")
 
 
 @dataclass(frozen=True)
@@ -42,13 +43,14 @@ class Config:
     goal_tau: float = 0.01             # tau, softmax temperature of Pi
     goal_value_smoothing: float = 0.3  # gamma of the EMA Q(g|phi_g) <- Q + gamma (Delta C - Q)
     # -- competence predictor chi and CB-IM Delta C (section IV-B.9) --
-    pt: int = 20                       # PT, attempts per window (two windows for Delta C)
-    goal_signal: str = "absolute"      # what Q(g|phi_g) averages: |Delta C| or the signed Delta C
+    chi_window: int = 20               # PT: chi(g|phi_g) is the success rate of the last PT tries
+    delta_c_window: int = 20           # PT again: Delta C compares two windows of PT predictions CP
+    motivation_signal: str = "absolute"  # what Q(g|phi_g) averages: |Delta C| or the signed Delta C
                                        # (docs/deviations.md: signed starves goals for good)
     # -- smart context detector (section IV-B.3) --
     competence_threshold: float = 0.4  # prior_prob must exceed it to add f_fail to ucf_g
-    detector_proximity: float = 11.5   # D (pixels): f_fail counts only if the hit is within D of
-                                       # the goal's position in the camera image (section III:
+    detector_proximity_px: float = 11.5  # D, in pixels: f_fail counts only if the hit is within D
+                                       # of the goal's position in the camera image (section III:
                                        # "a contacted object in proximity of the target"); about
                                        # 2.5 target radii; math.inf = no proximity rule
     # -- expert selector (section IV-B.5) --
@@ -85,11 +87,11 @@ class Config:
     def __post_init__(self):
         """Every field checked where it is made (docs/robustness.md): a ValueError names the
         field, the value and what is allowed."""
-        check.choice("goal_signal", self.goal_signal, GOAL_SIGNALS)
+        check.choice("motivation_signal", self.motivation_signal, MOTIVATION_SIGNALS)
         check.choice("context_detection", self.context_detection, CONTEXT_DETECTION)
         for name in ("transfer", "inherit_at_split", "transfer_test", "transfer_noise"):
             check.switch(name, getattr(self, name))
-        for name in ("max_goals", "pt", "max_steps", "transfer_tests"):
+        for name in ("max_goals", "chi_window", "delta_c_window", "max_steps", "transfer_tests"):
             check.whole(name, getattr(self, name))
         for name in ("competence_threshold", "learning_threshold", "transfer_threshold",
                      "transfer_prob", "goal_value_smoothing", "expert_value_smoothing",
@@ -97,7 +99,7 @@ class Config:
             check.number(name, getattr(self, name), 0.0, 1.0)
         for name in ("goal_tau", "expert_tau"):
             check.number(name, getattr(self, name), 0.0, low_open=True)
-        check.number("detector_proximity", self.detector_proximity, 0.0, low_open=True,
+        check.number("detector_proximity_px", self.detector_proximity_px, 0.0, low_open=True,
                      infinite="no proximity rule")
         for name in ("noise_sd", "lr_critic", "lr_actor"):
             check.number(name, getattr(self, name), 0.0)
@@ -156,23 +158,12 @@ def system_of(context_detection: str, transfer: bool) -> str | None:
 def softmax(values, tau: float) -> np.ndarray:
     """Softmax of values / tau, computed stably (max subtracted: tau = 0.01 overflows exp)."""
     z = np.asarray(values, dtype=float) / tau
-    z = np.exp(z - np.maximum.reduce(z))
-    return z / np.add.reduce(z)     # the ufunc reductions: z.max(), z.sum() minus their wrappers
-
-
-def draw_index(rng: np.random.Generator, p: np.ndarray) -> int:
-    """An index drawn with probabilities ``p``: one uniform through the cumulative sum.
-
-    The very draw ``rng.choice(len(p), p=p)`` makes (same uniform, same result), without its
-    argument checks, which cost more than the rest of a short trial's bookkeeping.
-    """
-    cdf = np.add.accumulate(p)      # np.cumsum
-    cdf /= cdf[-1]
-    return int(cdf.searchsorted(rng.random(), side="right"))
+    z = np.exp(z - z.max())
+    return z / z.sum()
 
 
 def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
-    """Context matching: the contextual features phi seen through ucf_g.
+    """Context matching: phi_g, the contextual features phi seen through ucf_g.
 
     Returns phi restricted to ucf_g as a tuple of (feature index, bit) pairs, so that contexts
     built from different ucf_g of the same goal never collide.
@@ -184,7 +175,7 @@ def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
 def normalised_event(change: np.ndarray) -> np.ndarray | None:
     """An event's binary change map with unit norm, or None when nothing changed."""
     n = int(np.count_nonzero(change))
-    return None if n == 0 else change * (1.0 / math.sqrt(n))      # = change / sqrt(n), bit for bit
+    return None if n == 0 else change / math.sqrt(n)
 
 
 def GM(event: np.ndarray | None, goal_map: np.ndarray) -> int:
@@ -227,9 +218,8 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     half = n // 2
     if half == 0:
         return 0.0, 0.0, 0.0
-    window = np.array(cp_history)[-n:]
-    older = float(np.add.reduce(window[-2 * half:-half]) / half)   # np.mean, minus its wrapper
-    recent = float(np.add.reduce(window[-half:]) / half)
+    window = np.array(cp_history)[-2 * half:]
+    older, recent = float(window[:half].mean()), float(window[half:].mean())
     return older, recent, recent - older
 
 
@@ -238,11 +228,11 @@ class ContextRecord:
     """Everything C-GRAIL keeps for one (g, phi_g): Q, chi's window, CP, the experts."""
     motivation: float = 0.0  # Alg.1 L5: the intrinsic motivation of (g, phi_g), the goal
                              # selector's Q(g|phi_g): an EMA of Delta C (|Delta C| by default)
-    outcomes: deque = field(default_factory=deque)           # last PT GM outcomes (chi)
-    cp_history: deque = field(default_factory=deque)         # last 2 PT predictions CP_i
+    outcomes: deque = field(default_factory=deque)           # the last PT GM outcomes
+    chi: float = 0.0         # chi(g|phi_g) now: the success rate of those PT attempts
+    cp_history: deque = field(default_factory=deque)         # the last 2 PT predictions CP_i
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
     experts: list = field(default_factory=lambda: [None, None])   # allocated lazily
-    serial: int = 0          # creation order within Phi_g
     source_tests: dict = field(default_factory=dict)   # transfer test: phi_k -> its GM outcomes here
 
     def add_outcome(self, gm: int, pt: int) -> float:
@@ -250,7 +240,8 @@ class ContextRecord:
         self.outcomes.append(gm)
         if len(self.outcomes) > pt:
             self.outcomes.popleft()
-        return chi(self.outcomes, pt)
+        self.chi = chi(self.outcomes, pt)
+        return self.chi
 
 
 @dataclass
@@ -261,10 +252,8 @@ class Goal:
     target: int                    # the sphere touched at discovery: for reports only
     centroid: tuple = (0.0, 0.0)   # (row, column) of goal_map's centroid: where the goal is seen
     ucf: list = field(default_factory=list)                  # Alg.1 L3: ucf_g = {}, in order added
-    contexts: dict = field(default_factory=dict)             # Alg.1 L4: Phi_g = {}, phi_g -> record
-    # The contexts whose chi is above the transfer threshold (transfer's sources), so that a
-    # trial does not scan all of Phi_g (C-Transfer's has up to 512 contexts).
-    competent: dict = field(default_factory=dict)            # phi_g -> ContextRecord
+    contexts: dict = field(default_factory=dict)             # Alg.1 L4: Phi_g = {}: phi_g -> its
+                                                             # record, in the order first met
 
 
 @dataclass
@@ -273,8 +262,8 @@ class TrialRecord:
     trial: int
     goal: int                 # selected goal, -1 in an exploration trial
     goal_target: int          # the sphere of that goal (for reports; the agent never reads it)
-    context: str              # the 9 presence bits, e.g. "010000110"
-    phi_g: str                # the selected goal's context, e.g. "1:1,4:0" ("" = blank)
+    context: str              # phi, the 9 contextual features (presence bits), e.g. "010000110"
+    phi_g: str                # the selected goal's context phi_g, e.g. "1:1,4:0" ("" = blank)
     arm: str
     expert_id: int
     steps: int
@@ -306,10 +295,10 @@ def trial_reward(config: Config, touched: int, goal_matched: bool) -> float:
     return 0.0
 
 
-def parent_context(goal: "Goal", context: tuple) -> ContextRecord | None:
-    """The record of the known context of ``goal`` that ``context`` refines: the context
-    without the newest feature of ucf_g, or without the two newest, ... (None if none)."""
-    features = dict(context)
+def parent_context(goal: "Goal", phi_g: tuple) -> ContextRecord | None:
+    """The record of the known context of ``goal`` that ``phi_g`` refines: phi_g without the
+    newest feature of ucf_g, or without the two newest, ... (None if none)."""
+    features = dict(phi_g)
     for k in reversed(goal.ucf):
         features.pop(k, None)
         record = goal.contexts.get(tuple(sorted(features.items())))
@@ -319,22 +308,24 @@ def parent_context(goal: "Goal", context: tuple) -> ContextRecord | None:
 
 
 def phi_to_str(phi_g: tuple) -> str:
+    """A goal's context as the log writes it: "1:1,4:0" (feature index: bit)."""
     return ",".join(f"{k}:{b}" for k, b in phi_g)
+
+
+def bits_to_str(phi: np.ndarray) -> str:
+    """The 9 contextual features as the log writes them: "010000110"."""
+    return "".join(map(str, phi.tolist()))
 
 
 @dataclass
 class Attempt:
-    """What the time-step loop hands back: how the trial ended, and its last transition
-    (which the agent learns from once goal matching has given its reward)."""
+    """What the time-step loop hands back: how the trial ended, and its last transition."""
     arm: int
     steps: int
     touched: int              # object id (scene._first_contact), NO_CONTACT at time-out
     q_trajectory: np.ndarray  # (steps + 1, 4) postures of the acting arm
     commands: np.ndarray      # (steps, 4) the commands o^n sent
-    v_last: float             # V_{t-1} of the last step's start state
-    y_last: np.ndarray        # the features y of that state
-    o_last: np.ndarray        # the actor's output o there
-    command_last: np.ndarray  # the command o^n then sent
+    last_step: Transition     # the final transition, learnt once goal matching gives its reward
 
     def label(self, gm: int) -> str:
         """The outcome as the log prints it: "goal", "target:<k>", "obstacle:<k>", "timeout"."""
@@ -384,54 +375,53 @@ class Agent:
 
     # ---------------------------------------------------------------- Algorithm 1, L6-L35
     def run_trial(self) -> TrialRecord:
-        """One trial of Algorithm 1, its steps in the algorithm's order."""
+        """One trial of Algorithm 1, its steps in the algorithm's order. Section IV's parts
+        that Algorithm 1 leaves out (exploration before the first goal, the expert selector,
+        goal discovery, transfer) are marked ``not in Alg.1``."""
         self.trial += 1                                               # Alg.1 L6
-        phi = self.set_initial_configuration()                        # Alg.1 L7, L10
-        if not self.known_goals:
-            return self.exploration_trial(phi)
-        phi_g, created = self.determine_contexts(phi)                 # Alg.1 L11-L17
-        g = self.select_goal(phi_g)                                   # Alg.1 L19
-        record = self.known_goals[g].contexts[phi_g[g]]
-        prior_prob = chi(record.outcomes, self.config.pt)             # Alg.1 L20
-        # Section IV-B.7's transfer needs the selected goal and prior_prob, so it happens
-        # here, after L19-L20: a competent expert of another context of g may act instead.
-        source_context, source = self.transfer_source(g, phi_g[g], prior_prob)
-        acting = source if source is not None else self.select_expert(record)
+        phi = self.scene.sample_context(self.rng)                     # Alg.1 L7, L10: the boxes
+        if not self.known_goals:                                      # not in Alg.1: no goal
+            return self.exploration_trial(phi)                        # not in Alg.1: explore
+        phi_g_of, created = self.determine_contexts(phi)              # Alg.1 L11-L17
+        g = self.select_goal(phi_g_of)                                # Alg.1 L19
+        goal, phi_g = self.known_goals[g], phi_g_of[g]                # Alg.1 L19: (g, phi_g)
+        record = goal.contexts[phi_g]                                 # Alg.1 L20: chi's record
+        prior_prob = record.chi                                       # Alg.1 L20
+        phi_k, source = self.transfer_source(g, phi_g, prior_prob)    # not in Alg.1: IV-B.7
+        acting = source or self.select_expert(record)                 # not in Alg.1: IV-B.5
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
-        gm, new_goal = self.observe_outcome(attempt, phi, g)          # Alg.1 L25
-        self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26
+        event = self.camera_event(attempt, phi)                       # Alg.1 L25: the camera
+        gm = GM(event, goal.goal_map)                                 # Alg.1 L25
+        self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26: last step
+        new_goal = self.discover_goal(event, attempt.touched)         # not in Alg.1: IV-B.2
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
-        done = self.transfer(source_context, source, record, gm)  # IV-B.7: the source copied on success
-        self.update_expert_selector(record, acting, gm, trained=source is None)
-        posterior_prob, delta_c = self.update_competence(g, phi_g[g], gm)  # Alg.1 L33-L35
-        return TrialRecord(
-            trial=self.trial, goal=g, goal_target=self.known_goals[g].target,
-            context="".join(map(str, phi.tolist())),
-            phi_g=phi_to_str(phi_g[g]), arm=kin.ARMS[acting.arm], expert_id=acting.expert_id,
+        done = self.transfer(phi_k, source, record, gm)               # not in Alg.1: IV-B.7
+        self.update_expert_selector(record, acting, gm,               # not in Alg.1: IV-B.5
+                                    trained=source is None)           # and the noise's d
+        posterior_prob, delta_c = self.update_competence(g, phi_g, gm)  # Alg.1 L33-L35
+        return TrialRecord(                                           # not in Alg.1: the log
+            trial=self.trial, goal=g, goal_target=goal.target, context=bits_to_str(phi),
+            phi_g=phi_to_str(phi_g), arm=kin.ARMS[acting.arm], expert_id=acting.expert_id,
             steps=attempt.steps, outcome=attempt.label(gm), gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
             transfer_done=done, feature_added=added, hit_px=round(hit_px, 3),
             contexts_created=created, new_goal=new_goal, motivation=record.motivation,
-            transfer_from=phi_to_str(source_context) if source is not None else "")
+            transfer_from=phi_to_str(phi_k) if source is not None else "")
 
     # ---------------------------------------------------------------- blocks of Algorithm 1
-    def set_initial_configuration(self) -> np.ndarray:
-        """s_0: arms at home, targets off (nothing to store; the step loop starts from home at
-        t = 0) and a fresh context phi."""
-        return self.scene.sample_context(self.rng)                    # Alg.1 L10
-
     def determine_contexts(self, phi: np.ndarray) -> tuple[list[tuple], int]:
-        """Each known goal's context phi_g = CM(phi, ucf_g); a new one gets a new record."""
-        phi_g, created = [], 0
+        """Each known goal's context phi_g = CM(phi, ucf_g), a new one with a new record.
+        Returns (phi_g of each known goal, in goal order; the number of new contexts)."""
+        phi_g_of, created = [], 0
         for goal in self.known_goals:                                 # Alg.1 L11
-            context = CM(phi, goal.ucf)                               # Alg.1 L12
-            if context not in goal.contexts:                          # Alg.1 L13
-                goal.contexts[context] = self.new_context(goal, context)  # Alg.1 L14-L17
+            phi_g = CM(phi, goal.ucf)                                 # Alg.1 L12
+            if phi_g not in goal.contexts:                            # Alg.1 L13
+                goal.contexts[phi_g] = self.new_context(goal, phi_g)  # Alg.1 L14-L17
                 created += 1
-            phi_g.append(context)
-        return phi_g, created
+            phi_g_of.append(phi_g)
+        return phi_g_of, created
 
-    def new_context(self, goal: "Goal", context: tuple) -> ContextRecord:
+    def new_context(self, goal: "Goal", phi_g: tuple) -> ContextRecord:
         """A new (g, phi_g): its record, and its policies: new ones (allocated when first
         used), or, after a split, copies of its parent context's experts.
 
@@ -443,22 +433,23 @@ class Agent:
         performance at a split (docs/deviations.md: Algorithm 1 L16-L17 read literally,
         a copy of a policy already above the transfer threshold, almost never fires then).
         """
-        record = ContextRecord(serial=len(goal.contexts))             # Alg.1 L14
-        parent = parent_context(goal, context) if self.config.inherit_at_split else None
-        if parent is not None:                                        # Alg.1 L16-L17
-            record.expert_values[:] = parent.expert_values
+        record = ContextRecord()                                      # Alg.1 L14
+        parent = parent_context(goal, phi_g) if self.config.inherit_at_split else None
+        if parent is not None:                                        # Alg.1 L16-L17, read as
+            record.expert_values[:] = parent.expert_values            # the parent copy
             for arm, source in enumerate(parent.experts):
                 if source is not None:
                     record.experts[arm] = self._new_expert(arm)
                     record.experts[arm].copy_policy_from(source, with_noise=True)
         return record                                                 # Alg.1 L15: else, lazily
 
-    def select_goal(self, phi_g: list[tuple]) -> int:
-        """Goal selector Pi: softmax (tau) over the known goals' Q(g|phi_g)."""
-        q = [goal.contexts[c].motivation for goal, c in zip(self.known_goals, phi_g)]
+    def select_goal(self, phi_g_of: list[tuple]) -> int:
+        """Goal selector Pi: softmax (tau) over the known goals' Q(g|phi_g), each goal in
+        its current context."""
+        q = [goal.contexts[phi_g].motivation for goal, phi_g in zip(self.known_goals, phi_g_of)]
         return draw_index(self.rng, softmax(q, self.config.goal_tau))  # Alg.1 L19
 
-    def transfer_source(self, g: int, context: tuple,
+    def transfer_source(self, g: int, phi_g: tuple,
                         prior_prob: float) -> tuple[tuple | None, Expert | None]:
         """Transfer, first half: pick a competent expert of the same goal in another context.
 
@@ -473,18 +464,17 @@ class Agent:
         if not c.transfer or prior_prob >= c.learning_threshold:
             return None, None
         goal = self.known_goals[g]
-        record = goal.contexts[context]
+        tests = goal.contexts[phi_g].source_tests
         live = set(goal.ucf)
-        candidates = sorted(((ctx, rec) for ctx, rec in goal.competent.items()
-                             if ctx != context and {k for k, _ in ctx} == live
-                             and not (c.transfer_test and len(record.source_tests.get(ctx, ()))
-                                      >= c.transfer_tests)),
-                            key=lambda item: item[1].serial)  # Phi_g's order
+        candidates = [(phi_k, rec) for phi_k, rec in goal.contexts.items()    # Phi_g's order
+                      if rec.chi > c.transfer_threshold and phi_k != phi_g
+                      and {k for k, _ in phi_k} == live
+                      and not (c.transfer_test and len(tests.get(phi_k, ())) >= c.transfer_tests)]
         if not candidates or self.rng.random() >= c.transfer_prob:
             return None, None
-        source_context, source = candidates[int(self.rng.integers(len(candidates)))]
+        phi_k, source = candidates[int(self.rng.integers(len(candidates)))]
         expert = source.experts[int(np.argmax(source.expert_values))]
-        return (source_context, expert) if expert is not None else (None, None)
+        return (phi_k, expert) if expert is not None else (None, None)
 
     def select_expert(self, record: ContextRecord) -> Expert:
         """Expert selector: softmax (tau) over the arms' success EMAs for (g, phi_g)."""
@@ -493,50 +483,49 @@ class Agent:
 
     def act(self, expert: Expert, phi: np.ndarray, learn: bool,
             rng: np.random.Generator | None = None) -> Attempt:
-        """The time-step loop (Alg.1 L21-L26) for ``expert``'s arm, compiled in expert.py.
+        """The time-step loop (Alg.1 L21-L26) for ``expert``'s arm, compiled in expert.py; it
+        learns from every step but the last, whose reward waits for goal matching
+        (:meth:`learn_last_step`).
 
         The noise is drawn inside the loop from ``rng`` (the run's by default), n_steps x 4
         draws whatever the trial's length.
         """
         c, b = self.config, self._buffers
-        q = kin.HOME_ANGLES.copy()
-        noise_sd = c.noise_sd * (1.0 - expert.noise_decrease)          # S = sd (1 - d)
-        constants = StepConstants(c.max_steps, noise_sd, c.noise_smoothing, kin.MAX_JOINT_SPEED,
-                                  kin.DT, c.gamma, c.lr_critic, c.lr_actor, learn)
+        q = kin.HOME_ANGLES.copy()                                    # Alg.1 L7: arms at home
+        constants = StepConstants(c.max_steps, noise_scale(c.noise_sd, expert.noise_decrease),
+                                  c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT, c.gamma,
+                                  c.lr_critic, c.lr_actor, learn)
         weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
                                expert.critic_w, expert.critic_b)
-        steps, touched, v_prev = _run_steps(q, self.chains[expert.arm], self.scene.objects, phi,
-                                            weights, constants, rng or self.rng, b)
+        steps, touched, last_step = _run_steps(q, self.chains[expert.arm], self.scene.objects,
+                                               phi, weights, constants, rng or self.rng, b)
         return Attempt(arm=expert.arm, steps=steps, touched=touched,
                        q_trajectory=b.q_log[:steps + 1].copy(),
-                       commands=b.command_log[:steps].copy(), v_last=v_prev,
-                       y_last=b.y.copy(), o_last=b.o.copy(), command_last=b.command.copy())
-
-    def observe_outcome(self, attempt: Attempt, phi: np.ndarray, g: int,
-                        discover: bool = True) -> tuple[int, int]:
-        """The camera's event at the trial's end: goal discovery (GR-M) and GM.
-
-        Returns (GM of goal g, index of a goal discovered now or -1). Only touching a target
-        switches something on, so only then is there an event.
-        """
-        if attempt.touched == NO_CONTACT or attempt.touched >= FIRST_OBSTACLE_ID:
-            return 0, -1
-        event = self.camera_event(attempt, phi)
-        gm = GM(event, self.known_goals[g].goal_map) if g >= 0 else 0  # Alg.1 L25
-        new_goal = self.discover_goal(event, attempt.touched) if discover else -1
-        return gm, new_goal
+                       commands=b.command_log[:steps].copy(), last_step=last_step)
 
     def camera_event(self, attempt: Attempt, phi: np.ndarray) -> np.ndarray | None:
-        """Normalised change map of the last two frames, in which the target switched on."""
+        """The event of the trial's last step: what the camera saw change, as a normalised
+        map; None unless a target was touched, as only that switches something on."""
+        if attempt.touched == NO_CONTACT or attempt.touched >= FIRST_OBSTACLE_ID:
+            return None
         before_q, after_q = attempt.q_trajectory[-2], attempt.q_trajectory[-1]
         change = self.scene.touch_event(phi, attempt.touched,
                                         kin.both_arms_points(attempt.arm, before_q),
                                         kin.both_arms_points(attempt.arm, after_q))
         return normalised_event(change)
 
+    def learn_last_step(self, expert: Expert, attempt: Attempt, gm: int, learn: bool) -> None:
+        """The final transition's TD update, once GM has given its reward (V_t = 0)."""
+        if not learn:
+            return
+        c = self.config
+        td_update(expert, attempt.last_step, trial_reward(c, attempt.touched, gm), 0.0,  # Alg.1 L26
+                  c.gamma, c.lr_critic, c.lr_actor)
+
     def discover_goal(self, event: np.ndarray | None, touched: int) -> int:
         """GR-M: a novel event becomes a goal bound to the first free selector unit, with
-        an empty ucf_g (C-Transfer: all 9 features) and no known context (Goal's fields)."""
+        an empty ucf_g (C-Transfer: all 9 features) and no known context (Goal's fields).
+        Returns the new goal's index, or -1."""
         maps = [goal.goal_map for goal in self.known_goals]
         if event is None or len(maps) >= self.config.max_goals or not is_new_goal(event, maps):
             return -1
@@ -544,15 +533,6 @@ class Agent:
         self.known_goals.append(Goal(index=len(self.known_goals), goal_map=event,  # Alg.1 L2-L4
                                      target=touched, centroid=image_centroid(event), ucf=ucf))
         return len(self.known_goals) - 1
-
-    def learn_last_step(self, expert: Expert, attempt: Attempt, gm: int, learn: bool) -> None:
-        """The final transition's TD update, once GM has given its reward (V_t = 0)."""
-        if not learn:
-            return
-        c = self.config
-        _td_update(attempt.y_last, attempt.o_last, attempt.command_last, attempt.v_last,  # Alg.1 L26
-                   0.0, trial_reward(c, attempt.touched, gm), c.gamma, c.lr_critic, c.lr_actor,
-                   expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b)
 
     def smart_context_detector(self, g: int, attempt: Attempt,
                                prior_prob: float) -> tuple[int, float]:
@@ -569,17 +549,18 @@ class Agent:
         if attempt.touched < FIRST_OBSTACLE_ID:
             return -1, -1.0
         goal = self.known_goals[g]
-        hit_px = self.scene.image_distance(kin.scoop_point(kin.ARMS[attempt.arm],   # Alg.1 L28
-                                                           attempt.q_trajectory[-1]), goal.centroid)
+        scoop = kin.scoop_point(kin.ARMS[attempt.arm], attempt.q_trajectory[-1])
+        hit_px = self.scene.image_distance(scoop, goal.centroid)      # not in Alg.1: see below
         if (c.context_detection == "smart" and attempt.steps < c.max_steps           # Alg.1 L27
-                and prior_prob > c.competence_threshold and hit_px <= c.detector_proximity):
-            f_fail = attempt.touched - FIRST_OBSTACLE_ID              # Alg.1 L29
+                and prior_prob > c.competence_threshold
+                and hit_px <= c.detector_proximity_px):       # not in Alg.1: III's proximity
+            f_fail = attempt.touched - FIRST_OBSTACLE_ID              # Alg.1 L28-L29
             if f_fail not in goal.ucf:                                # Alg.1 L30
                 goal.ucf.append(f_fail)                               # Alg.1 L31
                 return f_fail, hit_px
         return -1, hit_px
 
-    def transfer(self, source_context: tuple | None, source: Expert | None,
+    def transfer(self, phi_k: tuple | None, source: Expert | None,
                  record: ContextRecord, gm: int) -> bool:
         """Transfer, second half: copy the source into phi_g once it has shown it can achieve
         the goal there: after its first success, or, with the transfer test, once its
@@ -588,14 +569,14 @@ class Agent:
             return False
         c = self.config
         if c.transfer_test:
-            tests = record.source_tests.setdefault(source_context, [])
+            tests = record.source_tests.setdefault(phi_k, [])
             tests.append(gm)
             if len(tests) < c.transfer_tests or sum(tests) < c.transfer_threshold * len(tests):
                 return False
         elif not gm:
             return False
         target = self._expert_of(record, source.arm)
-        target.copy_policy_from(source, with_noise=c.transfer_noise)  # Alg.1 L17
+        target.copy_policy_from(source, with_noise=c.transfer_noise)  # IV-B.7: Alg.1 L17's copy
         return True
 
     def update_expert_selector(self, record: ContextRecord, acting: Expert, gm: int,
@@ -607,31 +588,30 @@ class Agent:
         if trained:
             acting.noise_decrease += c.noise_decrease_smoothing * (gm - acting.noise_decrease)
 
-    def update_competence(self, g: int, context: tuple, gm: int) -> tuple[float, float]:
-        """chi from GM, posterior_prob, Delta C, and the goal selector's Q(g|phi_g)."""
+    def update_competence(self, g: int, phi_g: tuple, gm: int) -> tuple[float, float]:
+        """chi from GM, posterior_prob, Delta C, and the goal selector's Q(g|phi_g).
+
+        Algorithm 1 L35 drives Q with posterior_prob - prior_prob, one trial's change of chi;
+        Q here follows the Appendix's eq. (4), the change between two windows of CP
+        predictions (docs/design.md)."""
         c = self.config
-        goal = self.known_goals[g]
-        record = goal.contexts[context]
-        posterior_prob = record.add_outcome(gm, c.pt)                 # Alg.1 L33, L34
-        if posterior_prob > c.transfer_threshold:
-            goal.competent[context] = record
-        else:
-            goal.competent.pop(context, None)
+        record = self.known_goals[g].contexts[phi_g]
+        posterior_prob = record.add_outcome(gm, c.chi_window)         # Alg.1 L33, L34
         record.cp_history.append(posterior_prob)
-        if len(record.cp_history) > 2 * c.pt:
+        if len(record.cp_history) > 2 * c.delta_c_window:
             record.cp_history.popleft()
-        _, _, delta_c = competence_improvement(record.cp_history, c.pt)  # Alg.1 L35
-        signal = abs(delta_c) if c.goal_signal == "absolute" else delta_c
-        record.motivation += c.goal_value_smoothing * (signal - record.motivation)
+        _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window)  # eq. (4)
+        signal = abs(delta_c) if c.motivation_signal == "absolute" else delta_c
+        record.motivation += c.goal_value_smoothing * (signal - record.motivation)  # Alg.1 L35
         return posterior_prob, delta_c
 
     def exploration_trial(self, phi: np.ndarray) -> TrialRecord:
         """No goal known yet: a random arm's untrained expert explores with its noise."""
         expert = self.explorers[int(self.rng.integers(2))]
         attempt = self.act(expert, phi, learn=False)
-        _, new_goal = self.observe_outcome(attempt, phi, -1)
+        new_goal = self.discover_goal(self.camera_event(attempt, phi), attempt.touched)
         return TrialRecord(
-            trial=self.trial, goal=-1, goal_target=-1, context="".join(map(str, phi.tolist())), phi_g="",
+            trial=self.trial, goal=-1, goal_target=-1, context=bits_to_str(phi), phi_g="",
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,
             outcome=attempt.label(0), gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
             transfer_attempted=False, transfer_done=False, feature_added=-1, hit_px=-1.0,

@@ -36,13 +36,14 @@ from typing import Iterator
 
 import numpy as np
 
-from cgrail import Agent, Attempt, Config, Goal, TrialRecord
+from cgrail import GM, Agent, Attempt, Config, Goal, TrialRecord
 from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
 FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
-CODE_FILES = ("cgrail.py", "expert.py", "kinematics.py", "scene.py")   # what the hash covers
+# What the code hash covers: the simulation and the algorithm.
+CODE_FILES = ("cgrail.py", "actor_critic.py", "expert.py", "kinematics.py", "scene.py")
 TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 # The paper's protocol (section V-B) and the short look for CI and a first try.
@@ -313,9 +314,9 @@ def saved_runs(out: str) -> dict[str, list[int]]:
 # --------------------------------------------------------------------------- held-out trials
 @dataclasses.dataclass
 class HeldOutTrial:
-    """One held-out attempt: the goal tried, the context, what happened."""
+    """One held-out attempt: the goal tried, the contextual features phi, what happened."""
     goal: Goal
-    context: np.ndarray
+    phi: np.ndarray
     attempt: Attempt
     gm: int
 
@@ -332,8 +333,8 @@ def held_out_trials(agent: Agent, rng: np.random.Generator, trials_per_goal: int
         for _ in range(trials_per_goal):
             phi = agent.scene.sample_context(rng)
             attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)
-            gm, _ = agent.observe_outcome(attempt, phi, goal.index, discover=False)
-            yield HeldOutTrial(goal, phi, attempt, gm)
+            event = agent.camera_event(attempt, phi)
+            yield HeldOutTrial(goal, phi, attempt, GM(event, goal.goal_map))
 
 
 def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal: int,
@@ -347,7 +348,7 @@ def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal:
         tally = tallies[trial.goal.index]
         tally["wins"] += trial.gm
         t = trial.goal.target
-        own = "".join(map(str, trial.context[3 * t:3 * t + 3].tolist()))
+        own = "".join(map(str, trial.phi[3 * t:3 * t + 3].tolist()))
         counts = tally["counts"].setdefault(own, [0, 0])
         counts[0] += 1
         counts[1] += trial.gm

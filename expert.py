@@ -2,20 +2,15 @@
 
 What is modelled (paper, section IV-B.6 "Experts" and the Appendix): each expert reads the 4
 joint angles of its arm through Gaussian radial basis functions on a 5^4 grid, has a linear
-critic ``V = u . y + b_V`` and a logistic actor ``o = sigmoid(W y + b)`` with 4 outputs. The
-command is ``o^n = clip(o + n, 0, 1)`` with ``n`` Gaussian noise passed through an EMA
-(smoothing 0.08) whose standard deviation ``S = sd (1 - d)`` shrinks as the expert's success
-EMA ``d`` grows. Learning is TD(0):
-
-    delta   = r_t + gamma V_t - V_{t-1}          (V_t = 0 at a terminal step)
-    du      = eta_c delta y
-    dW_j    = eta_a delta (o^n_j - o_j) o_j (1 - o_j) y
+critic ``V = u . y + b_V`` and a logistic actor ``o = sigmoid(W y + b)`` with 4 outputs, sends
+``o^n = clip(o + n, 0, 1)`` with ``n`` filtered Gaussian noise of scale ``S = sd (1 - d)``, and
+learns by TD(0). ``actor_critic.py`` writes these equations in plain numpy, and is the place to
+read them; this module runs them fast, and the tests check it against that reference.
 
 :func:`_run_steps` is the inner loop (act, integrate, observe, update) compiled with numba;
-with ``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python, which is the
-readable reference the tests compare it with. All sums are written out (no BLAS calls).
-The compiled kernels trust their inputs and are private (``_``); the agent's methods are
-the checked way in.
+with ``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python (tests/test_step_loop.py
+compares the two). All sums are written out (no BLAS calls). The compiled kernels trust their
+inputs and are private (``_``); the agent's methods are the checked way in.
 
 The 625-term sums of the critic and the actor are compiled with ``fastmath={"reassoc"}``:
 summed in one running total they are chains of 625 dependent additions, which bounded the
@@ -33,6 +28,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from actor_critic import Transition
 from kinematics import _arm_points
 from scene import NO_CONTACT, _move_arm
 
@@ -164,38 +160,16 @@ def actor_step(lr_actor, delta, command_j, o_j):
     return lr_actor * delta * (command_j - o_j) * o_j * (1.0 - o_j)
 
 
-@njit(cache=True)
-def _td_update(y, o, command, v_prev, v_next, reward, gamma, lr_critic, lr_actor,
-               actor_w, actor_b, critic_w, critic_b):
-    """One TD(0) step of critic and actor on the transition from features ``y``.
-
-    delta = r + gamma V_t - V_{t-1}; critic += eta_c delta y; actor += eta_a delta
-    (o^n - o) o (1 - o) y (biases at the same rates). Returns delta. Compiled and unchecked:
-    ``Agent.learn_last_step`` calls it with an Attempt's arrays.
-    """
-    delta = td_error(reward, gamma, v_next, v_prev)
-    step_c = lr_critic * delta
-    for i in range(y.shape[0]):
-        critic_w[i] += step_c * y[i]
-    critic_b[0] += step_c
-    for j in range(actor_w.shape[0]):
-        step_a = actor_step(lr_actor, delta, command[j], o[j])
-        w = actor_w[j]
-        for i in range(y.shape[0]):
-            w[i] += step_a * y[i]
-        actor_b[j] += step_a
-    return delta
-
-
 @njit(cache=True, fastmath=SUMS)
 def _td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_critic,
                        lr_actor, actor_w, actor_b, critic_w, critic_b):
-    """:func:`_td_update` on the transition from ``y``, then :func:`_value_and_action` at
-    ``y_next`` with the updated weights, in one pass over the features.
+    """``actor_critic.td_update`` on the transition from ``y``, then :func:`_value_and_action`
+    at ``y_next`` with the updated weights, in one pass over the features.
 
     The step loop's every step does both; in one pass each weight is loaded and stored once
-    (1.6x faster). The updated weights are those of :func:`_td_update`, bit for bit; the
-    sums are formed as :func:`_value_and_action` forms them. Writes ``o``, returns V(y_next).
+    (1.6x faster). The updated weights are those of ``actor_critic.td_update``, bit for bit;
+    the sums are formed as :func:`_value_and_action` forms them. Writes ``o``, returns
+    V(y_next).
     """
     delta = td_error(reward, gamma, v_next, v_prev)
     step_c = lr_critic * delta
@@ -238,53 +212,65 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
 
     Runs every step until the scoop touches an object or the time is up. Each step that
     does not end the trial is learnt from at once (reward 0). The last step's transition is
-    left for the caller, which needs the camera to compute its reward (goal matching): on
-    return ``buffers.y``, ``.o``, ``.command`` hold that step's features, actor output and
-    command, and the value V_{t-1} of its start state is returned. ``q`` ends at the final
-    posture; ``q_log[t]`` is the posture after t steps, ``command_log[t]`` the command of
-    step t + 1.
+    returned, not learnt: its reward needs the camera (goal matching), which the caller has.
+    ``q`` ends at the final posture; ``q_log[t]`` is the posture after t steps,
+    ``command_log[t]`` the command of step t + 1. The noise starts from 0.
 
     The noise's Gaussian draws come from ``rng`` (numba draws exactly as NumPy does), 4 per
     step; a trial that ends early still draws its remaining steps' (and discards them), so
     every trial takes n_steps x 4 draws and the run's random stream does not depend on
     where trials end.
 
-    Returns (steps taken, id of the object touched or -1, V of the last step's start state).
+    Returns (steps taken, id of the object touched or -1, the last step's
+    ``actor_critic.Transition``).
 
     Compiled and unchecked (a wrong shape reads or writes past an array): ``Agent.act``
     builds every input.
     """
     c, e = constants, expert
     y, o, command = buffers.y, buffers.o, buffers.command
+    y_next = np.empty(y.shape[0])           # y and y_next swap buffers each step
     points = np.empty((5, 3))
     noise = np.zeros(4)
-    y_start, y_next = y, np.empty(y.shape[0])   # two buffers, swapped each step
     buffers.q_log[0] = q
     _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
     p_prev = points[4].copy()
     rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y)
     v_prev = _value_and_action(y, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
-    for t in range(c.n_steps):                                        # Alg.1 L8, L21, L22
+    t, hit = 0, NO_CONTACT
+    for t in range(c.n_steps):                                        # Alg.1 L8, L21
         for j in range(4):
             noise[j] += c.noise_smoothing * (c.noise_sd * rng.standard_normal() - noise[j])
-            command[j] = min(max(o[j] + noise[j], 0.0), 1.0)
+            command[j] = min(max(o[j] + noise[j], 0.0), 1.0)          # Alg.1 L22
         buffers.command_log[t] = command
         hit = _move_arm(q, command, c.max_speed, c.dt, chain, objects, present,    # Alg.1 L23
                        points, p_prev)
         buffers.q_log[t + 1] = q                                      # Alg.1 L24
-        if hit != NO_CONTACT or t == c.n_steps - 1:
-            if y is not y_start:
-                y_start[:] = y
-            for _ in range(4 * (c.n_steps - t - 1)):
-                rng.standard_normal()
-            return t + 1, hit, v_prev     # the last transition is learnt by the caller
+        if hit != NO_CONTACT or t == c.n_steps - 1:                   # Alg.1 L21: the end
+            break
         rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y_next)
-        if c.learn:                         # Alg.1 L25-L26 (r = 0), then next step's V and o
-            v_prev = _td_update_and_act(y, y_next, o, command, v_prev,
+        if c.learn:                          # (a transfer trial's borrowed expert does not)
+            v_prev = _td_update_and_act(y, y_next, o, command, v_prev,    # Alg.1 L26, r_t = 0
                                         _critic_value(y_next, e.critic_w, e.critic_b), 0.0,
                                         c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,
                                         e.critic_w, e.critic_b)
         else:
             v_prev = _value_and_action(y_next, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
         y, y_next = y_next, y
-    return c.n_steps, NO_CONTACT, v_prev
+    for _ in range(4 * (c.n_steps - t - 1)):        # the unused steps' draws, discarded
+        rng.standard_normal()
+    return t + 1, hit, Transition(y.copy(), v_prev, o.copy(), command.copy())
+
+
+# ---------------------------------------------------------------------------------------
+# The selectors' draw, outside the loop but here with the other code kept fast
+# ---------------------------------------------------------------------------------------
+
+def draw_index(rng: np.random.Generator, p: np.ndarray) -> int:
+    """The index ``rng.choice(len(p), p=p)`` draws, drawn as it draws it: one uniform
+    through the cumulative sum, so the same index and the same random stream (tested in
+    tests/test_components.py). Without Generator.choice's argument checks, which take
+    about 25 us: two draws per trial would add 4-8% to the protocol's time."""
+    cdf = p.cumsum()
+    cdf /= cdf[-1]
+    return int(cdf.searchsorted(rng.random(), side="right"))

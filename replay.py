@@ -34,14 +34,14 @@ COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46}
 @dataclass
 class ReplayedTrial:
     goal_target: int
-    context: np.ndarray
+    phi: np.ndarray           # the trial's contextual features (which boxes are present)
     arm: int
     outcome: str
     touched: int
     q_trajectory: np.ndarray
 
     def label(self) -> str:
-        bits = "".join(map(str, self.context))
+        bits = "".join(map(str, self.phi))
         return (f"goal {self.goal_target + 1} ({TARGET_NAMES[self.goal_target]}), context "
                 f"{bits}, {kin.ARMS[self.arm]} arm: {self.outcome}")
 
@@ -49,7 +49,7 @@ class ReplayedTrial:
 def replay_trials(agent, rng: np.random.Generator, trials_per_goal: int) -> list[ReplayedTrial]:
     """Re-run ``trials_per_goal`` held-out trials of every known goal (learning off, state
     untouched; ``experiment.held_out_trials``), keeping what the viewer shows."""
-    return [ReplayedTrial(t.goal.target, t.context.copy(), t.attempt.arm,
+    return [ReplayedTrial(t.goal.target, t.phi.copy(), t.attempt.arm,
                           "goal reached" if t.gm else t.attempt.label(t.gm), t.attempt.touched,
                           t.attempt.q_trajectory)
             for t in held_out_trials(agent, rng, trials_per_goal)]
@@ -138,7 +138,7 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
             on.set_object(g.Sphere(scene.target_radius * 1.02), material["on"])
             on.set_transform(tf.translation_matrix(scene.target_centres[trial.touched]))
         for k in range(N_OBSTACLES):
-            if trial.context[k]:
+            if trial.phi[k]:
                 node = group[f"obstacle_{k}"]
                 node.set_object(g.Box(scene.box_hi[k] - scene.box_lo[k]), material["obstacle"])
                 node.set_transform(tf.translation_matrix(0.5 * (scene.box_lo[k] + scene.box_hi[k])))

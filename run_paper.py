@@ -443,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default=MAIN_SCENE,
                    help=f"the scene: {', '.join(SCENES)} (default: {MAIN_SCENE}; docs/scenes.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="change a setting: a Config field for every system (detector_proximity=inf), "
+                   help="change a setting: a Config field for every system (detector_proximity_px=inf), "
                    "SYSTEM.FIELD for one (c_grail.inherit_at_split=false), scene.FIELD for the "
                    f"scene (scene.obstacle_prob=0.2); a switch reads {'/'.join(SWITCH_WORDS)}, a "
                    "number also nan and inf, and each field refuses what it does not allow; "

@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${MUTATION_WORK:-/tmp/cgrail-mutation}
-modules=${*:-cgrail expert}
+modules=${*:-cgrail actor_critic expert}
 mkdir -p "$work"
 # Two workers (ports 9871, 9872, as in the configs), each in its own clone of HEAD.
 cr-http-workers mutation/cgrail.toml "$(pwd)" > "$work/workers.log" 2>&1 &

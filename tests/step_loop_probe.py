@@ -20,7 +20,7 @@ def probe(out_path, n_trials=3, max_steps=120):
             attempt = agent.act(expert, phi, learn=True)
             agent.learn_last_step(expert, attempt, 0, learn=True)
             arrays[f"q_{arm}_{trial}"] = attempt.q_trajectory
-            arrays[f"end_{arm}_{trial}"] = np.array([attempt.steps, attempt.touched, attempt.v_last])
+            arrays[f"end_{arm}_{trial}"] = np.array([attempt.steps, attempt.touched, attempt.last_step.v])
         arrays[f"actor_w_{arm}"] = expert.actor_w
         arrays[f"actor_b_{arm}"] = expert.actor_b
         arrays[f"critic_w_{arm}"] = expert.critic_w

@@ -1,14 +1,17 @@
 """The agent as a whole: Algorithm 1 tags, presets, transfer, determinism, learning."""
+import ast
 import dataclasses
 import inspect
 import math
 import os
 import re
+import textwrap
 
 import numpy as np
 import pytest
 
 import kinematics as kin
+from actor_critic import Transition
 from cgrail import (CM, Agent, Config, ContextRecord, Goal, TrialRecord, Attempt,
                     image_centroid, parent_context)
 from scene import FIRST_OBSTACLE_ID, N_TARGETS, NO_CONTACT, Scene, SceneConfig
@@ -38,8 +41,9 @@ def test_every_line_of_algorithm_1_is_tagged():
     tagged = algorithm_tags("cgrail.py", "expert.py")
     missing = sorted(set(range(1, 36)) - HEADERS - tagged)
     assert not missing, f"Algorithm 1 lines without a '# Alg.1 L<n>' tag: {missing}"
-    # The time-step loop (lines 21-26) is tagged statement by statement in the compiled loop.
-    assert {21, 22, 23, 24, 25, 26} <= algorithm_tags("expert.py")
+    # The time-step loop (lines 21-26) is tagged statement by statement in the compiled loop,
+    # but for L25: goal matching needs the camera, and the agent has it (cgrail.py).
+    assert {21, 22, 23, 24, 26} <= algorithm_tags("expert.py")
 
 
 def test_the_trial_function_carries_the_tags():
@@ -53,6 +57,22 @@ def test_run_trial_lists_the_steps_of_algorithm_1_in_its_order():
     firsts = [int(n) for n in re.findall(r"# Alg\.1 L(\d+)", source)]
     assert firsts == sorted(firsts), f"tags out of Algorithm 1's order: {firsts}"
     assert firsts[0] == 6 and firsts[-1] == 33
+
+
+TAG = re.compile(r"# (Alg\.1 L\d+|not in Alg\.1)")
+
+
+def test_every_statement_of_run_trial_is_tagged_or_marked_outside_algorithm_1():
+    """Each statement (a compound one by its header) carries '# Alg.1 L<n>' or says
+    '# not in Alg.1' on one of its lines."""
+    source = textwrap.dedent(inspect.getsource(Agent.run_trial))
+    lines = source.splitlines()
+    function = ast.parse(source).body[0]
+    for node in function.body[1:]:                        # after the docstring
+        for stmt in [node] + [s for s in ast.walk(node) if isinstance(s, ast.stmt)][1:]:
+            end = stmt.test.end_lineno if isinstance(stmt, ast.If) else stmt.end_lineno
+            text = "\n".join(lines[stmt.lineno - 1:end])
+            assert TAG.search(text), f"run_trial, untagged: {text.strip()}"
 
 
 def run(system, trials, seed=0, **overrides):
@@ -133,7 +153,7 @@ def hit_attempt(agent, obstacle, steps=30, arm=0, q=None):
     q = kin.HOME_ANGLES if q is None else np.asarray(q, float)
     return Attempt(arm=arm, steps=steps, touched=FIRST_OBSTACLE_ID + obstacle,
                    q_trajectory=np.array([kin.HOME_ANGLES, q]), commands=np.zeros((1, 4)),
-                   v_last=0.0, y_last=np.zeros(625), o_last=np.zeros(4), command_last=np.zeros(4))
+                   last_step=Transition(np.zeros(625), 0.0, np.zeros(4), np.zeros(4)))
 
 
 def goal_seen_at(agent, attempt, offset_px):
@@ -171,14 +191,14 @@ def test_smart_context_detector_adds_only_obstacles_hit_in_proximity_of_the_goal
     """Section III: the features of "a contacted object in proximity of the target". The
     hit is placed by hand just inside and just outside D pixels of the goal's centroid."""
     agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
-    d = agent.config.detector_proximity
+    d = agent.config.detector_proximity_px
     q = kin.HOME_ANGLES + np.array([-0.6, 0.2, 0.1, 0.4])
     hit = hit_attempt(agent, 2, q=q, arm=1)
     near, far = goal_seen_at(agent, hit, d - 0.2), goal_seen_at(agent, hit, d + 0.2)
     assert agent.smart_context_detector(far, hit, prior_prob=0.9) == (-1, pytest.approx(d + 0.2))
     assert agent.smart_context_detector(near, hit, prior_prob=0.9) == (2, pytest.approx(d - 0.2))
     assert agent.known_goals[near].ucf == [2] and agent.known_goals[far].ucf == []
-    literal = Agent(Config.preset("c_grail", detector_proximity=math.inf), np.random.default_rng(0))
+    literal = Agent(Config.preset("c_grail", detector_proximity_px=math.inf), np.random.default_rng(0))
     g = goal_seen_at(literal, hit, 40.0)                  # without the rule: any distance
     assert literal.smart_context_detector(g, hit, prior_prob=0.9)[0] == 2
 
@@ -196,7 +216,7 @@ def agent_with_competent_source(system="c_grail"):
     """One goal with a competent context (chi = 1) and a new one, hand-made."""
     agent = Agent(Config.preset(system), np.random.default_rng(5))
     goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[1])
-    source, target = ContextRecord(serial=0), ContextRecord(serial=1)
+    source, target = ContextRecord(), ContextRecord()
     goal.contexts = {((1, 0),): source, ((1, 1),): target}
     agent.known_goals.append(goal)
     for _ in range(20):
@@ -258,7 +278,8 @@ def test_a_transfer_source_is_any_other_competent_context_and_strictly_above_07(
     for wins, competent in ((14, False), (15, True)):
         for gm in [1] * wins + [0] * (20 - wins):
             agent.update_competence(0, ((1, 1),), gm)
-        assert (((1, 1),) in goal.competent) == competent
+        sources = {agent.transfer_source(0, ((1, 0),), 0.0)[0] for _ in range(50)}
+        assert (((1, 1),) in sources) == competent
 
 
 def test_no_goal_is_discovered_beyond_the_goal_selectors_units():
@@ -354,7 +375,7 @@ def test_a_split_context_starts_from_its_parents_experts():
 
 def test_the_parent_is_the_context_without_the_newest_feature():
     goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[5, 1, 7])
-    a, b = ContextRecord(serial=0), ContextRecord(serial=1)
+    a, b = ContextRecord(), ContextRecord()
     goal.contexts = {((1, 1), (5, 0)): a, ((5, 0),): b}
     assert parent_context(goal, ((1, 1), (5, 0), (7, 1))) is a      # 7 dropped
     assert parent_context(goal, ((1, 0), (5, 0), (7, 1))) is b      # 7, then 1 dropped

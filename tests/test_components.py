@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given, strategies as st
 
 import kinematics as kin
+from actor_critic import Transition, td_update
 from cgrail import CM, GM, Config, chi, competence_improvement, is_new_goal, \
     normalised_event, softmax
-from expert import (N_FEATURES, rbf_features, rbf_grid, _td_update, _td_update_and_act,
-                    _value_and_action)
+from expert import N_FEATURES, Expert, draw_index, rbf_features, rbf_grid
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
@@ -31,17 +31,23 @@ def test_rbf_midpoint_between_two_centres_activates_both_at_half():
     assert y[3, 2, 2, 2] == pytest.approx(1 / 16)
 
 
+def weights(actor_w, actor_b, critic_w, critic_b) -> Expert:
+    """An expert of any size with these weights."""
+    expert = Expert(0, 0)
+    expert.actor_w, expert.actor_b = np.array(actor_w, float), np.array(actor_b, float)
+    expert.critic_w, expert.critic_b = np.array(critic_w, float), np.array(critic_b, float)
+    return expert
+
+
 def test_one_td_step_of_critic_and_actor():
     y = np.array([0.5, 0.25, 0.0])
     o = np.array([0.6, 0.3])
     command = np.array([0.8, 0.1])
-    actor_w = np.array([[0.1, -0.2, 0.3], [0.0, 0.4, -0.1]])
-    actor_b = np.array([0.05, -0.05])
-    critic_w = np.array([0.2, 0.1, -0.3])
-    critic_b = np.array([0.1])
+    expert = weights([[0.1, -0.2, 0.3], [0.0, 0.4, -0.1]], [0.05, -0.05], [0.2, 0.1, -0.3], [0.1])
     v_prev, v_next, r, gamma, lr_c, lr_a = 0.4, 0.7, -0.5, 0.99, 0.02, 0.4
-    delta = _td_update(y, o, command, v_prev, v_next, r, gamma, lr_c, lr_a,
-                      actor_w, actor_b, critic_w, critic_b)
+    delta = td_update(expert, Transition(y, v_prev, o, command), r, v_next, gamma, lr_c, lr_a)
+    actor_w, actor_b, critic_w, critic_b = (expert.actor_w, expert.actor_b, expert.critic_w,
+                                            expert.critic_b)
     expected_delta = -0.5 + 0.99 * 0.7 - 0.4                  # = -0.207
     assert delta == pytest.approx(expected_delta)
     np.testing.assert_allclose(critic_w, [0.2 + 0.02 * expected_delta * 0.5,
@@ -57,8 +63,8 @@ def test_one_td_step_of_critic_and_actor():
 
 def test_terminal_step_uses_zero_next_value():
     y, o, cmd = np.ones(2), np.array([0.5]), np.array([0.5])
-    delta = _td_update(y, o, cmd, 0.3, 0.0, 1.0, 0.99, 0.02, 0.4, np.zeros((1, 2)), np.zeros(1),
-                      np.zeros(2), np.zeros(1))
+    expert = weights(np.zeros((1, 2)), np.zeros(1), np.zeros(2), np.zeros(1))
+    delta = td_update(expert, Transition(y, 0.3, o, cmd), 1.0, 0.0, 0.99, 0.02, 0.4)
     assert delta == pytest.approx(0.7)
 
 
@@ -128,7 +134,7 @@ def test_goal_discovery_novelty_and_goal_matching_overlap():
     assert GM(ep, ea) == 1 and GM(ep, eb) == 0 and GM(None, ea) == 0
 
 
-@pytest.mark.parametrize("field,value", [("pt", 0), ("max_steps", -3), ("max_goals", 2.5),
+@pytest.mark.parametrize("field,value", [("chi_window", 0), ("max_steps", -3), ("max_goals", 2.5),
                                          ("transfer_prob", 1.5), ("competence_threshold", -0.1),
                                          ("goal_tau", 0.0), ("lr_actor", -1.0),
                                          ("context_detection", "sometimes")])
@@ -138,7 +144,8 @@ def test_bad_config_values_name_the_field(field, value):
 
 
 # The Appendix's numbers (and section V-A's trial length), field by field.
-PAPER_NUMBERS = dict(max_goals=10, goal_tau=0.01, goal_value_smoothing=0.3, pt=20,
+PAPER_NUMBERS = dict(max_goals=10, goal_tau=0.01, goal_value_smoothing=0.3, chi_window=20,
+                     delta_c_window=20,
                      competence_threshold=0.4, expert_tau=0.05, expert_value_smoothing=0.3,
                      noise_sd=2.0, noise_smoothing=0.08, noise_decrease_smoothing=0.0005,
                      gamma=0.99, lr_critic=0.02, lr_actor=0.4, reward_goal=1.0,
@@ -150,7 +157,7 @@ def test_the_defaults_are_the_papers_numbers_and_the_presets_its_systems():
     config = Config()
     assert {k: getattr(config, k) for k in PAPER_NUMBERS} == PAPER_NUMBERS
     # Ours, documented in docs/deviations.md:
-    assert (config.detector_proximity, config.goal_signal) == (11.5, "absolute")
+    assert (config.detector_proximity_px, config.motivation_signal) == (11.5, "absolute")
     switches = {s: (c.context_detection, c.transfer, c.inherit_at_split)
                 for s, c in ((s, Config.preset(s)) for s in ("bandit", "c_transfer",
                                                             "smart_c_bandit", "c_grail"))}
@@ -160,21 +167,21 @@ def test_the_defaults_are_the_papers_numbers_and_the_presets_its_systems():
     assert Config.preset("bandit").system == "bandit"
     assert Config() == Config.preset("c_grail")           # the defaults are C-GRAIL's
     with pytest.raises(dataclasses.FrozenInstanceError):  # one config per run, never edited
-        Config().pt = 5
+        Config().chi_window = 5
 
 
 def test_config_accepts_the_edges_of_each_range_and_nothing_beyond():
-    Config(pt=1, max_steps=1, max_goals=1, transfer_prob=0.0, gamma=1.0, competence_threshold=1.0,
+    Config(chi_window=1, delta_c_window=1, max_steps=1, max_goals=1, transfer_prob=0.0, gamma=1.0, competence_threshold=1.0,
            noise_smoothing=0.0, noise_sd=0.0, lr_actor=0.0, lr_critic=0.0,
-           detector_proximity=1e-9, goal_tau=1e-9, expert_tau=1e-9, goal_signal="signed",
+           detector_proximity_px=1e-9, goal_tau=1e-9, expert_tau=1e-9, motivation_signal="signed",
            system="c_transfer", context_detection="all")
     for field, value in [("transfer_prob", 1.0 + 1e-9), ("gamma", -1e-9), ("noise_sd", -1e-9),
-                         ("goal_tau", -0.5), ("detector_proximity", -3.0),
-                         ("lr_critic", -1e-9), ("detector_proximity", 0.0), ("expert_tau", 0.0),
-                         ("pt", True), ("max_goals", 0), ("goal_value_smoothing", 1.5),
+                         ("goal_tau", -0.5), ("detector_proximity_px", -3.0),
+                         ("lr_critic", -1e-9), ("detector_proximity_px", 0.0), ("expert_tau", 0.0),
+                         ("delta_c_window", True), ("max_goals", 0), ("goal_value_smoothing", 1.5),
                          ("expert_value_smoothing", -0.5), ("noise_decrease_smoothing", 2.0),
                          ("learning_threshold", 1.1), ("transfer_threshold", -0.2),
-                         ("noise_smoothing", 1.01), ("goal_signal", "both")]:
+                         ("noise_smoothing", 1.01), ("motivation_signal", "both")]:
         with pytest.raises(ValueError, match=field):
             Config(**{field: value})
 
@@ -183,7 +190,7 @@ def test_presets_and_unknown_system():
     assert Config.preset("bandit").context_detection == "none"
     assert Config.preset("c_transfer").transfer and Config.preset("c_transfer").context_detection == "all"
     assert not Config.preset("smart_c_bandit").transfer
-    assert Config.preset("c_grail", pt=10).pt == 10
+    assert Config.preset("c_grail", chi_window=10).chi_window == 10
     with pytest.raises(ValueError, match="system"):
         Config.preset("grail")
     with pytest.raises(ValueError, match="unknown field"):
@@ -191,7 +198,6 @@ def test_presets_and_unknown_system():
 
 
 def test_draw_index_is_the_draw_of_generator_choice():
-    from cgrail import draw_index, softmax
     for seed in range(200):
         a, b = np.random.default_rng(seed), np.random.default_rng(seed)
         p = softmax(np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4), 0.01)
@@ -199,33 +205,12 @@ def test_draw_index_is_the_draw_of_generator_choice():
         assert a.bit_generator.state == b.bit_generator.state
 
 
-def test_fused_td_update_and_act_equals_td_update_then_value_and_action():
-    rng = np.random.default_rng(5)
-    y, y_next = rng.random(N_FEATURES), rng.random(N_FEATURES)
-    o, command = rng.random(4), rng.random(4)
-    weights = [rng.normal(size=(4, N_FEATURES)), rng.normal(size=4),
-               rng.normal(size=N_FEATURES), rng.normal(size=1)]
-    fused = [w.copy() for w in weights]
-    separate = [w.copy() for w in weights]
-    o_fused, o_separate = o.copy(), np.empty(4)
-    args = (0.3, -0.2, 0.0, 0.99, 0.02, 0.4)          # v_prev, v_next, r, gamma, eta_c, eta_a
-    v_fused = _td_update_and_act(y, y_next, o_fused, command, *args, *fused)
-    _td_update(y, o, command, *args, *separate)
-    v_separate = _value_and_action(y_next, *separate, o_separate)
-    for a, b in zip(fused, separate):                  # the same updated weights, bit for bit
-        np.testing.assert_array_equal(a, b)
-    assert np.abs(fused[0] - weights[0]).max() > 0     # and they did move
-    # the sums may be reassociated differently (expert.SUMS): equal to the last bits
-    assert v_fused == pytest.approx(v_separate, rel=1e-12)
-    np.testing.assert_allclose(o_fused, o_separate, rtol=1e-12)
-
-
 def test_the_goal_selector_averages_the_absolute_competence_change_by_default():
     """Q(g|phi_g) is an EMA of |Delta C| (docs/deviations.md: a goal whose competence fell
-    would otherwise never be chosen again); goal_signal="signed" is eq. (4) read literally."""
+    would otherwise never be chosen again); motivation_signal="signed" is eq. (4) read literally."""
     from cgrail import Agent, ContextRecord, Goal
     for signal, sign in (("absolute", 1.0), ("signed", -1.0)):
-        agent = Agent(Config.preset("c_grail", goal_signal=signal), np.random.default_rng(0))
+        agent = Agent(Config.preset("c_grail", motivation_signal=signal), np.random.default_rng(0))
         goal = Goal(0, np.zeros((60, 80)), target=0)
         goal.contexts[()] = record = ContextRecord()
         agent.known_goals.append(goal)
@@ -253,9 +238,9 @@ def test_rbf_features_refuses_a_grid_or_output_of_another_size():
     (dict(lr_actor=float("inf")), "lr_actor must be a finite number >= 0, got inf"),
     (dict(gamma="0.99"), r"gamma must be a number in \[0, 1\], got '0.99'"),
     (dict(goal_tau=float("inf")), "goal_tau must be a finite number > 0, got inf"),
-    (dict(detector_proximity=float("nan")), r"detector_proximity must be a number > 0, or inf \(no proximity rule\)"),
+    (dict(detector_proximity_px=float("nan")), r"detector_proximity_px must be a number > 0, or inf \(no proximity rule\)"),
     (dict(reward_obstacle=float("-inf")), "reward_obstacle must be a finite number, got -inf"),
-    (dict(pt=20.0), "pt must be a positive integer, got 20.0"),
+    (dict(chi_window=20.0), "chi_window must be a positive integer, got 20.0"),
     (dict(system="nonsense"), "system must be one of"),
     (dict(system="bandit"), "system 'bandit' is context_detection='none' with transfer=False, got "
                             "context_detection='smart' with transfer=True: those are the switches "
@@ -275,4 +260,4 @@ def test_a_system_is_its_two_switches_and_inherit_at_split_a_variant_of_any():
         config = Config.preset(system)
         assert system_of(config.context_detection, config.transfer) == system
         assert Config.preset(system, inherit_at_split=not config.inherit_at_split).system == system
-    assert Config.preset("c_grail", detector_proximity=float("inf")).detector_proximity == float("inf")
+    assert Config.preset("c_grail", detector_proximity_px=float("inf")).detector_proximity_px == float("inf")

@@ -13,6 +13,7 @@ import pytest
 import experiment
 import kinematics as kin
 import planning
+from actor_critic import Transition
 from cgrail import Agent, Attempt, Config, ContextRecord, Goal, trial_reward
 from expert import N_FEATURES
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig, change_map,
@@ -20,6 +21,7 @@ from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig
 from test_agent import goal_seen_at, hit_attempt
 
 NONE = np.zeros(N_OBSTACLES, np.uint8)
+NO_STEP = Transition(np.zeros(N_FEATURES), 0.0, np.zeros(4), np.zeros(4))   # not learnt from
 
 
 # --------------------------------------------------------------------------- transfer
@@ -28,11 +30,10 @@ def goal_with_contexts(agent, wins: dict) -> Goal:
     right-arm expert is its best, with random weights."""
     goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[1, 2])
     agent.known_goals.append(goal)
-    for serial, (context, n) in enumerate(wins.items()):
-        goal.contexts[context] = ContextRecord(serial=serial)
-        for gm in [1] * n + [0] * (agent.config.pt - n):
-            agent.update_competence(0, context, gm)
-        record = goal.contexts[context]
+    for phi_g, n in wins.items():
+        goal.contexts[phi_g] = record = ContextRecord()
+        for gm in [1] * n + [0] * (agent.config.chi_window - n):
+            agent.update_competence(0, phi_g, gm)
         record.expert_values[:] = [0.1, 0.9]
         expert = agent._expert_of(record, 1)
         expert.actor_w[:] = agent.rng.normal(size=expert.actor_w.shape)
@@ -48,7 +49,8 @@ def test_rule_the_transfer_source_is_drawn_uniformly_not_the_most_competent():
     each one feature away from the new context)."""
     agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
     goal = goal_with_contexts(agent, {LOW: 16, HIGH: 20, NEW: 0})
-    assert set(goal.competent) == {LOW, HIGH}
+    threshold = agent.config.transfer_threshold
+    assert {phi_g for phi_g, r in goal.contexts.items() if r.chi > threshold} == {LOW, HIGH}
     picks = [agent.transfer_source(0, NEW, prior_prob=0.0)[0] for _ in range(2000)]
     drawn = [p for p in picks if p is not None]
     assert 400 < drawn.count(LOW) < 600 and 400 < drawn.count(HIGH) < 600
@@ -93,7 +95,7 @@ def test_rule_the_final_evaluation_tables_a_goal_by_its_own_targets_boxes():
                                               by_context=True)
     expected = {}
     for trial in experiment.held_out_trials(agent, np.random.default_rng(7), 40):
-        own = "".join(map(str, trial.context[6:9].tolist()))
+        own = "".join(map(str, trial.phi[6:9].tolist()))
         expected[own] = expected.get(own, 0) + 1
     assert {key: n for key, (n, _) in table["by_own_boxes"].items()} == expected
 
@@ -145,8 +147,7 @@ def last_step(v_last: float, gm: int):
     y[7] = 1.0
     o, command = np.full(4, 0.5), np.full(4, 0.9)
     attempt = Attempt(arm=0, steps=5, touched=0, q_trajectory=np.zeros((6, 4)),
-                      commands=np.zeros((5, 4)), v_last=v_last, y_last=y, o_last=o,
-                      command_last=command)
+                      commands=np.zeros((5, 4)), last_step=Transition(y, v_last, o, command))
     agent.learn_last_step(expert, attempt, gm, learn=True)
     c = agent.config
     delta = trial_reward(c, 0, bool(gm)) + c.gamma * 0.0 - v_last
@@ -192,8 +193,7 @@ def test_rule_the_camera_masks_the_acting_arm_where_it_covers_the_target():
     q_before, _ = planning.solve_ik("left", top + [0, 0, 0.02], q_after)
     attempt = Attempt(arm=0, steps=2, touched=0,
                       q_trajectory=np.array([kin.HOME_ANGLES, q_before, q_after]),
-                      commands=np.zeros((2, 4)), v_last=0.0, y_last=np.zeros(N_FEATURES),
-                      o_last=np.zeros(4), command_last=np.zeros(4))
+                      commands=np.zeros((2, 4)), last_step=NO_STEP)
     event = agent.camera_event(attempt, NONE) > 0
     off = np.zeros(N_TARGETS, bool)
     on = np.array([True, False, False])
@@ -228,14 +228,20 @@ def test_rule_contact_is_swept_from_the_previous_scoop_point():
 
 
 def test_rule_goal_matching_is_against_the_selected_goal_only():
-    """Touching target 1 achieves goal 1, not goal 0, though both are known goals."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    """A trial for goal 0 that touches target 1 does not achieve it, though touching target
+    1 achieves goal 1, a known goal too (the goal selector and the arm are set by hand)."""
     home = kin.both_arms_points(0, kin.HOME_ANGLES)
-    for target in (0, 1):
-        event = agent.scene.touch_event(NONE, target, home, home)
-        agent.known_goals.append(Goal(target, event / np.sqrt(event.sum()), target=target))
     touch_1 = Attempt(arm=0, steps=3, touched=1, q_trajectory=np.array([kin.HOME_ANGLES] * 4),
-                      commands=np.zeros((3, 4)), v_last=0.0, y_last=np.zeros(N_FEATURES),
-                      o_last=np.zeros(4), command_last=np.zeros(4))
-    assert agent.observe_outcome(touch_1, NONE, 1, discover=False) == (1, -1)
-    assert agent.observe_outcome(touch_1, NONE, 0, discover=False) == (0, -1)
+                      commands=np.zeros((3, 4)), last_step=NO_STEP)
+    outcomes = []
+    for selected in (0, 1):
+        agent = Agent(Config.preset("c_grail", noise_sd=0.0), np.random.default_rng(0),
+                      Scene(SceneConfig(obstacle_prob=0.0)))
+        for target in (0, 1):
+            event = agent.scene.touch_event(NONE, target, home, home)
+            agent.known_goals.append(Goal(target, event / np.sqrt(event.sum()), target=target))
+        agent.select_goal = lambda phi_g_of, g=selected: g
+        agent.act = lambda expert, phi, learn: touch_1
+        record = agent.run_trial()
+        outcomes.append((record.goal, record.gm, record.outcome))
+    assert outcomes == [(0, 0, "target:1"), (1, 1, "goal")]

@@ -45,10 +45,10 @@ def log_text(out, system, seed=0):
     (["--jobs", "-3"], "--jobs must be a positive count or -1"),
     (["--scene", "moon"], "unknown scene 'moon'"),
     (["--set", "detector_proximty=3"], "no field 'detector_proximty' in Config"),
-    (["--set", "c_grial.pt=3"], "neither a system"),
+    (["--set", "c_grial.chi_window=3"], "neither a system"),
     (["--set", "scene.obstacle_prob=1.5"], "obstacle_prob must be a number in [0, 1], got 1.5"),
-    (["--set", "pt=-1"], "pt must be a positive integer, got -1"),
-    (["--set", "pt"], "expected FIELD=VALUE"),
+    (["--set", "chi_window=-1"], "chi_window must be a positive integer, got -1"),
+    (["--set", "chi_window"], "expected FIELD=VALUE"),
     (["--set", "c_grail.system=bandit"], "a run's systems are chosen with --systems"),
     # switches: a stated set of words, nothing else
     (["--set", "transfer=maybe"], "--set transfer=maybe: transfer is a switch: write one of "
@@ -64,8 +64,8 @@ def log_text(out, system, seed=0):
     (["--set", "gamma=nan"], "gamma must be a number in [0, 1], got nan"),
     (["--set", "noise_sd=inf"], "noise_sd must be a finite number >= 0, got inf"),
     (["--set", "lr_actor=Infinity"], "lr_actor must be a finite number >= 0, got inf"),
-    (["--set", "detector_proximity=nan"], "detector_proximity must be a number > 0, or inf"),
-    (["--set", "pt=2.5"], "pt must be a positive integer, got 2.5"),
+    (["--set", "detector_proximity_px=nan"], "detector_proximity_px must be a number > 0, or inf"),
+    (["--set", "delta_c_window=2.5"], "delta_c_window must be a positive integer, got 2.5"),
     (["--set", "scene.obstacle_prob=abc"], "--set scene.obstacle_prob=abc: obstacle_prob takes "
                                            "a number"),
     (["--set", "scene.camera_x_range=(0.1, 0.1)"], "camera_x_range must be (low, high) with "
@@ -104,12 +104,12 @@ def test_switch_words_and_number_words_are_read_by_the_fields_kind():
     for word, value in words.items():
         assert run_paper.parse_override(f"c_grail.inherit_at_split={word}") == (
             "c_grail.inherit_at_split", value)
-    assert run_paper.parse_override("detector_proximity=inf") == ("detector_proximity", math.inf)
-    assert run_paper.parse_override("detector_proximity=Infinity")[1] == math.inf
+    assert run_paper.parse_override("detector_proximity_px=inf") == ("detector_proximity_px", math.inf)
+    assert run_paper.parse_override("detector_proximity_px=Infinity")[1] == math.inf
     assert math.isnan(run_paper.parse_override("gamma=NaN")[1])
-    assert run_paper.parse_override("pt=10") == ("pt", 10)          # an int for an int field
+    assert run_paper.parse_override("chi_window=10") == ("chi_window", 10)          # an int for an int field
     assert run_paper.parse_override("goal_tau=1e-3") == ("goal_tau", 0.001)
-    assert run_paper.parse_override("goal_signal=signed") == ("goal_signal", "signed")
+    assert run_paper.parse_override("motivation_signal=signed") == ("motivation_signal", "signed")
     assert run_paper.parse_override("scene.camera_y_range=(-0.3, 0.3)") == (
         "scene.camera_y_range", (-0.3, 0.3))
     help_text = run_paper.build_parser().format_help().replace("\n", " ")
@@ -161,15 +161,15 @@ def test_scene_and_numbers_chosen_on_the_command_line_reach_the_runs(tmp_path):
     out = str(tmp_path / "pie")
     args = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", "60",
             "--eval-every", "0", "--final-eval-trials", "5", "--jobs", "1", "--no-progress",
-            "--scene", "pie", "--set", "scene.obstacle_prob=0.2", "--set", "detector_proximity=inf",
+            "--scene", "pie", "--set", "scene.obstacle_prob=0.2", "--set", "detector_proximity_px=inf",
             "--set", "c_grail.inherit_at_split=false", "--out", out]
     assert cli(*args).returncode == 0
     held = json.load(open(os.path.join(out, "experiment.json")))
     assert held["scene_name"] == "pie" and held["scene"]["obstacle_prob"] == 0.2
     assert held["scene"]["target_centres"][0] == [-0.392, -0.12, 0.208]
     assert held["configs"]["c_grail"]["inherit_at_split"] is False
-    assert held["configs"]["smart_c_bandit"]["detector_proximity"] == float("inf")
-    assert held["configs"]["c_grail"]["detector_proximity"] == float("inf")
+    assert held["configs"]["smart_c_bandit"]["detector_proximity_px"] == float("inf")
+    assert held["configs"]["c_grail"]["detector_proximity_px"] == float("inf")
     final = json.load(open(os.path.join(out, "runs", "c_grail-seed0", "final.json")))
     evaluation = final["final_evaluation"]
     assert evaluation["trials_per_goal"] == 5 and len(evaluation["goals"]) == len(final["goals"])
@@ -408,7 +408,7 @@ def test_a_log_row_is_the_record_as_a_tuple():
 def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     import shutil
     here = os.path.dirname(os.path.abspath(experiment.__file__))
-    for name in ("cgrail.py", "expert.py", "kinematics.py", "scene.py"):
+    for name in experiment.CODE_FILES:
         shutil.copy(os.path.join(here, name), tmp_path / name)
     original = experiment.code_hash(str(tmp_path))
     assert original == experiment.code_hash()
