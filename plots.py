@@ -2,9 +2,10 @@
 (``python plots.py results RESULTS_DIR`` rewrites them, with summary.json and comparison.md).
 
 The result figures follow the paper's: Fig. 3 (the four systems' performance on the three
-goals, mean over seeds with a bootstrap 95% band), the goal-1 analyses of one seed per
-system (performance per goal-1 local context, Delta C, context discoveries and transfers),
-the number of contexts per goal, and the held-out evaluation beside training performance.
+goals, mean over seeds with a bootstrap 95% band), Figs. 5 and 7 for one seed per system
+(per combination of goal 1's own boxes: success, the IM signal Q, context discoveries and
+transfers), the number of contexts per goal, and the held-out evaluation beside training
+performance.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ from scene import MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scen
 
 
 def _save(fig, path: str, dpi: int) -> str:
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:           # a figure may bring its own layout
+        fig.tight_layout()
     ex.save_atomically(path, lambda f: fig.savefig(f, format="png", dpi=dpi))  # never half
     plt.close(fig)
     return path
@@ -212,49 +214,71 @@ def context_in_words(bits) -> str:
     return " + ".join(names) if names else "none"
 
 
+# Goal 1's own boxes (bits 0-2 of the context), by the number present, then left to right.
+OWN_BOXES = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1),
+             (1, 1, 1)]
+Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
+
+
+def moving_mean(values: np.ndarray, n: int) -> np.ndarray:
+    """At each position, the mean of the last ``n`` values (of all of them, at the start)."""
+    sums = np.concatenate([[0.0], np.cumsum(values, dtype=float)])
+    end = np.arange(1, values.size + 1)
+    start = np.maximum(0, end - n)
+    return (sums[end] - sums[start]) / (end - start)
+
+
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
-    """Goal 1 (left target) in one run: performance in each combination of its own three
-    boxes, and below it Delta C, the context discoveries and the transfers."""
-    w = analysis.window_size(trials)
-    local = [tuple(int(b) for b in c[:3]) for c in run["context"]]
-    codes = np.array([4 * a + 2 * b + c for a, b, c in local])
-    x = (np.arange(int(np.ceil(trials / w))) + 1) * w
-    fig, (ax, low) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True,
-                                  gridspec_kw={"height_ratios": [3, 1.3]})
-    combos = sorted(set(local), key=lambda c: (sum(c), [-b for b in c]))
-    colours = plt.cm.viridis(np.linspace(0, 0.92, max(len(combos), 2)))
-    for i, combo in enumerate(combos):
-        code = 4 * combo[0] + 2 * combo[1] + combo[2]
-        curve = analysis.performance_curve(run, 0, trials, mask=codes == code)
-        ax.plot(x, curve, color=colours[i], lw=1, label=context_in_words(combo))
-    ax.plot(x, analysis.performance_curve(run, 0, trials), "k", lw=2, label="all contexts")
-    ax.set_ylim(0, 1.02)
-    ax.set_ylabel("performance on goal 1")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-              title="own boxes present", title_fontsize=7)
-    ax.set_title(f"{SYSTEM_TITLES.get(system, system)}, seed {seed}: goal 1 (left target) by "
-                 "which of its boxes are present", fontsize=10)
+    """Goal 1 (left target) in one run, as the paper's Figs. 5 and 7 draw it: one panel per
+    combination of its own three boxes (bits 0-2 of the log's context), each with the
+    success of the attempts made in it (the last 50 of them), the goal selector's
+    intrinsic-motivation signal Q there (orange, right axis), the features the smart
+    detector added to goal 1's ucf (vertical lines: a context discovery splits them all)
+    and the transfers that copied a source expert into it (ticks)."""
+    n = analysis.ATTEMPTS_WINDOW
     sel = run["target"] == 0
-    bins = (run["trial"][sel] - 1) // w
-    n = x.size
-    tries = np.bincount(bins, minlength=n)[:n]
-    dc = np.bincount(bins, weights=run["delta_c"][sel], minlength=n)[:n]
-    low.plot(x, np.divide(dc, tries, out=np.zeros(n), where=tries > 0), color="orange", lw=1,
-             label="Delta C (mean per window)")
-    added = sel & (run["feature_added"] >= 0)
-    for trial, k in zip(run["trial"][added], run["feature_added"][added]):
-        own = k in analysis.LOCAL
-        low.axvline(trial, color="red" if own else "black", ls=":", lw=1.2)
-    low.plot([], [], ":", color="red", label="feature added: own box")
-    low.plot([], [], ":", color="black", label="feature added: another target's box")
-    transfers = run["trial"][sel & run["transfer_done"]]
-    low.plot(transfers, np.full(transfers.shape, low.get_ylim()[0]), "|", color="purple",
-             ms=8, label=f"transfers ({transfers.size})")
-    low.set_xlabel("trial")
-    low.set_ylabel("Delta C")
-    low.grid(alpha=0.3)
-    low.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    trial, gm, q = run["trial"][sel], run["gm"][sel], run["motivation"][sel]
+    own = np.array([tuple(int(b) for b in c[:3]) for c in np.asarray(run["context"])[sel]]
+                   ).reshape(-1, 3)
+    copied = run["transfer_done"][sel]
+    added = run["feature_added"][sel]
+    fig, axes = plt.subplots(2, 4, figsize=(13, 6.4), sharex=True, sharey=True,
+                             layout="constrained")
+    q_top = max(0.05, 1.1 * float(q.max())) if q.size else 0.05
+    q_low = min(0.0, 1.1 * float(q.min())) if q.size else 0.0
+    for i, (ax, combo) in enumerate(zip(axes.flat, OWN_BOXES)):
+        here = (own == combo).all(axis=1)
+        ax.plot(trial, moving_mean(gm, n), color="0.75", lw=0.8)
+        ax.plot(trial[here], moving_mean(gm[here], n), color="tab:blue", lw=1.2)
+        for t, k in zip(trial[added >= 0], added[added >= 0]):
+            ax.axvline(t, color="tab:red" if k in analysis.LOCAL else "0.3", ls=":", lw=1.2)
+        ax.plot(trial[here & copied], np.full(int((here & copied).sum()), 0.02), "|",
+                color="tab:purple", ms=9, mew=1.2)
+        signal = ax.twinx()
+        signal.plot(trial[here], q[here], color=Q_COLOUR, lw=0.9)
+        signal.set_ylim(q_low, q_top)
+        signal.tick_params(labelright=i % 4 == 3, labelsize=7)
+        if i % 4 == 3:
+            signal.set_ylabel("Q (IM signal)", color=Q_COLOUR)
+        ax.set_title(f"{context_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
+        ax.set_xlim(0, trials)
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.tick_params(labelsize=7)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"success (last {n} here)")
+    for ax in axes[1]:
+        ax.set_xlabel("trial")
+    legend = [plt.Line2D([], [], color="tab:blue", lw=1.2, label="success in this context"),
+              plt.Line2D([], [], color="0.75", lw=0.8, label="success in all contexts"),
+              plt.Line2D([], [], color=Q_COLOUR, lw=0.9, label="Q, the goal selector's signal"),
+              plt.Line2D([], [], color="tab:red", ls=":", label="feature added: an own box"),
+              plt.Line2D([], [], color="0.3", ls=":", label="feature added: another box"),
+              plt.Line2D([], [], color="tab:purple", ls="", marker="|", ms=9,
+                         label=f"transfer: a source copied here ({int(copied.sum())} in all)")]
+    fig.legend(handles=legend, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle(f"{SYSTEM_TITLES.get(system, system)}, seed {seed}: goal 1 (left target) in "
+                 "each combination of its own three boxes", fontsize=11)
     return _save(fig, os.path.join(out, f"goal1_{system}.png"), dpi=110)
 
 
