@@ -11,7 +11,7 @@ Prints, as medians over repeats with their spread (min, max):
   competence bookkeeping; the noise's Gaussian draws are taken inside the loop) and its
   share, and the peak memory of the process;
 - the same shares at the realistic mix of trial lengths: the mean steps per trial of each
-  system over a whole 50,000-trial run, read from ``results/paper/summary.json`` (early trials
+  system over a whole 50,000-trial run, read from ``results/sealed/summary.json`` (early trials
   are long, ~400 steps, learnt ones short, 20-60);
 - the memory of C-Transfer's worst case, all 3 x 512 x 2 experts allocated;
 - the projected wall time of the full protocol (4 x 10 x 50,000 trials plus the held-out
@@ -37,7 +37,7 @@ from expert import Expert
 from scene import N_TARGETS, Scene, SceneConfig
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-REFERENCE_SUMMARY = os.path.join(HERE, "results", "paper", "summary.json")
+REFERENCE_SUMMARY = os.path.join(HERE, "results", "sealed", "summary.json")
 
 
 def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
               "above, which are those of early, long trials)")
         real = {s: measured[s]["steps_per_trial"] for s in SYSTEMS}
     print("\n== the later stretch's costs at the mean trial length of whole 50,000-trial runs "
-          "(results/paper/summary.json)")
+          "(results/sealed/summary.json)")
     per_trial = {}
     for system in SYSTEMS:
         m = measured[system]

@@ -290,6 +290,14 @@ def save_checkpoint(out: str, state: dict) -> None:
                     lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
 
 
+def checkpoint_advice(out: str, system: str, seed: int) -> str:
+    """What to do about a bad checkpoint: only the checkpoint goes, never a result."""
+    if os.path.exists(final_path(out, system, seed)):
+        return (f"delete that file and rebuild it from the run's seed with python run_paper.py "
+                f"--regenerate {out} --systems {system} (the run's final.json stays)")
+    return "delete that file and run the same command again: that run restarts from its seed"
+
+
 def load_checkpoint(out: str, system: str, seed: int) -> dict:
     """Read a run's checkpoint; a clear CheckpointError naming the file otherwise."""
     path = checkpoint_path(out, system, seed)
@@ -298,11 +306,11 @@ def load_checkpoint(out: str, system: str, seed: int) -> dict:
             state = pickle.load(f)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({exc!r}); "
-                              "delete it to restart that run") from None
+                              + checkpoint_advice(out, system, seed)) from None
     if (not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION
             or state.get("system") != system or state.get("seed") != seed):
         raise CheckpointError(f"checkpoint {path} belongs to another experiment or version "
-                              "(system, seed or format differ); delete it to restart that run")
+                              "(system, seed or format differ); " + checkpoint_advice(out, system, seed))
     return state
 
 
@@ -463,7 +471,10 @@ def prepare(out: str, exp: Experiment) -> None:
         if held != wanted:
             changed = sorted(k for k in set(held) | set(wanted) if held.get(k) != wanted.get(k))
             raise ResultsError(f"{out} holds a different experiment (differs in: "
-                               f"{', '.join(changed)}); choose another --out or delete it")
+                               f"{', '.join(changed)}); choose another --out"
+                               + ("" if "code" not in changed else
+                                  f" (to rebuild its logs and checkpoints with the code that made "
+                                  f"it: check out that commit and run run_paper.py --regenerate {out})"))
         _check_writable(out)
         return
     if os.path.isdir(out) and os.listdir(out):

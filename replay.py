@@ -1,7 +1,7 @@
 """Watch what a trained agent does: replay trials in meshcat, as one self-contained HTML file.
 
-    python replay.py results/paper --system c_grail --seed 0            # -> replay HTML
-    python replay.py results/paper --system c_grail --seed 0 --live     # a live meshcat viewer
+    python replay.py results/sealed --system c_grail --seed 0            # -> replay HTML
+    python replay.py results/sealed --system c_grail --seed 0 --live     # a live meshcat viewer
 
 A saved run's final agent (its checkpoint) replays a few trials per goal in random contexts,
 learning off, each with the expert the selector values most. The iCub is Pinocchio's
@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 import kinematics as kin
-from experiment import CheckpointError, held_out_trials, load_agent
+import experiment as ex
+from experiment import CheckpointError, ResultsError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
 FPS = int(round(1 / kin.DT))
@@ -203,6 +204,23 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
 """
 
 
+def rebuild_if_absent(folder: str, system: str, seed: int) -> None:
+    """A finished run whose checkpoint a clone does not hold (results folders commit only
+    final.json) is rerun from its seed, and kept only if it reproduces the committed
+    final.json, the sha256 of its whole per-trial log included."""
+    final = ex.final_path(folder, system, seed)
+    if os.path.exists(ex.checkpoint_path(folder, system, seed)) or not os.path.exists(final):
+        return
+    import run_paper                                  # the sweep's machinery, only when needed
+    trials = ex.Experiment.load(folder).trials
+    print(f"{system} seed {seed}: no checkpoint in {folder} (not committed); rerunning the seed "
+          f"to rebuild it, {trials:,} trials, about {trials * MS_PER_TRIAL / 6e4:.0f} min on one core")
+    print(run_paper.rebuild_run(folder, system, seed))
+
+
+MS_PER_TRIAL = 1.4          # a whole run's mean, trials and final evaluation (docs/performance.md)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("results", help="a results folder of run_paper.py")
@@ -226,8 +244,9 @@ def main(argv=None) -> int:
               "not exist", file=sys.stderr)
         return 2
     try:
+        rebuild_if_absent(args.results, args.system, args.seed)
         agent = load_agent(args.results, args.system, args.seed)
-    except CheckpointError as exc:
+    except (CheckpointError, ResultsError) as exc:
         print(f"replay.py: error: {exc}", file=sys.stderr)
         return 2
     trials = replay_trials(agent, np.random.default_rng(args.replay_seed), args.trials_per_goal)

@@ -329,7 +329,8 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
         return plots.write_outputs(out, exp)   # summary, comparison, figures
 
 
-def regenerate(folder: str, systems: tuple | None, parallel, context, progress: bool) -> list[str]:
+def regenerate(folder: str, systems: tuple | None, parallel, context, progress: bool,
+               seeds: tuple | None = None) -> list[str]:
     """Recompute the logs and checkpoints a results folder does not commit (their runs are
     deterministic): each selected run whose log is missing is rerun from its seed in a
     temporary folder beside ``folder``; its log and final agent are moved in only if its
@@ -338,7 +339,8 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     if ex.read_json(ex.experiment_path(folder)) != exp.fingerprint():
         raise ResultsError(f"{folder} was computed by other code or settings (its experiment.json "
                            "differs from this checkout's); check out the commit that made it")
-    wanted = [(s, k) for s, k in exp.runs() if systems is None or s in systems]
+    wanted = [(s, k) for s, k in exp.runs()
+              if (systems is None or s in systems) and (seeds is None or k in seeds)]
     missing = [(s, k) for s, k in wanted if ex.log_digest(ex.log_path(folder, s, k)) is None
                or not os.path.exists(ex.checkpoint_path(folder, s, k))]
     lines = [f"{s} seed {k}: log and checkpoint present" for s, k in wanted if (s, k) not in missing]
@@ -357,6 +359,19 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return lines
+
+
+def rebuild_run(folder: str, system: str, seed: int, progress: bool = True) -> str:
+    """Regenerate one finished run's log and checkpoint on one core (the replay's need, in a
+    fresh clone, which commits neither); stop signals end it as they end a sweep."""
+    parallel, context = parallel_backend("loky", 1, None)
+    with stop_signals():
+        try:
+            lines = regenerate(folder, (system,), parallel, context, progress, seeds=(seed,))
+        except Stopped as stop:
+            raise ResultsError(f"rebuilding {system} seed {seed} stopped by "
+                               f"{signal.Signals(stop.signum).name}") from None
+    return lines[-1]
 
 
 def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:

@@ -101,3 +101,30 @@ def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
     assert replay.main([str(broken)]) == 2
     err = capsys.readouterr().err
     assert str(ckpt) in err and "corrupt" in err and "Traceback" not in err
+    assert "--regenerate" in err and "final.json stays" in err      # not a dead end
+
+
+def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_file, tmp_path, capsys):
+    """Results folders commit final.json, not the checkpoint: the replay reruns the seed and
+    replays only once the rerun reproduces the committed final.json (its log's sha256)."""
+    folder = str(replay_file[0].parent)
+    clone = tmp_path / "clone"
+    shutil.copytree(folder, clone, ignore=shutil.ignore_patterns("*.html", "checkpoint.pkl",
+                                                                 "log.csv.gz"))
+    assert replay.main([str(clone), "--out", str(tmp_path / "r.html")]) == 0
+    out = capsys.readouterr().out
+    assert "rerunning the seed" in out and "identical to the committed final.json" in out
+    rebuilt = replay.replay_trials(replay.load_agent(str(clone), "c_grail", 0),
+                                   np.random.default_rng(0), 2)
+    assert [t.label() for t in rebuilt] == [t.label() for t in replay_file[1]]
+    for a, b in zip(rebuilt, replay_file[1]):            # the same agent, the same replay
+        np.testing.assert_array_equal(a.q_trajectory, b.q_trajectory)
+    tampered = tmp_path / "tampered"
+    shutil.copytree(clone, tampered)
+    os.remove(tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl")
+    final = tampered / "runs" / "c_grail-seed0" / "final.json"
+    final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
+    assert replay.main([str(tampered), "--out", str(tmp_path / "t.html")]) == 2
+    err = capsys.readouterr().err
+    assert "rerun differs" in err and not (tmp_path / "t.html").exists()
+    assert not (tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl").exists()
