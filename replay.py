@@ -23,6 +23,7 @@ import numpy as np
 
 import kinematics as kin
 import experiment as ex
+import run_paper
 from experiment import CheckpointError, ResultsError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
@@ -211,7 +212,6 @@ def rebuild_if_absent(folder: str, system: str, seed: int) -> None:
     final = ex.final_path(folder, system, seed)
     if os.path.exists(ex.checkpoint_path(folder, system, seed)) or not os.path.exists(final):
         return
-    import run_paper                                  # the sweep's machinery, only when needed
     trials = ex.Experiment.load(folder).trials
     print(f"{system} seed {seed}: no checkpoint in {folder} (not committed); rerunning the seed "
           f"to rebuild it, {trials:,} trials, about {trials * MS_PER_TRIAL / 6e4:.0f} min on one core")
