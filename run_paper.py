@@ -336,14 +336,18 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     temporary folder beside ``folder``; its log and final agent are moved in only if its
     final.json equals the committed one, the log's sha256 included. Returns a line per run."""
     exp = ex.Experiment.load(folder)
-    if ex.read_json(ex.experiment_path(folder)) != exp.fingerprint():
-        raise ResultsError(f"{folder} was computed by other code or settings (its experiment.json "
-                           "differs from this checkout's); check out the commit that made it")
+    held, here = ex.read_json(ex.experiment_path(folder)), exp.fingerprint()
+    if {k: v for k, v in held.items() if k != "code"} != {k: v for k, v in here.items() if k != "code"}:
+        raise ResultsError(f"{folder}'s experiment.json holds settings this checkout does not "
+                           "make (another version of the defaults); check out the commit that made it")
+    note = [] if held.get("code") == here.get("code") else [
+        f"note: {folder} was computed by code with hash {held.get('code')}, this checkout's is "
+        f"{here.get('code')}; each rerun is kept only if it reproduces the committed final.json"]
     wanted = [(s, k) for s, k in exp.runs()
               if (systems is None or s in systems) and (seeds is None or k in seeds)]
     missing = [(s, k) for s, k in wanted if ex.log_digest(ex.log_path(folder, s, k)) is None
                or not os.path.exists(ex.checkpoint_path(folder, s, k))]
-    lines = [f"{s} seed {k}: log and checkpoint present" for s, k in wanted if (s, k) not in missing]
+    lines = note + [f"{s} seed {k}: log and checkpoint present" for s, k in wanted if (s, k) not in missing]
     if not missing:
         return lines
     tmp = tempfile.mkdtemp(prefix=".regenerate-", dir=os.path.dirname(os.path.abspath(folder)))
@@ -384,7 +388,7 @@ def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
     if not same:
         raise ResultsError(f"{system} seed {seed} rerun differs from {ex.final_path(folder, system, seed)} "
                            f"(log sha256 {again.get('log_sha256')} vs {committed.get('log_sha256')}): "
-                           "this machine's libraries compute other numbers")
+                           "this checkout's code or this machine's libraries compute other numbers")
     for path in (ex.log_path, ex.checkpoint_path):
         shutil.move(path(tmp, system, seed), path(folder, system, seed))
     return f"{system} seed {seed}: regenerated, identical to the committed final.json (log sha256 {committed['log_sha256'][:12]}...)"

@@ -128,3 +128,23 @@ def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_fi
     err = capsys.readouterr().err
     assert "rerun differs" in err and not (tmp_path / "t.html").exists()
     assert not (tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl").exists()
+
+
+def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(replay_file, tmp_path, capsys):
+    """Comments or refactors change the code hash, not the numbers: the log's sha256 decides.
+    Settings that differ make another experiment, refused before anything runs."""
+    import json
+    import run_paper
+    folder = tmp_path / "other-code"
+    shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns(
+        "*.html", "checkpoint.pkl", "log.csv.gz"))
+    meta = json.loads((folder / "experiment.json").read_text())
+    (folder / "experiment.json").write_text(json.dumps({**meta, "code": "0" * 16}))
+    assert run_paper.main(["--regenerate", str(folder), "--systems", "c_grail", "--jobs", "1",
+                           "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "computed by code with hash 0000000000000000" in out and "regenerated, identical" in out
+    configs = {**meta["configs"], "c_grail": {**meta["configs"]["c_grail"], "noise_sd": 9.0}}
+    (folder / "experiment.json").write_text(json.dumps({**meta, "configs": configs}))
+    assert run_paper.main(["--regenerate", str(folder), "--systems", "c_grail", "--no-progress"]) == 2
+    assert "holds settings this checkout does not make" in capsys.readouterr().err
