@@ -1,0 +1,884 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # C-GRAIL in pictures: a tutorial
+#
+# An afternoon with the paper beside you: Santucci, Montella, da Silva, Baldassarre,
+# *Autonomous learning of multiple, context-dependent tasks*. Every section names the lines of
+# the paper's **Algorithm 1** it shows ("Alg.1 L25") and the code that implements them
+# (`module.function`). Every number printed below is computed here, in this run.
+#
+# **Run it.** As a script: `python docs/tutorial.py`. As a notebook:
+# `jupytext --to ipynb docs/tutorial.py`, then open `docs/tutorial.ipynb`.
+# **Render it** (this file executed as a notebook into `docs/tutorial.md`, the figures into
+# `docs/tutorial_files/`): `python docs/render_tutorial.py` (jupytext, nbclient, nbconvert;
+# `pip install -e '.[test]'` installs them).
+# The figures go to the folder named by the environment variable `TUTORIAL_FIGURES`
+# (default `docs/tutorial_files/`).
+#
+# | section | Algorithm 1 | code |
+# |---|---|---|
+# | 1. the scene and the camera | L10 | `scene.Scene`, `Scene.render`, `Scene.sample_context` |
+# | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `expert._run_steps` |
+# | 3. goal discovery | L1-L4, L25 | `cgrail.normalised_event`, `is_new_goal`, `Agent.discover_goal`, `GM` |
+# | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `expert._td_update_and_act` |
+# | 5. competence and the goal selector | L5, L19-L20, L33-L35 | `cgrail.chi`, `competence_improvement`, `softmax` |
+# | 6. the smart context detector | L27-L31 | `Agent.smart_context_detector`, `Scene.image_distance` |
+# | 7. a split and the parent copy | L11-L17 | `Agent.new_context`, `cgrail.parent_context` |
+# | 8. transfer | (IV-B.7) | `Agent.transfer_source`, `Agent.transfer` |
+# | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json` |
+# | 10. exercises | | |
+
+# %%
+import copy
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")            # figures are files first; the notebook shows the saved file
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np               # noqa: E402
+
+# The repository's own modules, whether this runs as a script, as a notebook in docs/ or in
+# the test (an installed copy of the package elsewhere must not be picked up instead).
+_start = [Path(__file__).resolve().parent] if "__file__" in globals() else []
+ROOT = next(p for d in [*_start, Path.cwd()] for p in (d, *d.parents) if (p / "cgrail.py").is_file())
+sys.path.insert(0, str(ROOT))
+
+import actor_critic as ac        # noqa: E402
+import analysis                  # noqa: E402
+import cgrail                    # noqa: E402
+import experiment as ex          # noqa: E402
+import expert as ek              # noqa: E402
+import kinematics as kin         # noqa: E402
+import plots                     # noqa: E402
+from cgrail import (CM, GM, SYSTEM_TITLES, SYSTEMS, Agent, Config, image_centroid,  # noqa: E402
+                    is_new_goal, normalised_event, softmax)
+from scene import (N_OBSTACLES, SIDES, TARGET_NAMES, Scene, SceneConfig,  # noqa: E402
+                   change_map)
+
+assert Path(cgrail.__file__).resolve().parent == ROOT.resolve(), cgrail.__file__
+
+FIG_DIR = Path(os.environ.get("TUTORIAL_FIGURES", ROOT / "docs" / "tutorial_files"))
+FIG_DIR.mkdir(parents=True, exist_ok=True)
+SEED = 0             # one seeded Generator per run (docs/design.md, "Determinism")
+TRIALS = 3000        # the main C-GRAIL run (sections 5-8) and each quick run (9, 10)
+STARTED = time.perf_counter()
+
+# %% [markdown]
+# Small helpers used below: figures saved under stable names and shown; the agent's trials
+# run with the arm's path kept where a section draws it; log fields parsed back.
+
+# %%
+def in_notebook() -> bool:
+    try:
+        from IPython import get_ipython
+    except ImportError:
+        return False
+    return get_ipython() is not None
+
+
+def show_file(path: Path) -> None:
+    """Show a saved figure: in a notebook as a markdown link to the file, relative to the
+    notebook's folder (so that the rendered markdown links the PNG instead of embedding
+    it); as a script, by its path."""
+    if in_notebook():
+        from IPython.display import Markdown, display
+        link = os.path.relpath(path, Path.cwd()).replace(os.sep, "/")
+        display(Markdown(f"![{path.stem}]({link})"))
+    else:
+        print(f"[figure] {path}")
+
+
+def show(fig, name: str, dpi: int = 100) -> None:
+    """Save ``fig`` as FIG_DIR/name (fixed size: no tight bounding box) and show it."""
+    fig.savefig(FIG_DIR / name, dpi=dpi)
+    plt.close(fig)
+    show_file(FIG_DIR / name)
+
+
+def goal_label(index: int, target: int) -> str:
+    """The agent numbers its goals in the order it discovers them (g0, g1, ...); the paper's
+    goals 1, 2, 3 are the left, centre and right targets. Both, to avoid mixing them up."""
+    return f"g{index} ({TARGET_NAMES[target]} target)"
+
+
+def bits(text: str) -> np.ndarray:
+    """A TrialRecord's context string ("010000110") as the 9 bits phi."""
+    return np.array([int(c) for c in text], dtype=np.uint8)
+
+
+def run_trials(agent: Agent, n: int, keep=lambda record: False):
+    """``agent.run_trial()`` n times: the TrialRecords, and the Attempt (the arm's path) of
+    the trials that ``keep(record)`` selects. A TrialRecord does not carry the path, so
+    ``agent.act`` is wrapped for the duration to remember the last one."""
+    act, last, records, kept = agent.act, [], [], {}
+
+    def act_and_remember(*args, **kwargs):
+        last[:] = [act(*args, **kwargs)]
+        return last[0]
+
+    agent.act = act_and_remember
+    try:
+        for _ in range(n):
+            record = agent.run_trial()
+            records.append(record)
+            if keep(record):
+                kept[record.trial] = last[0]
+    finally:
+        del agent.act                 # back to the class's method
+    return records, kept
+
+
+def phi_of(text: str) -> tuple:
+    """A TrialRecord's phi_g string ("0:1,1:0") as the context tuple ((0, 1), (1, 0))."""
+    return tuple(tuple(int(v) for v in pair.split(":")) for pair in text.split(",") if pair)
+
+
+def curve_x(trials: int) -> np.ndarray:
+    """The trials at which analysis.performance_curve reads the performance."""
+    w = analysis.window_size(trials)
+    return np.arange(1, int(np.ceil(trials / w)) + 1) * w
+
+
+def as_run(records) -> dict:
+    """TrialRecords as the arrays ``analysis`` reads from a log (experiment.load_run)."""
+    return {"trial": np.array([r.trial for r in records]),
+            "target": np.array([r.goal_target for r in records]),
+            "gm": np.array([r.gm for r in records])}
+
+
+# %% [markdown]
+# ## 1. The scene and the camera (Alg.1 L10)
+#
+# The main scene, `sealed` (`SceneConfig()`, docs/scenes.md): three target spheres (left,
+# centre, right; the paper's goal 1 is the left one) and nine boxes, three per target. At the
+# start of each trial every box is present with probability p, independently: the 9
+# presence bits are the **contextual features phi** (Alg.1 L10, `Scene.sample_context`).
+# Bit k is the box `3 * target + side`, side 0/1/2 = left/middle/right of that target.
+# The camera (`Scene.render`) is a top-down 80x60 image; the arms are drawn blue.
+# The 3-D view and the all-boxes camera frame come from `plots.scene_figures`.
+
+# %%
+scene = Scene()                       # SceneConfig() is the main scene, "sealed"
+sc = scene.config
+print(f"targets (m): {np.round(scene.target_centres, 3).tolist()}, radius {sc.target_radius} m")
+print(f"boxes: {N_OBSTACLES}, each present with p = {sc.obstacle_prob}; "
+      f"contexts: 2^{N_OBSTACLES} = {2 ** N_OBSTACLES}")
+for path, name in zip(plots.scene_figures(str(FIG_DIR), scene, "sealed"),
+                      ("01_scene_camera.png", "01_scene_3d.png")):
+    os.replace(path, FIG_DIR / name)
+    show_file(FIG_DIR / name)
+
+# %% [markdown]
+# Which bit is which box, and one context drawn as a trial draws it (the run's Generator).
+
+# %%
+rng = np.random.default_rng(SEED)
+phi = scene.sample_context(rng)
+print("bit  box                   present in this phi")
+for k in range(N_OBSTACLES):
+    print(f"{k:>3}  {TARGET_NAMES[k // 3]:>6} target, {SIDES[k % 3]:<6}  {phi[k]}")
+print("phi =", cgrail.bits_to_str(phi))
+
+home = kin.both_arms_points(0, kin.HOME_ANGLES)      # both arms at home
+fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+axes[0].imshow(scene.render(np.ones(N_OBSTACLES, np.uint8), [False] * 3, home))
+for k in range(N_OBSTACLES):                         # label each box at its centre
+    row, col = scene.image_position(0.5 * (scene.box_lo[k] + scene.box_hi[k]))
+    axes[0].text(col, row, str(k), color="white", fontsize=9, ha="center", va="center",
+                 weight="bold")
+axes[0].set_title("all 9 boxes, labelled with their bit k")
+axes[1].imshow(scene.render(phi, [False] * 3, home))
+axes[1].set_title(f"the drawn context phi = {cgrail.bits_to_str(phi)}")
+for ax in axes:
+    ax.set_xlabel("column (+y, robot's right)")
+    ax.set_ylabel("row (front at the top)")
+fig.tight_layout()
+show(fig, "02_phi_bits.png")
+
+# %% [markdown]
+# ## 2. One untrained trial (Alg.1 L6-L8, L21-L24)
+#
+# A new agent knows no goal (Alg.1 L1: `known_goals = {}`), so `Agent.run_trial` makes an
+# *exploration* trial: a random arm's untrained expert moves, driven only by its filtered
+# noise (`Agent.exploration_trial`). The arms start at home (L7); the compiled loop
+# `expert._run_steps` runs up to T = 700 steps (L8, L21): command (L22), integrate (L23),
+# observe (L24), until the scoop touches an object or time is up.
+
+# %%
+explorer = Agent(Config.preset("c_grail"), np.random.default_rng(SEED), scene)
+(first_record,), kept = run_trials(explorer, 1, keep=lambda r: True)
+attempt = kept[first_record.trial]
+phi, arm = bits(first_record.context), kin.ARMS.index(first_record.arm)
+print(f"trial {first_record.trial}: goal index {first_record.goal} (-1 = exploring), arm {first_record.arm}, "
+      f"{first_record.steps} steps, outcome {first_record.outcome}")
+
+path = np.array([kin.scoop_point(first_record.arm, q) for q in attempt.q_trajectory])
+path_px = np.array([scene.image_position(p) for p in path])
+fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+axes[0].imshow(scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_trajectory[0])))
+axes[0].set_title("camera, step 0")
+axes[1].imshow(scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_trajectory[-1])))
+axes[1].plot(path_px[:, 1], path_px[:, 0], "y-", lw=1)
+axes[1].set_xlim(-0.5, 79.5)                 # the camera's field: the path may leave it
+axes[1].set_ylim(59.5, -0.5)
+axes[1].set_title(f"camera, step {first_record.steps}; the scoop's path (yellow)")
+for j, axis in enumerate("xyz"):
+    axes[2].plot(path[:, j], label=axis)
+axes[2].set_xlabel("step")
+axes[2].set_ylabel("scoop point (m)")
+axes[2].set_title(f"{first_record.outcome} after {first_record.steps} steps")
+axes[2].legend()
+fig.tight_layout()
+show(fig, "03_untrained_trial.png")
+
+# %% [markdown]
+# ## 3. Goal discovery (Alg.1 L1-L4, L25; section IV-B.2)
+#
+# The camera compares two consecutive frames: the **event** is the binary map of the pixels
+# that changed, arm (blue) pixels excluded (`scene.change_map`), scaled to unit norm
+# (`cgrail.normalised_event`). Only touching a target changes anything (it turns green).
+# An event that overlaps no stored goal map is new (`cgrail.is_new_goal`): it is stored as a
+# new goal with an empty `ucf_g` and no contexts (L2-L4, `Agent.discover_goal`). Later,
+# goal matching `GM` (L25) says 1 when an event overlaps the selected goal's map.
+#
+# We run the explorer's trials until one discovers a goal, then redo its event by hand
+# from the last two frames.
+
+# %%
+record, kept = first_record, {first_record.trial: attempt}
+while record.new_goal < 0:
+    (record,), kept = run_trials(explorer, 1, keep=lambda r: r.new_goal >= 0)
+attempt, phi, arm = kept[record.trial], bits(record.context), kin.ARMS.index(record.arm)
+touched = attempt.touched
+print(f"trial {record.trial}: the {record.arm} arm touched the {TARGET_NAMES[touched]} target "
+      f"after {record.steps} steps -> new goal {goal_label(record.new_goal, touched)}")
+
+on = np.arange(3) == touched
+before = scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_trajectory[-2]))
+after = scene.render(phi, on, kin.both_arms_points(arm, attempt.q_trajectory[-1]))
+change = change_map(before, after)
+event = normalised_event(change)
+goal0 = explorer.known_goals[record.new_goal]
+print(f"changed pixels: {int(change.sum())}; event norm {np.linalg.norm(event):.3f}")
+print("the agent's event (Agent.camera_event, computed on the disc only) equals the frames':",
+      np.array_equal(explorer.camera_event(attempt, phi), event))
+print("the stored goal map is that event:", np.array_equal(goal0.goal_map, event))
+print("new against no stored map:", is_new_goal(event, []),
+      "| new against the stored one:", is_new_goal(event, [goal0.goal_map]))
+print("GM(event, goal map) =", GM(event, goal0.goal_map), "| GM(no event) =", GM(None, goal0.goal_map))
+print(f"ucf_g = {goal0.ucf}, Phi_g = {list(goal0.contexts)}; "
+      f"centroid (row, col) = ({goal0.centroid[0]:.2f}, {goal0.centroid[1]:.2f}) = image_centroid:",
+      image_centroid(goal0.goal_map) == goal0.centroid)
+
+fig, axes = plt.subplots(1, 4, figsize=(14, 3.2))
+for ax, image, title in zip(axes, (before, after, change, goal0.goal_map),
+                            ("frame before the touch", "frame after", "changed pixels",
+                             "stored goal map (x: centroid)")):
+    ax.imshow(image, cmap="gray_r" if image.ndim == 2 else None, interpolation="nearest")
+    ax.set_title(title, fontsize=10)
+axes[3].plot(goal0.centroid[1], goal0.centroid[0], "rx", ms=10)
+fig.tight_layout()
+show(fig, "04_goal_discovery.png")
+
+# %% [markdown]
+# ## 4. One expert learns one goal (Alg.1 L21-L26; section IV-B.6)
+#
+# To watch one goal being learnt, give an agent only the goal just discovered
+# (`max_goals=1`: no other goal can be discovered) in a scene without boxes
+# (`obstacle_prob=0`: one context, so no split and no transfer). `Agent.run_trial` then
+# always selects that goal; the expert selector picks one of the two arms' experts.
+# Each step learns by TD(0) (L26); the last step waits for goal matching's reward (L25):
+# +1 goal, -1 box, -0.5 time-out, 0 another target (`cgrail.trial_reward`).
+
+# %%
+learner = Agent(Config.preset("c_grail", max_goals=1), np.random.default_rng(SEED),
+                Scene(SceneConfig(obstacle_prob=0.0)))
+learner.discover_goal(goal0.goal_map, goal0.target)
+t0 = time.perf_counter()
+one_goal, _ = run_trials(learner, 1000)
+print(f"1,000 trials of the {TARGET_NAMES[goal0.target]} target in {time.perf_counter() - t0:.1f} s")
+gm = np.array([r.gm for r in one_goal])
+for lo in range(0, len(gm), 200):
+    print(f"trials {lo + 1:>4}-{lo + 200}: success {gm[lo:lo + 200].mean():.0%}, "
+          f"mean steps {np.mean([r.steps for r in one_goal[lo:lo + 200]]):.0f}")
+only = learner.known_goals[0].contexts[()]
+print("expert selector values (left, right arm):", np.round(only.expert_values, 3),
+      "| noise state d:", [None if e is None else round(e.noise_decrease, 3) for e in only.experts])
+
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+axes[0].plot(np.arange(1, gm.size + 1), plots.moving_mean(gm, 50))
+axes[0].set_ylim(0, 1.02)
+axes[0].set_ylabel("success (last 50 trials)")
+axes[1].plot(np.arange(1, gm.size + 1), [r.steps for r in one_goal], ".", ms=2)
+axes[1].set_yscale("log")
+axes[1].set_ylabel("steps in the trial")
+for ax in axes:
+    ax.set_xlabel("trial")
+    ax.grid(alpha=0.3)
+fig.suptitle(f"one goal ({TARGET_NAMES[goal0.target]} target), no boxes")
+fig.tight_layout()
+show(fig, "05_one_expert.png")
+
+# %% [markdown]
+# ### The update, in a dozen lines of numpy
+#
+# The paper's equations (Appendix) for one transition from posture q (command o^n sent)
+# to q': RBF features y, critic V = u.y + b_V, actor o = logistic(W y + b), TD error
+# delta = r + gamma V(q') - V(q) (V(q') = 0 at a trial's last step), then
+# u += eta_c delta y and W_j += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y.
+# This is a deliberate copy, to compare with the library's two versions:
+# `actor_critic.td_update` (the plain reference) and the compiled kernel of the step loop,
+# `expert._td_update_and_act` (which also computes the next step's V and o).
+
+# %%
+def plain_td_update(w, q, q_next, command, r, last, centres, inv_two_sigma2, c):
+    """One TD(0) step on weights w (dict of arrays, updated in place); returns delta."""
+    def y_of(q):   # 5^4 Gaussian RBFs: a product of one factor per joint
+        a = np.exp(-(q[:, None] - centres) ** 2 * inv_two_sigma2[:, None])
+        return np.einsum("i,j,k,l->ijkl", *a).ravel()
+    y = y_of(q)
+    v = w["critic_w"] @ y + w["critic_b"][0]
+    v_next = 0.0 if last else w["critic_w"] @ y_of(q_next) + w["critic_b"][0]
+    o = 1.0 / (1.0 + np.exp(-(w["actor_w"] @ y + w["actor_b"])))
+    delta = r + c.gamma * v_next - v
+    w["critic_w"] += c.lr_critic * delta * y
+    w["critic_b"] += c.lr_critic * delta
+    step = c.lr_actor * delta * (command - o) * o * (1.0 - o)
+    w["actor_w"] += step[:, None] * y
+    w["actor_b"] += step
+    return delta
+
+
+# %% [markdown]
+# Two real transitions of the trained expert: one in the middle of a trial (r = 0) and the
+# trial's last one (the reward from goal matching, V' = 0). The same weights go into all
+# three versions.
+
+# %%
+c = learner.config
+goal = learner.known_goals[0]
+no_boxes = np.zeros(N_OBSTACLES, np.uint8)
+trained = learner.best_expert(goal, no_boxes, learner.rng)
+centres, inv_two_sigma2 = learner.rbf[trained.arm]
+attempt = learner.act(trained, no_boxes, learn=False)         # one more trial, learning off
+gm_last = GM(learner.camera_event(attempt, no_boxes), goal.goal_map)
+q_path = attempt.q_trajectory
+WEIGHTS = ("actor_w", "actor_b", "critic_w", "critic_b")
+
+mid = attempt.steps // 2
+for name, t, r, last in (("mid-trial", mid, 0.0, False),
+                         ("last step", attempt.steps - 1,
+                          cgrail.trial_reward(c, attempt.touched, gm_last), True)):
+    q, q_next, command = q_path[t], q_path[t + 1], attempt.commands[t]
+    # 1. the tutorial's plain copy
+    plain = {k: getattr(trained, k).copy() for k in WEIGHTS}
+    d_plain = plain_td_update(plain, q, q_next, command, r, last, centres, inv_two_sigma2, c)
+    # 2. actor_critic.td_update on the Transition the step loop hands over
+    y, y_next = ac.features(q, centres, inv_two_sigma2), ac.features(q_next, centres, inv_two_sigma2)
+    step = ac.Transition(y, ac.critic_value(y, trained.critic_w, trained.critic_b),
+                         ac.actor_output(y, trained.actor_w, trained.actor_b), command)
+    if last:                  # the loop's own last transition is this one
+        np.testing.assert_allclose(attempt.last_step.y, step.y, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(attempt.last_step.v, step.v, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(attempt.last_step.o, step.o, rtol=1e-12, atol=1e-12)
+    v_next = 0.0 if last else ac.critic_value(y_next, trained.critic_w, trained.critic_b)
+    reference = ek.Expert(trained.arm, -1)
+    reference.copy_policy_from(trained)
+    d_reference = ac.td_update(reference, step, r, v_next, c.gamma, c.lr_critic, c.lr_actor)
+    # 3. the compiled kernel: the same update, then V and o at y_next in the same pass
+    kernel = ek.Expert(trained.arm, -1)
+    kernel.copy_policy_from(trained)
+    v_after = ek._td_update_and_act(y, y_next, step.o.copy(), command, step.v, v_next, r,
+                                    c.gamma, c.lr_critic, c.lr_actor,
+                                    *(getattr(kernel, k) for k in WEIGHTS))
+    for k in WEIGHTS:
+        np.testing.assert_allclose(plain[k], getattr(reference, k), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(getattr(kernel, k), getattr(reference, k), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(v_after, ac.critic_value(y_next, reference.critic_w,
+                                                        reference.critic_b), rtol=1e-12)
+    change = max(np.abs(getattr(reference, k) - getattr(trained, k)).max() for k in WEIGHTS)
+    gap = max(max(np.abs(plain[k] - getattr(reference, k)).max(),
+                  np.abs(getattr(kernel, k) - getattr(reference, k)).max()) for k in WEIGHTS)
+    print(f"{name:>9} (step {t + 1} of {attempt.steps}): r = {r:+.1f}, delta = {d_plain:+.6f} "
+          f"(td_update {d_reference:+.6f}); largest weight change {change:.2e}, "
+          f"largest difference between the three versions {gap:.1e}")
+
+# %% [markdown]
+# ## 5. Competence and the goal selector (Alg.1 L5, L19-L20, L33-L35; IV-B.4, IV-B.9)
+#
+# Now the full agent: C-GRAIL in the main scene, all three targets, boxes at p = 0.15,
+# for `TRIALS` trials. Sections 5-8 read this one run.
+#
+# For each goal g in its context phi_g, a `ContextRecord` keeps:
+# - **chi(g|phi_g)** (L20, L33): the success rate of the last PT = 20 attempts, attempts not
+#   yet made counting as failures (`cgrail.chi`). `prior_prob` is chi before a trial,
+#   `posterior_prob` after it.
+# - **Delta C** (eq. 4): the mean of the last PT predictions of chi minus the mean of the PT
+#   before them (`cgrail.competence_improvement`).
+# - **Q(g|phi_g)** (L5, L35): the intrinsic motivation, Q += 0.3 (|Delta C| - Q).
+#
+# The goal selector (L19) draws g from softmax(Q / tau), tau = 0.01, over the known goals,
+# each in its current context (`Agent.select_goal`, `cgrail.softmax`).
+
+# %%
+cfg = Config.preset("c_grail")
+agent = Agent(cfg, np.random.default_rng(SEED), Scene())
+
+
+def worth_keeping(r):
+    """The trials section 6 draws: an obstacle hit while competent (L27's condition)."""
+    return r.outcome.startswith("obstacle") and r.prior > cfg.competence_threshold
+
+
+t0 = time.perf_counter()
+records, hits = run_trials(agent, TRIALS, keep=worth_keeping)
+seconds = time.perf_counter() - t0
+print(f"C-GRAIL, seed {SEED}: {TRIALS:,} trials in {seconds:.1f} s "
+      f"({1000 * seconds / TRIALS:.2f} ms per trial)")
+for g in agent.known_goals:
+    print(f"{goal_label(g.index, g.target)}: ucf_g = {g.ucf}, "
+          f"{len(g.contexts)} contexts")
+
+# %% [markdown]
+# Goals are numbered in the order the agent discovers them (g0, g1, g2); the paper's goals
+# 1, 2, 3 are the left, centre and right targets (`analysis.PAPER_GOAL_NAMES`).
+#
+# The paper's goal 1 (the left target) in two of its live contexts (those of the final
+# `ucf_g`): the most practised one, and the one with the largest Q now (full CP windows).
+# For each, the record's numbers, recomputed from its fields and, for Q, replayed from the
+# log.
+
+# %%
+left = next(g for g in agent.known_goals if g.target == 0)
+PT = cfg.chi_window
+attempts_at = {}                       # phi_g string -> the TrialRecords of goal 1 there
+for r in records:
+    if r.goal == left.index:
+        attempts_at.setdefault(r.phi_g, []).append(r)
+live = [text for text in attempts_at if dict(phi_of(text)).keys() == set(left.ucf)]
+practised = max(live, key=lambda text: len(attempts_at[text]))
+interesting = max((text for text in live if len(left.contexts[phi_of(text)].cp_history) == 2 * PT),
+                  key=lambda text: left.contexts[phi_of(text)].motivation)
+for text in (practised, interesting):
+    rec = left.contexts[phi_of(text)]
+    older, recent, delta_c = cgrail.competence_improvement(rec.cp_history, cfg.delta_c_window)
+    q_replayed = 0.0
+    for r in attempts_at[text]:    # L35 on the logged Delta C, attempt by attempt
+        q_replayed += cfg.goal_value_smoothing * (abs(r.delta_c) - q_replayed)
+    print(f"{goal_label(left.index, left.target)}, phi_g = {text} ({len(attempts_at[text])} attempts)")
+    print(f"  last PT outcomes (GM): {''.join(map(str, rec.outcomes))}")
+    print(f"  chi = {sum(rec.outcomes)}/{PT} = {cgrail.chi(rec.outcomes, PT):.2f} (stored {rec.chi:.2f})")
+    print(f"  CP windows: older mean {older:.3f}, recent mean {recent:.3f} -> Delta C = {delta_c:+.3f}")
+    print(f"  Q = {rec.motivation:.4f}; replayed from the log: {q_replayed:.4f}")
+
+fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex="row")
+for row, text in zip(axes, (practised, interesting)):
+    here = attempts_at[text]
+    n = np.arange(1, len(here) + 1)
+    row[0].plot(n, [r.posterior for r in here], label="chi after the attempt (posterior_prob)")
+    row[0].plot(n, plots.moving_mean(np.array([r.gm for r in here]), 50), alpha=0.6,
+                label="success, last 50")
+    row[0].set_ylim(0, 1.02)
+    row[1].plot(n, [r.delta_c for r in here], lw=0.8, label="Delta C")
+    row[1].plot(n, [r.motivation for r in here], color=plots.Q_COLOUR, label="Q (goal selector)")
+    row[1].axhline(0, color="k", lw=0.5)
+    for ax in row:
+        ax.set_xlabel(f"attempt at {goal_label(left.index, left.target)} in phi_g = {text}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+fig.tight_layout()
+show(fig, "06_competence.png")
+
+# %% [markdown]
+# The goal selector in one real context (the last trial's phi): each goal's Q in its own
+# phi_g, and the softmax. With tau = 0.01 a gap of 0.01 in Q is a factor e in probability.
+
+# %%
+phi = bits(records[-1].context)
+qs = [g.contexts[CM(phi, g.ucf)].motivation for g in agent.known_goals]
+print("phi =", records[-1].context)
+print("goal  target  phi_g                         Q        p(tau=0.01)  p(tau=1)")
+for g, q, p1, p2 in zip(agent.known_goals, qs, softmax(qs, cfg.goal_tau), softmax(qs, 1.0)):
+    print(f"{g.index:>4}  {TARGET_NAMES[g.target]:<6}  {str(CM(phi, g.ucf)):<28}  {q:.4f}   "
+          f"{p1:.3f}        {p2:.3f}")
+last = np.array([r.goal for r in records[-500:]])
+print("goals the selector chose in the last 500 trials:",
+      {TARGET_NAMES[g.target]: int((last == g.index).sum()) for g in agent.known_goals})
+
+# %% [markdown]
+# ## 6. The smart context detector fires (Alg.1 L27-L31; IV-B.3, section III)
+#
+# A trial for g that ends on a box (before T), while `prior_prob > 0.4` (L27), names the box
+# at the scoop's final position, f_fail (L28-L29); if it is not yet in `ucf_g` (L30) it is
+# added (L31). One rule is ours, from section III ("a contacted object in proximity of the
+# target"): the hit, as the camera sees it, must lie within D = `Config.detector_proximity_px`
+# pixels of the goal map's centroid (`Agent.smart_context_detector`, `Scene.image_distance`).
+# The TrialRecord logs `feature_added` and `hit_px`.
+
+# %%
+D = cfg.detector_proximity_px
+fired = [r for r in records if r.feature_added >= 0]
+far = [r for r in records if worth_keeping(r) and r.hit_px > D]
+print(f"D = {D} px; features added in this run: {len(fired)}; "
+      f"competent box hits: {sum(map(worth_keeping, records))}, of which beyond D: {len(far)}")
+for r in fired:
+    print(f"  trial {r.trial:>4}: {goal_label(r.goal, r.goal_target)}, box {r.feature_added} "
+          f"({TARGET_NAMES[r.feature_added // 3]} target's {SIDES[r.feature_added % 3]}), "
+          f"prior {r.prior:.2f}, hit at {r.hit_px:.2f} px")
+own = sum(r.feature_added // 3 == r.goal_target for r in fired)
+print(f"boxes of the goal's own target among them: {own} of {len(fired)} "
+      "(the simulator's knowledge; the agent only sees pixels)")
+
+
+def hit_picture(ax, r):
+    """The camera at the trial's last step, the hit point, the goal's centroid and D."""
+    attempt, goal = hits[r.trial], agent.known_goals[r.goal]
+    arm = kin.ARMS.index(r.arm)
+    scoop = kin.scoop_point(r.arm, attempt.q_trajectory[-1])
+    hit = scene.image_position(scoop)
+    assert round(scene.image_distance(scoop, goal.centroid), 3) == r.hit_px
+    ax.imshow(scene.render(bits(r.context), [False] * 3,
+                           kin.both_arms_points(arm, attempt.q_trajectory[-1])))
+    ax.plot(hit[1], hit[0], "y*", ms=14, mec="k", label="hit")
+    ax.plot(goal.centroid[1], goal.centroid[0], "wX", ms=11, mec="k", label="goal centroid")
+    ax.add_patch(plt.Circle((goal.centroid[1], goal.centroid[0]), D, fill=False, color="w", ls="--"))
+    verdict = f"box {r.feature_added} added" if r.feature_added >= 0 else "not added"
+    ax.set_title(f"trial {r.trial}, {goal_label(r.goal, r.goal_target)}: {r.hit_px:.1f} px, "
+                 f"{verdict}", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+
+
+fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+hit_picture(axes[0], fired[0])
+if far:
+    hit_picture(axes[1], far[0])
+else:
+    axes[1].set_title("no competent hit beyond D in this run")
+competent = [r for r in records if worth_keeping(r)]
+for is_own, colour in ((True, "tab:red"), (False, "0.5")):
+    axes[2].hist([r.hit_px for r in competent if (int(r.outcome.split(":")[1]) // 3
+                                                   == r.goal_target) == is_own],
+                 bins=np.arange(0, 50, 1.0), color=colour, alpha=0.7,
+                 label="the goal's own boxes" if is_own else "other targets' boxes")
+axes[2].axvline(D, color="k", ls="--", label=f"D = {D} px")
+axes[2].set_xlabel("hit's distance to the goal centroid (px)")
+axes[2].set_ylabel("competent box hits")
+axes[2].legend(fontsize=8)
+fig.tight_layout()
+show(fig, "07_detector.png")
+
+# %% [markdown]
+# ## 7. A split and the parent copy (Alg.1 L11-L17)
+#
+# Adding a feature to `ucf_g` splits the goal's contexts: phi_g = CM(phi, ucf_g) (L12) now
+# also reads that bit, so the next trials meet contexts never seen (L13) and create their
+# records (L14). In C-GRAIL a context born from a split starts from copies of its
+# **parent**'s experts, the context without the newest feature (L16-L17 as this code reads
+# them; `Agent.new_context`, `cgrail.parent_context`); Smart C-Bandit starts them from zero.
+# We follow the split whose parent context had the most attempts; each later context of
+# that goal is counted in the child it refines (its bits of the features known right after
+# the split).
+
+# %%
+def parent_attempts(r):
+    return sum(x.goal == r.goal and x.phi_g == r.phi_g and x.trial <= r.trial for x in records)
+
+
+split = max(fired, key=parent_attempts)
+k_new = split.feature_added
+known = set(dict(phi_of(split.phi_g))) | {k_new}       # ucf_g right after the split
+attempts = [r for r in records if r.goal == split.goal]
+before = [r for r in attempts if r.trial <= split.trial and r.phi_g == split.phi_g]
+after = {}                                             # child -> its attempts after the split
+for r in attempts:
+    if r.trial > split.trial:
+        child = cgrail.phi_to_str(tuple((k, b) for k, b in phi_of(r.phi_g) if k in known))
+        after.setdefault(child, []).append(r)
+print(f"trial {split.trial}: box {k_new} added to the ucf of {goal_label(split.goal, split.goal_target)}; parent context '{split.phi_g or 'blank'}'")
+print(f"parent: {len(before)} attempts before the split, the last 50: "
+      f"{np.mean([r.gm for r in before[-50:]]):.0%}")
+for child, group in sorted(after.items()):
+    first = [r.gm for r in group[:50]]
+    print(f"child '{child}': {len(group)} attempts after the split, the first {len(first)}: "
+          f"{np.mean(first):.0%}")
+pooled = sorted((r for group in after.values() for r in group), key=lambda r: r.trial)[:50]
+print(f"all children, the first 50 attempts after the split: {np.mean([r.gm for r in pooled]):.0%}")
+
+fig, ax = plt.subplots(figsize=(11, 3.8))
+ax.plot([r.trial for r in before], plots.moving_mean(np.array([r.gm for r in before]), 20),
+        color="k", label=f"parent '{split.phi_g or 'blank'}'")
+for child, group in sorted(after.items()):
+    ax.plot([r.trial for r in group], plots.moving_mean(np.array([r.gm for r in group]), 20),
+            label=f"child '{child}'")
+ax.axvline(split.trial, color="tab:red", ls=":", label=f"box {k_new} added")
+ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
+ax.set_ylim(0, 1.02)
+ax.set_xlabel("trial")
+ax.set_ylabel("success (last 20 attempts there)")
+ax.set_title(f"{goal_label(split.goal, split.goal_target)} around a split")
+ax.legend(fontsize=8, loc="lower left")
+ax.grid(alpha=0.3)
+fig.tight_layout()
+show(fig, "08_split.png")
+
+# %% [markdown]
+# The copy itself, on a copy of the agent (so that the run above stays as it is): what
+# `Agent.new_context` makes, now, for a context of the left target's goal that refines its
+# newest feature. Its experts are its parent's, weight for weight; chi, CP and Q start empty.
+
+# %%
+probe = copy.deepcopy(agent)
+goal = probe.known_goals[left.index]
+child = next(phi for phi in goal.contexts if len(phi) == len(goal.ucf))   # a live context
+parent = cgrail.parent_context(goal, child)
+assert parent is not None, "the child's parent context was never met"
+parent_key = next(phi for phi, record in goal.contexts.items() if record is parent)
+fresh = probe.new_context(goal, child)
+print(f"child {child} -> parent {parent_key}")
+for arm, (a, b) in enumerate(zip(parent.experts, fresh.experts)):
+    if a is not None:
+        print(f"  {kin.ARMS[arm]} arm: same weights as the parent's:",
+              all(np.array_equal(getattr(a, w), getattr(b, w)) for w in WEIGHTS),
+              f"| d {b.noise_decrease:.3f} (parent {a.noise_decrease:.3f})")
+print(f"  chi {fresh.chi}, outcomes {list(fresh.outcomes)}, Q {fresh.motivation}")
+
+summary = json.loads((ROOT / "results" / "sealed" / "summary.json").read_text())
+print(f"\nFull protocol ({len(summary['seeds'])} seeds x {summary['trials']:,} trials), "
+      f"success of the {analysis.SPLIT_WINDOW} attempts before / after each split:")
+for system in ("smart_c_bandit", "c_grail"):
+    for name, goal_summary in summary["systems"][system]["goals"].items():
+        s = goal_summary["split"]
+        print(f"  {SYSTEM_TITLES[system]:<15} {name:<15} {s['splits']:>2} splits: "
+              f"{s['before']:.0%} -> {s['after']:.0%}")
+
+# %% [markdown]
+# ## 8. Transfer (section IV-B.7)
+#
+# When chi(g|phi_g) < 0.4 and another live context phi_k of g has chi > 0.7, then with
+# probability 0.5 phi_k's best expert acts in phi_g, learning off (`Agent.transfer_source`).
+# With the transfer test (`Config.transfer_test`, ours) a candidate acts 5 times; it is
+# copied into phi_g if it reached the goal in at least 70% of them (`Agent.transfer`). The
+# TrialRecord logs `transfer_attempted`, `transfer_done` and `transfer_from` (phi_k).
+
+# %%
+tried = [r for r in records if r.transfer_attempted]
+done = [r for r in records if r.transfer_done]
+print(f"transfer trials: {len(tried)}; copies made: {len(done)}")
+shown = (done or tried)[0]
+goal = agent.known_goals[shown.goal]
+tests = goal.contexts[phi_of(shown.phi_g)].source_tests
+print(f"trial {shown.trial}: {goal_label(shown.goal, shown.goal_target)}, "
+      f"phi_g = {shown.phi_g}, source phi_k = {shown.transfer_from}, copied: {shown.transfer_done}")
+print("test outcomes in phi_g, per source tried:", {k: v for k, v in tests.items()})
+here = [r for r in records if r.goal == shown.goal and r.phi_g == shown.phi_g]
+before_copy = [r.gm for r in here if r.trial <= shown.trial]
+next_20 = [r.gm for r in here if r.trial > shown.trial][:20]
+print(f"success in phi_g: {np.mean(before_copy):.0%} of its {len(before_copy)} attempts up to "
+      f"trial {shown.trial} (tests included); {np.mean(next_20):.0%} of the {len(next_20)} after")
+for system in ("c_transfer", "c_grail"):
+    per_goal = [sum(g["transfers_per_seed"]) for g in summary["systems"][system]["goals"].values()]
+    print(f"full protocol, {SYSTEM_TITLES[system]}: copies per goal, summed over seeds: {per_goal}")
+
+fig, ax = plt.subplots(figsize=(11, 3.5))
+trials = np.array([r.trial for r in here])
+gms = np.array([r.gm for r in here])
+borrowed = np.array([r.transfer_attempted for r in here])
+ax.plot(trials, plots.moving_mean(gms, 20), color="tab:blue", label="success, last 20 attempts")
+ax.plot(trials[~borrowed], gms[~borrowed] * 1.04 - 0.02, "|", color="0.6", label="own expert (GM)")
+ax.plot(trials[borrowed], gms[borrowed] * 1.04 - 0.02, "|", color="tab:purple", ms=12,
+        label="borrowed expert (GM)")
+ax.axvline(shown.trial, color="tab:purple", ls=":",
+           label="copied" if shown.transfer_done else "last test")
+ax.set_ylim(-0.05, 1.05)
+ax.set_xlabel("trial")
+ax.set_title(f"{goal_label(shown.goal, shown.goal_target)} in phi_g = {shown.phi_g}: transfer from {shown.transfer_from}")
+ax.legend(fontsize=8, loc="center right")
+ax.grid(alpha=0.3)
+fig.tight_layout()
+show(fig, "09_transfer.png")
+
+# %% [markdown]
+# ## 9. The four systems (section V-B)
+#
+# One agent, four presets (`cgrail.PRESETS`): Bandit (one context per goal, no transfer),
+# C-Transfer (all 9 bits from the start, transfer), Smart C-Bandit (the smart detector,
+# no transfer), C-GRAIL (detector, transfer, parent copy). First a quick look, one seed
+# and `TRIALS` trials each (C-GRAIL's is the run above): the paper's training performance
+# (success of the last 50 attempts at a goal, `analysis.performance_curve`) and a held-out
+# test of the final agent (`experiment.held_out_evaluation`: 100 attempts per goal in
+# random contexts, learning off, from its own stream).
+
+# %%
+quick = {}
+for system in SYSTEMS:
+    if system == "c_grail":
+        quick[system] = (agent, records)      # the run of sections 5-8
+        continue
+    t0 = time.perf_counter()
+    a = Agent(Config.preset(system), np.random.default_rng(SEED), Scene())
+    quick[system] = (a, [a.run_trial() for _ in range(TRIALS)])
+    print(f"{SYSTEM_TITLES[system]}: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s")
+
+
+def final_numbers(a, recs, attempts=100):
+    """Per target: the final training performance (mean of the last tenth of the curve) and
+    the held-out success of the final agent."""
+    run, out = as_run(recs), {}
+    rates = ex.held_out_evaluation(a, np.random.default_rng([SEED, a.trial, 2]), attempts)
+    for goal, rate in zip(a.known_goals, rates):
+        curve = analysis.performance_curve(run, goal.target, len(recs))
+        out[goal.target] = (curve[-max(1, curve.size // 10):].mean(), rate)
+    return out
+
+
+print("\nsystem           " + "  ".join(f"{t:>16}" for t in TARGET_NAMES) + "   (training / held-out)")
+quick_numbers = {}
+for system, (a, recs) in quick.items():
+    quick_numbers[system] = final_numbers(a, recs)
+    print(f"{SYSTEM_TITLES[system]:<16} " + "  ".join(
+        f"{quick_numbers[system][t][0]:>7.0%} / {quick_numbers[system][t][1]:<6.0%}"
+        for t in range(3)))
+
+fig, axes = plt.subplots(1, 4, figsize=(15, 3.3), sharey=True)
+for ax, (system, (a, recs)) in zip(axes, quick.items()):
+    run = as_run(recs)
+    for t in range(3):
+        ax.plot(curve_x(TRIALS), analysis.performance_curve(run, t, TRIALS), color=plots.GOAL_COLOURS[t],
+                label=analysis.PAPER_GOAL_NAMES[t])
+    ax.set_title(f"{SYSTEM_TITLES[system]} (seed {SEED})", fontsize=10)
+    ax.set_xlabel("trial")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+axes[0].set_ylabel("performance (last 50 attempts)")
+axes[0].legend(fontsize=7, loc="lower right")
+fig.tight_layout()
+show(fig, "10_quick_comparison.png")
+
+# %% [markdown]
+# A few thousand trials are the start of a run. The committed full protocol,
+# `results/sealed/summary.json`: 4 systems x 10 seeds x 50,000 trials
+# (`python run_paper.py`). Per system and goal it holds the performance curve
+# (`performance_mean`, `performance_ci95`), its final value (`final_performance`, the
+# mean of the last tenth), the final agents' held-out test (`held_out_final`: mean, 95%
+# bootstrap interval over seeds, by box combination), contexts, transfers and the splits;
+# `ceilings` gives what one context-blind path, and a context-aware learner, can reach
+# (`reachability.py`).
+
+# %%
+print("summary.json:", list(summary), "| per goal:", list(summary["systems"]["c_grail"]["goals"]["goal 1 (left)"]))
+print(f"\n{summary['trials']:,} trials x {len(summary['seeds'])} seeds; training / held-out [95%]")
+for system, entry in summary["systems"].items():
+    print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
+        f"  {g['final_performance']:.1%} / {g['held_out_final']['mean']:.1%} "
+        f"[{g['held_out_final']['ci95'][0]:.1%}, {g['held_out_final']['ci95'][1]:.1%}]"
+        for g in entry["goals"].values()))
+print("ceilings, context-blind / context-aware:",
+      [f"{c['context_blind']:.1%} / {c['context_aware']:.1%}" for c in summary["ceilings"]])
+
+fig, axes = plt.subplots(1, 2, figsize=(13, 4.4), sharey=True)
+width = 0.2
+for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "held-out, final agents"))):
+    for i, system in enumerate(summary["systems"]):
+        goals = list(summary["systems"][system]["goals"].values())
+        x = np.arange(3) + (i - 1.5) * width
+        if panel == 0:
+            ax.bar(x, [g["final_performance"] for g in goals], width, label=SYSTEM_TITLES[system])
+        else:
+            mean = np.array([g["held_out_final"]["mean"] for g in goals])
+            ci = np.array([g["held_out_final"]["ci95"] for g in goals])
+            ax.bar(x, mean, width, yerr=[mean - ci[:, 0], ci[:, 1] - mean], capsize=3,
+                   label=SYSTEM_TITLES[system])
+    for t, ceiling in enumerate(summary["ceilings"]):
+        ax.hlines(ceiling["context_blind"], t - 0.45, t + 0.45, colors="k", linestyles=":")
+        ax.hlines(ceiling["context_aware"], t - 0.45, t + 0.45, colors="k", linestyles="--")
+    ax.set_xticks(range(3), analysis.PAPER_GOAL_NAMES)
+    ax.set_ylim(0.5, 1.02)                   # the axis starts at 50%
+    ax.set_title(f"{what}; dotted: context-blind ceiling, dashed: context-aware", fontsize=9)
+    ax.grid(alpha=0.3, axis="y")
+axes[0].set_ylabel(f"success, from 50% ({len(summary['seeds'])} seeds x {summary['trials']:,} trials)")
+fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=9)
+fig.tight_layout(rect=(0, 0.07, 1, 1))
+show(fig, "11_full_protocol.png")
+
+# %% [markdown]
+# ## 10. Exercises
+#
+# ### Exercise 1: the proximity rule
+#
+# *Turn off the proximity rule (`detector_proximity_px=math.inf`): which boxes does the
+# detector add now, and how many contexts does each goal get? Compare with the default run
+# (same seed, same number of trials). Why would the number of contexts matter for learning?*
+#
+# Hint: `experiment.goal_summaries(agent)` counts each goal's contexts; "live" ones are those
+# seen through the final `ucf_g` (at most 2^|ucf_g|).
+
+# %%
+t0 = time.perf_counter()
+no_rule = Agent(Config.preset("c_grail", detector_proximity_px=math.inf),
+                np.random.default_rng(SEED), Scene())
+no_rule_records = [no_rule.run_trial() for _ in range(TRIALS)]
+print(f"C-GRAIL without the proximity rule: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
+print("target  rule   ucf_g            boxes of other targets  live contexts  all contexts")
+for label, a in (("D=11.5", agent), ("D=inf", no_rule)):
+    for g in sorted(ex.goal_summaries(a), key=lambda g: g["target"]):
+        others = [k for k in g["ucf"] if k // 3 != g["target"]]
+        print(f"{TARGET_NAMES[g['target']]:<7} {label:<6} {str(g['ucf']):<16} {str(others):<23} "
+              f"{g['live_contexts']:>13}  {g['contexts']:>12}")
+
+# %% [markdown]
+# ### Exercise 2: no boxes
+#
+# *Set the presence probability of the boxes to 0 (`SceneConfig(obstacle_prob=0.0)`): how
+# well does the context-blind Bandit do now, against the main scene's p = 0.15 and its
+# ceiling 1 - p there?*
+
+# %%
+t0 = time.perf_counter()
+bare = Agent(Config.preset("bandit"), np.random.default_rng(SEED), Scene(SceneConfig(obstacle_prob=0.0)))
+bare_records = [bare.run_trial() for _ in range(TRIALS)]
+print(f"Bandit, no boxes: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
+bare_numbers = final_numbers(bare, bare_records)
+print("target   p = 0.15 (training / held-out)   p = 0 (training / held-out)   "
+      "context-blind ceiling at p = 0.15")
+for t in range(3):
+    print(f"{TARGET_NAMES[t]:<8} {quick_numbers['bandit'][t][0]:>12.0%} / {quick_numbers['bandit'][t][1]:<18.0%}"
+          f"{bare_numbers[t][0]:>8.0%} / {bare_numbers[t][1]:<18.0%}"
+          f"{summary['ceilings'][t]['context_blind']:.0%}")
+
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.3), sharey=True)
+for ax, (p, recs) in zip(axes, ((sc.obstacle_prob, quick["bandit"][1]), (0.0, bare_records))):
+    run = as_run(recs)
+    for t in range(3):
+        ax.plot(curve_x(TRIALS), analysis.performance_curve(run, t, TRIALS),
+                color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
+    ax.axhline(1 - p, color="k", ls=":", lw=1)
+    title = f"Bandit, p = {p}"
+    ax.set_title(title + " (dotted: 1 - p)", fontsize=10)
+    ax.set_xlabel("trial")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+axes[0].set_ylabel("performance (last 50 attempts)")
+axes[0].legend(fontsize=7, loc="lower right")
+fig.tight_layout()
+show(fig, "12_exercise_no_boxes.png")
+
+# %%
+print(f"tutorial run in {time.perf_counter() - STARTED:.0f} s; figures in {FIG_DIR}")
