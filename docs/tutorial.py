@@ -219,7 +219,7 @@ show(fig, "02_phi_bits.png")
 # A new agent knows no goal (Alg.1 L1: `known_goals = {}`), so `Agent.run_trial` makes an
 # *exploration* trial: a random arm's untrained expert moves, driven only by its filtered
 # noise (`Agent.exploration_trial`). The arms start at home (L7); the compiled loop
-# `expert._run_steps` runs up to T = 700 steps (L8, L21): command (L22), integrate (L23),
+# `expert._run_steps` runs up to T = `Config.max_steps` steps (L8, L21): command (L22), integrate (L23),
 # observe (L24), until the scoop touches an object or time is up.
 
 # %%
@@ -424,8 +424,8 @@ for name, t, r, last in (("mid-trial", mid, 0.0, False),
 # %% [markdown]
 # ## 5. Competence and the goal selector (Alg.1 L5, L19-L20, L33-L35; IV-B.4, IV-B.9)
 #
-# Now the full agent: C-GRAIL in the main scene, all three targets, boxes at p = 0.15,
-# for `TRIALS` trials. Sections 5-8 read this one run.
+# Now the full agent: C-GRAIL in the main scene, all three targets, the boxes drawn at
+# the scene's p, for `TRIALS` trials. Sections 5-8 read this one run.
 #
 # For each goal g in its context phi_g, a `ContextRecord` keeps:
 # - **chi(g|phi_g)** (L20, L33): the success rate of the last PT = 20 attempts, attempts not
@@ -749,13 +749,11 @@ def final_numbers(a, recs, attempts=100):
     return out
 
 
-print("\nsystem           " + "  ".join(f"{t:>16}" for t in TARGET_NAMES) + "   (training / held-out)")
-quick_numbers = {}
-for system, (a, recs) in quick.items():
-    quick_numbers[system] = final_numbers(a, recs)
-    print(f"{SYSTEM_TITLES[system]:<16} " + "  ".join(
-        f"{quick_numbers[system][t][0]:>7.0%} / {quick_numbers[system][t][1]:<6.0%}"
-        for t in range(3)))
+quick_numbers = {system: final_numbers(a, recs) for system, (a, recs) in quick.items()}
+print("\nsystem          " + "".join(f"{t:^17}" for t in TARGET_NAMES) + "   (training / held-out)")
+for system, numbers in quick_numbers.items():
+    print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
+        f"{numbers[t][0]:>10.0%} / {numbers[t][1]:<4.0%}" for t in range(3)))
 
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.3), sharey=True)
 for ax, (system, (a, recs)) in zip(axes, quick.items()):
@@ -785,6 +783,7 @@ show(fig, "10_quick_comparison.png")
 # %%
 print("summary.json:", list(summary), "| per goal:", list(summary["systems"]["c_grail"]["goals"]["goal 1 (left)"]))
 print(f"\n{summary['trials']:,} trials x {len(summary['seeds'])} seeds; training / held-out [95%]")
+print(" " * 16 + "".join(f"  {name:<30}" for name in analysis.PAPER_GOAL_NAMES))
 for system, entry in summary["systems"].items():
     print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
         f"  {g['final_performance']:.1%} / {g['held_out_final']['mean']:.1%} "
@@ -829,6 +828,8 @@ show(fig, "11_full_protocol.png")
 #
 # Hint: `experiment.goal_summaries(agent)` counts each goal's contexts; "live" ones are those
 # seen through the final `ucf_g` (at most 2^|ucf_g|).
+#
+# **Measured answer** (the default is the run of sections 5-8):
 
 # %%
 t0 = time.perf_counter()
@@ -837,18 +838,30 @@ no_rule = Agent(Config.preset("c_grail", detector_proximity_px=math.inf),
 no_rule_records = [no_rule.run_trial() for _ in range(TRIALS)]
 print(f"C-GRAIL without the proximity rule: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
 print("target  rule   ucf_g            boxes of other targets  live contexts  all contexts")
-for label, a in (("D=11.5", agent), ("D=inf", no_rule)):
+for label, a in ((f"D={D}", agent), ("D=inf", no_rule)):
     for g in sorted(ex.goal_summaries(a), key=lambda g: g["target"]):
         others = [k for k in g["ucf"] if k // 3 != g["target"]]
         print(f"{TARGET_NAMES[g['target']]:<7} {label:<6} {str(g['ucf']):<16} {str(others):<23} "
               f"{g['live_contexts']:>13}  {g['contexts']:>12}")
+for label, a in ((f"with the rule (D = {D} px)", agent), ("without it (D = inf)", no_rule)):
+    summaries = ex.goal_summaries(a)
+    print(f"{label}: {sum(g['live_contexts'] for g in summaries)} live contexts in all; "
+          f"boxes of other targets in some ucf_g: "
+          f"{sum(k // 3 != g['target'] for g in summaries for k in g['ucf'])}")
+
+# %% [markdown]
+# What to read in it: every box of another target in a goal's `ucf_g` doubles that goal's
+# live contexts, each with its own experts to train, for a box the goal's reaches meet only
+# when they go astray.
 
 # %% [markdown]
 # ### Exercise 2: no boxes
 #
 # *Set the presence probability of the boxes to 0 (`SceneConfig(obstacle_prob=0.0)`): how
-# well does the context-blind Bandit do now, against the main scene's p = 0.15 and its
-# ceiling 1 - p there?*
+# well does the context-blind Bandit do now, against the main scene's p and its ceiling
+# there, 1 - p (one path for every context fails whenever its box is present)?*
+#
+# **Measured answer** (the quick Bandit run of section 9 is the main-scene baseline):
 
 # %%
 t0 = time.perf_counter()
@@ -856,8 +869,8 @@ bare = Agent(Config.preset("bandit"), np.random.default_rng(SEED), Scene(SceneCo
 bare_records = [bare.run_trial() for _ in range(TRIALS)]
 print(f"Bandit, no boxes: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
 bare_numbers = final_numbers(bare, bare_records)
-print("target   p = 0.15 (training / held-out)   p = 0 (training / held-out)   "
-      "context-blind ceiling at p = 0.15")
+print(f"target   p = {sc.obstacle_prob} (training / held-out)   p = 0 (training / held-out)   "
+      f"context-blind ceiling at p = {sc.obstacle_prob}")
 for t in range(3):
     print(f"{TARGET_NAMES[t]:<8} {quick_numbers['bandit'][t][0]:>12.0%} / {quick_numbers['bandit'][t][1]:<18.0%}"
           f"{bare_numbers[t][0]:>8.0%} / {bare_numbers[t][1]:<18.0%}"
@@ -881,4 +894,5 @@ fig.tight_layout()
 show(fig, "12_exercise_no_boxes.png")
 
 # %%
-print(f"tutorial run in {time.perf_counter() - STARTED:.0f} s; figures in {FIG_DIR}")
+print(f"tutorial run in {time.perf_counter() - STARTED:.0f} s; "
+      f"figures in {os.path.relpath(FIG_DIR, Path.cwd())}")
