@@ -41,7 +41,7 @@ class Config:
     # -- goal discovery and goal selector Pi (sections IV-B.2, IV-B.4) --
     max_goals: int = 10                # units of the goal selector ("blank vector")
     goal_tau: float = 0.01             # tau, softmax temperature of Pi
-    goal_value_smoothing: float = 0.3  # gamma of the EMA Q(g|phi_g) <- Q + gamma (Delta C - Q)
+    goal_value_smoothing: float = 0.3  # gamma of the EMA Q(g|phi_g) <- Q + gamma (|Delta C| - Q)
     # -- competence predictor chi and CB-IM Delta C (section IV-B.9) --
     chi_window: int = 20               # PT: chi(g|phi_g) is the success rate of the last PT tries
     delta_c_window: int = 20           # PT again: Delta C compares two windows of PT predictions CP
@@ -297,7 +297,9 @@ def trial_reward(config: Config, touched: int, goal_matched: bool) -> float:
 
 def parent_context(goal: "Goal", phi_g: tuple) -> ContextRecord | None:
     """The record of the known context of ``goal`` that ``phi_g`` refines: phi_g without the
-    newest feature of ucf_g, or without the two newest, ... (None if none)."""
+    newest feature of ucf_g, or without the two newest, ... (None if none). Meant for a
+    phi_g not yet recorded (a new context): for a recorded one that lacks the newest
+    feature it returns that context's own record."""
     features = dict(phi_g)
     for k in reversed(goal.ucf):
         features.pop(k, None)

@@ -7,10 +7,12 @@ the robot and the target). All objects are anchored. A touched target "switches 
 (turns green). A fixed camera sees the whole scene (section IV-B.2 and Appendix): here a
 top-down orthographic rasteriser producing an 80x60 RGB image, the arms drawn in blue.
 
-Two named scenes (``SCENES``, ``SceneConfig.preset``): ``default``, small boxes beside each
-target, where one path reaches a target in every context; and ``pie``, where each side
-target is sealed by its three boxes together and open with any one of them absent, so a
-context-blind policy cannot succeed everywhere (``reachability.py`` computes both facts).
+Three named scenes (``SCENES``, ``SceneConfig.preset``, docs/scenes.md): ``sealed``, the
+main one (``SceneConfig()``), where every target is reachable by both arms, sealed by its
+three boxes together and open with any one of them absent, so no context-blind policy
+succeeds everywhere; ``open``, small boxes beside each target, where one path reaches a
+target in every context; and ``pie``, where the side targets are sealed but reachable by
+one arm only (``reachability.py`` computes these facts).
 
 Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
 
@@ -24,8 +26,8 @@ Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
 - **Reward.** Not part of the scene: the agent's goal matching turns the event into
   +1 (selected goal achieved); an obstacle hit gives -1, a time-out -0.5, anything else 0.
 - **Start.** Both arms at the home posture, every target off; the context is drawn at the
-  start of each trial: each obstacle present independently with ``obstacle_prob`` (0.25 in
-  the default scene, 0.15 in the pie; docs/deviations.md says why).
+  start of each trial: each obstacle present independently with ``obstacle_prob`` (0.15 in
+  the sealed and pie scenes, 0.25 in the open one; docs/deviations.md says why).
 - **Episode end.** As soon as the scoop point touches any object (a target or a present
   obstacle), or after ``max_steps`` (700) steps.
 
