@@ -64,7 +64,7 @@ ARM_BLUE = np.array([30, 60, 230], dtype=np.uint8)
 
 def boxes_beside(target_centres, middle_offset=(0.05, 0.02, -0.05), middle_size=(0.02, 0.05, 0.05),
                  side_offset=(0.02, 0.065, -0.03), side_size=(0.05, 0.02, 0.05)) -> tuple:
-    """The default scene's 9 boxes, placed next to each target on the side the arm comes from.
+    """The open scene's 9 boxes, placed next to each target on the side the arm comes from.
 
     Offsets are (towards the robot +x, sideways, z) from the target's centre, sizes (x, y, z)
     extents, in metres. The middle box lies between the robot and the target (shifted
@@ -105,7 +105,7 @@ def mirrored_boxes(left_boxes, centre_boxes) -> tuple:
 
 def _pie_boxes(left_boxes) -> tuple:
     """The pie's 9 boxes: the left target's three given, the centre target's as in the
-    default scene, the right target's mirrored."""
+    open scene, the right target's mirrored."""
     return mirrored_boxes(left_boxes, boxes_beside(OPEN_TARGETS)[3:6])
 
 
