@@ -222,6 +222,11 @@ OWN_BOXES = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (
 Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
 
 
+def thousands(x: float, _pos=None) -> str:
+    """A trial count as an axis label: 20000 -> 20k."""
+    return f"{x / 1000:g}k" if x else "0"
+
+
 def moving_mean(values: np.ndarray, n: int) -> np.ndarray:
     """At each position, the mean of the last ``n`` values (of all of them, at the start)."""
     sums = np.concatenate([[0.0], np.cumsum(values, dtype=float)])
@@ -264,6 +269,7 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
             signal.set_ylabel("Q (IM signal)", color=Q_COLOUR)
         ax.set_title(f"{context_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
         ax.set_xlim(0, trials)
+        ax.xaxis.set_major_formatter(plt.FuncFormatter(thousands))   # no labels run together
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
