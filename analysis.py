@@ -44,15 +44,28 @@ def performance_curve(run: dict, target: int, trials: int, mask=None) -> np.ndar
     return np.divide(cs[k] - cs[k - n], n, out=np.zeros(ends.size), where=n > 0)
 
 
+def moving_mean(values: np.ndarray, n: int) -> np.ndarray:
+    """At each position, the mean of the last ``n`` values (of all of them, at the start)."""
+    sums = np.concatenate([[0.0], np.cumsum(values, dtype=float)])
+    end = np.arange(1, values.size + 1)
+    start = np.maximum(0, end - n)
+    return (sums[end] - sums[start]) / (end - start)
+
+
+def first_full_window(success: np.ndarray, level: float, n: int = ATTEMPTS_WINDOW):
+    """Index of the last attempt of the first ``n`` in a row whose success rate is >= level
+    (None: never, or fewer than ``n`` attempts)."""
+    if success.size < n:
+        return None
+    hit = np.nonzero(np.convolve(success, np.ones(n), "valid") / n >= level)[0]
+    return int(hit[0] + n - 1) if hit.size else None
+
+
 def trials_to_reach(run: dict, target: int, threshold: float):
     """First trial at which the last 50 attempts at ``target`` succeed >= threshold."""
     sel = run["target"] == target
-    gm, trial = run["gm"][sel], run["trial"][sel]
-    if gm.size < ATTEMPTS_WINDOW:
-        return None
-    moving = np.convolve(gm, np.ones(ATTEMPTS_WINDOW), "valid") / ATTEMPTS_WINDOW
-    hit = np.nonzero(moving >= threshold)[0]
-    return int(trial[hit[0] + ATTEMPTS_WINDOW - 1]) if hit.size else None
+    last = first_full_window(run["gm"][sel], threshold)
+    return None if last is None else int(run["trial"][sel][last])
 
 
 def bootstrap_band(curves: np.ndarray, n: int = 1000, seed: int = 0):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import analysis
 import kinematics as kin
 from cgrail import Agent, Config, ContextRecord
 from experiment import Experiment, load_run
@@ -36,7 +37,6 @@ from reachability import combination_name, combinations, context_of, flood_fill
 from scene import FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene, SceneConfig
 
 COMBOS = combinations()              # the 8 own-box combinations, fewest boxes first
-WINDOW = 50                          # attempts of the moving success rate
 
 
 # --------------------------------------------------------------------------- capacity
@@ -56,13 +56,9 @@ class Training:
         return float((self.outcomes[-last:] == 0).mean())
 
     def attempts_to(self, level: float = 0.8):
-        """First attempt at which the last WINDOW attempts succeed >= level (None: never)."""
-        s = self.success
-        if s.size < WINDOW:
-            return None
-        moving = np.convolve(s, np.ones(WINDOW), "valid") / WINDOW
-        hit = np.nonzero(moving >= level)[0]
-        return int(hit[0] + WINDOW) if hit.size else None
+        """First attempt at which the last 50 attempts succeed >= level (None: never)."""
+        last = analysis.first_full_window(self.success, level)
+        return None if last is None else last + 1
 
     def first_success(self):
         hit = np.nonzero(self.outcomes == 1)[0]

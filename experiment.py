@@ -473,8 +473,8 @@ def prepare(out: str, exp: Experiment) -> None:
             raise ResultsError(f"{out} holds a different experiment (differs in: "
                                f"{', '.join(changed)}); choose another --out"
                                + ("" if "code" not in changed else
-                                  f" (to rebuild its logs and checkpoints with the code that made "
-                                  f"it: check out that commit and run run_paper.py --regenerate {out})"))
+                                  f" (to rebuild its logs and checkpoints, each checked against its "
+                                  f"final.json: run_paper.py --regenerate {out})"))
         _check_writable(out)
         return
     if os.path.isdir(out) and os.listdir(out):

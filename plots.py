@@ -23,6 +23,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 import analysis  # noqa: E402
 import experiment as ex  # noqa: E402
 import kinematics as kin  # noqa: E402
+import reachability  # noqa: E402
 from cgrail import SYSTEM_TITLES  # noqa: E402
 from experiment import Experiment, load_run  # noqa: E402
 from scene import MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig  # noqa: E402
@@ -210,29 +211,12 @@ def held_out_figure(out: str, summary: dict) -> str:
     return _save(fig, os.path.join(out, "held_out_evaluation.png"), dpi=110)
 
 
-def context_in_words(bits) -> str:
-    """A combination of goal 1's own boxes in words: "none", "left + right", ..."""
-    names = [side for side, b in zip(("left", "middle", "right"), bits) if b]
-    return " + ".join(names) if names else "none"
-
-
-# Goal 1's own boxes (bits 0-2 of the context), by the number present, then left to right.
-OWN_BOXES = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1),
-             (1, 1, 1)]
 Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
 
 
 def thousands(x: float, _pos=None) -> str:
     """A trial count as an axis label: 20000 -> 20k."""
     return f"{x / 1000:g}k" if x else "0"
-
-
-def moving_mean(values: np.ndarray, n: int) -> np.ndarray:
-    """At each position, the mean of the last ``n`` values (of all of them, at the start)."""
-    sums = np.concatenate([[0.0], np.cumsum(values, dtype=float)])
-    end = np.arange(1, values.size + 1)
-    start = np.maximum(0, end - n)
-    return (sums[end] - sums[start]) / (end - start)
 
 
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
@@ -253,10 +237,10 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
                              layout="constrained")
     q_top = max(0.05, 1.1 * float(q.max())) if q.size else 0.05
     q_low = min(0.0, 1.1 * float(q.min())) if q.size else 0.0
-    for i, (ax, combo) in enumerate(zip(axes.flat, OWN_BOXES)):
+    for i, (ax, combo) in enumerate(zip(axes.flat, reachability.combinations())):
         here = (own == combo).all(axis=1)
-        ax.plot(trial, moving_mean(gm, n), color="0.75", lw=0.8)
-        ax.plot(trial[here], moving_mean(gm[here], n), color="tab:blue", lw=1.2)
+        ax.plot(trial, analysis.moving_mean(gm, n), color="0.75", lw=0.8)
+        ax.plot(trial[here], analysis.moving_mean(gm[here], n), color="tab:blue", lw=1.2)
         for t, k in zip(trial[added >= 0], added[added >= 0]):
             ax.axvline(t, color="tab:red" if k in analysis.LOCAL else "0.3", ls=":", lw=1.2)
         ax.plot(trial[here & copied], np.full(int((here & copied).sum()), 0.02), "|",
@@ -267,7 +251,7 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
         signal.tick_params(labelright=i % 4 == 3, labelsize=7)
         if i % 4 == 3:
             signal.set_ylabel("Q (IM signal)", color=Q_COLOUR)
-        ax.set_title(f"{context_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
+        ax.set_title(f"{reachability.combination_name(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
         ax.set_xlim(0, trials)
         ax.xaxis.set_major_formatter(plt.FuncFormatter(thousands))   # no labels run together
         ax.set_ylim(0, 1.02)

@@ -332,12 +332,12 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
 def regenerate(folder: str, systems: tuple | None, parallel, context, progress: bool,
                seeds: tuple | None = None) -> list[str]:
     """Recompute the logs and checkpoints a results folder does not commit (their runs are
-    deterministic): each selected run whose log is missing is rerun from its seed in a
+    deterministic): each selected run whose log or checkpoint is missing is rerun from its seed in a
     temporary folder beside ``folder``; its log and final agent are moved in only if its
     final.json equals the committed one, the log's sha256 included. Returns a line per run."""
     exp = ex.Experiment.load(folder)
     held, here = ex.read_json(ex.experiment_path(folder)), exp.fingerprint()
-    if {k: v for k, v in held.items() if k != "code"} != {k: v for k, v in here.items() if k != "code"}:
+    if without(held, "code") != without(here, "code"):
         raise ResultsError(f"{folder}'s experiment.json holds settings this checkout does not "
                            "make (another version of the defaults); check out the commit that made it")
     note = [] if held.get("code") == here.get("code") else [
@@ -365,6 +365,11 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     return lines
 
 
+def without(record: dict, key: str) -> dict:
+    """``record`` but for ``key``: what two folders must agree on beside what may differ."""
+    return {k: v for k, v in record.items() if k != key}
+
+
 def rebuild_run(folder: str, system: str, seed: int, progress: bool = True) -> str:
     """Regenerate one finished run's log and checkpoint on one core (the replay's need, in a
     fresh clone, which commits neither); stop signals end it as they end a sweep."""
@@ -383,9 +388,7 @@ def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
     committed one (the trials each invocation started from aside); a ResultsError if not."""
     committed = ex.read_json(ex.final_path(folder, system, seed))
     again = ex.read_json(ex.final_path(tmp, system, seed))
-    same = {k: v for k, v in again.items() if k != "started_at"} == \
-        {k: v for k, v in committed.items() if k != "started_at"}
-    if not same:
+    if without(again, "started_at") != without(committed, "started_at"):
         raise ResultsError(f"{system} seed {seed} rerun differs from {ex.final_path(folder, system, seed)} "
                            f"(log sha256 {again.get('log_sha256')} vs {committed.get('log_sha256')}): "
                            "this checkout's code or this machine's libraries compute other numbers")

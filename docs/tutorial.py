@@ -157,6 +157,18 @@ def curve_x(trials: int) -> np.ndarray:
     return np.arange(1, int(np.ceil(trials / w)) + 1) * w
 
 
+def performance_panel(ax, records, title: str) -> None:
+    """The paper's performance (Fig. 3) of each goal over one run's TrialRecords."""
+    run = as_run(records)
+    for t in range(3):
+        ax.plot(curve_x(TRIALS), analysis.performance_curve(run, t, TRIALS),
+                color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("trial")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+
+
 def as_run(records) -> dict:
     """TrialRecords as the arrays ``analysis`` reads from a log (experiment.load_run)."""
     return {"trial": np.array([r.trial for r in records]),
@@ -324,7 +336,7 @@ print("expert selector values (left, right arm):", np.round(only.expert_values, 
       "| noise state d:", [None if e is None else round(e.noise_decrease, 3) for e in only.experts])
 
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
-axes[0].plot(np.arange(1, gm.size + 1), plots.moving_mean(gm, 50))
+axes[0].plot(np.arange(1, gm.size + 1), analysis.moving_mean(gm, 50))
 axes[0].set_ylim(0, 1.02)
 axes[0].set_ylabel("success (last 50 trials)")
 axes[1].plot(np.arange(1, gm.size + 1), [r.steps for r in one_goal], ".", ms=2)
@@ -494,7 +506,7 @@ for row, text in zip(axes, (practised, interesting)):
     here = attempts_at[text]
     n = np.arange(1, len(here) + 1)
     row[0].plot(n, [r.posterior for r in here], label="chi after the attempt (posterior_prob)")
-    row[0].plot(n, plots.moving_mean(np.array([r.gm for r in here]), 50), alpha=0.6,
+    row[0].plot(n, analysis.moving_mean(np.array([r.gm for r in here]), 50), alpha=0.6,
                 label="success, last 50")
     row[0].set_ylim(0, 1.02)
     row[1].plot(n, [r.delta_c for r in here], lw=0.8, label="Delta C")
@@ -623,10 +635,10 @@ pooled = sorted((r for group in after.values() for r in group), key=lambda r: r.
 print(f"all children, the first 50 attempts after the split: {np.mean([r.gm for r in pooled]):.0%}")
 
 fig, ax = plt.subplots(figsize=(11, 3.8))
-ax.plot([r.trial for r in before], plots.moving_mean(np.array([r.gm for r in before]), 20),
+ax.plot([r.trial for r in before], analysis.moving_mean(np.array([r.gm for r in before]), 20),
         color="k", label=f"parent '{split.phi_g or 'blank'}'")
 for child, group in sorted(after.items()):
-    ax.plot([r.trial for r in group], plots.moving_mean(np.array([r.gm for r in group]), 20),
+    ax.plot([r.trial for r in group], analysis.moving_mean(np.array([r.gm for r in group]), 20),
             label=f"child '{child}'")
 ax.axvline(split.trial, color="tab:red", ls=":", label=f"box {k_new} added")
 ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
@@ -701,7 +713,7 @@ fig, ax = plt.subplots(figsize=(11, 3.5))
 trials = np.array([r.trial for r in here])
 gms = np.array([r.gm for r in here])
 borrowed = np.array([r.transfer_attempted for r in here])
-ax.plot(trials, plots.moving_mean(gms, 20), color="tab:blue", label="success, last 20 attempts")
+ax.plot(trials, analysis.moving_mean(gms, 20), color="tab:blue", label="success, last 20 attempts")
 ax.plot(trials[~borrowed], gms[~borrowed] * 1.04 - 0.02, "|", color="0.6", label="own expert (GM)")
 ax.plot(trials[borrowed], gms[borrowed] * 1.04 - 0.02, "|", color="tab:purple", ms=12,
         label="borrowed expert (GM)")
@@ -757,14 +769,7 @@ for system, numbers in quick_numbers.items():
 
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.3), sharey=True)
 for ax, (system, (a, recs)) in zip(axes, quick.items()):
-    run = as_run(recs)
-    for t in range(3):
-        ax.plot(curve_x(TRIALS), analysis.performance_curve(run, t, TRIALS), color=plots.GOAL_COLOURS[t],
-                label=analysis.PAPER_GOAL_NAMES[t])
-    ax.set_title(f"{SYSTEM_TITLES[system]} (seed {SEED})", fontsize=10)
-    ax.set_xlabel("trial")
-    ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
+    performance_panel(ax, recs, f"{SYSTEM_TITLES[system]} (seed {SEED})")
 axes[0].set_ylabel("performance (last 50 attempts)")
 axes[0].legend(fontsize=7, loc="lower right")
 fig.tight_layout()
@@ -878,16 +883,8 @@ for t in range(3):
 
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.3), sharey=True)
 for ax, (p, recs) in zip(axes, ((sc.obstacle_prob, quick["bandit"][1]), (0.0, bare_records))):
-    run = as_run(recs)
-    for t in range(3):
-        ax.plot(curve_x(TRIALS), analysis.performance_curve(run, t, TRIALS),
-                color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
+    performance_panel(ax, recs, f"Bandit, p = {p} (dotted: 1 - p)")
     ax.axhline(1 - p, color="k", ls=":", lw=1)
-    title = f"Bandit, p = {p}"
-    ax.set_title(title + " (dotted: 1 - p)", fontsize=10)
-    ax.set_xlabel("trial")
-    ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
 axes[0].set_ylabel("performance (last 50 attempts)")
 axes[0].legend(fontsize=7, loc="lower right")
 fig.tight_layout()
