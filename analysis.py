@@ -7,8 +7,6 @@ agent discovered them in.
 """
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 
 import numpy as np
@@ -17,7 +15,7 @@ import experiment as ex
 import reachability
 from cgrail import SYSTEM_TITLES
 from experiment import Experiment, load_run
-from scene import MAIN_SCENE, N_TARGETS, TARGET_NAMES, Scene
+from scene import MAIN_SCENE, N_TARGETS, TARGET_NAMES
 
 PAPER_GOAL_NAMES = [f"goal {t + 1} ({TARGET_NAMES[t]})" for t in range(N_TARGETS)]
 LOCAL = [0, 1, 2]          # the three obstacles around goal 1 (the left target)
@@ -460,15 +458,16 @@ def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
 
 
 def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
-    """The scene's ceilings (``reachability.ceilings``, seconds to a minute), kept in
-    ``reachability.json`` beside the results so that a re-analysis reuses them."""
+    """The scene's ceilings, kept in ``reachability.json`` beside the results: that file's
+    when it holds this scene, else the committed store's (``reachability.scene_ceilings``),
+    computed only for a scene that nobody has analysed."""
     path = os.path.join(out, "reachability.json")
-    scene_config = json.loads(json.dumps(dataclasses.asdict(exp.scene_config())))
+    config = exp.scene_config()
+    key = reachability.scene_key(config)
     if os.path.exists(path):
         held = ex.read_json(path)
-        if held.get("scene") == scene_config and held.get("grid_step") == reachability.GRID_STEP:
+        if held.get("scene") == key and held.get("grid_step") == reachability.GRID_STEP:
             return held["ceilings"]
-    found = reachability.ceilings(Scene(exp.scene_config()))
-    ex.write_json(path, {"scene": scene_config, "grid_step": reachability.GRID_STEP,
-                         "ceilings": found})
+    found = reachability.scene_ceilings(config)
+    ex.write_json(path, {"scene": key, "grid_step": reachability.GRID_STEP, "ceilings": found})
     return found

@@ -23,13 +23,17 @@ problem is a property of its geometry, computed here before any learning:
   when, as the analysis also checks, those never block the target.
 
 ``python reachability.py --scene pie`` prints the tables and writes them to
-``docs/reachability-<scene>.md``. :func:`check_against_planner` compares the flood fill's
+``docs/reachability-<scene>.md``, and stores the scene's ceilings in ``results/ceilings.json``,
+keyed by the scene's settings and the grid step, where every later run of that scene reads
+them (:func:`scene_ceilings`; a scene nobody has analysed is computed then). :func:`check_against_planner` compares the flood fill's
 verdicts with the RRT of ``planning.py`` (an independent search in continuous joint space).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
+import json
 import math
 import os
 import sys
@@ -45,6 +49,8 @@ from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_OBSTACLES, N_TARGETS, NO_CON
                    TARGET_NAMES, Scene, SceneConfig, _first_contact)
 
 GRID_STEP = 0.05        # rad, the flood fill's joint-space resolution (the agent's full-speed step)
+# The ceilings of every analysed scene, committed: a run of a named scene reads them there.
+KNOWN_CEILINGS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "ceilings.json")
 
 
 # --------------------------------------------------------------------------- the flood fill
@@ -231,6 +237,7 @@ class TargetAnalysis:
     ceiling_aware: float           # a path in every context where one exists, at presence p
     blocked_by_others: list        # own combinations reachable without the others' boxes only
     other_arm_reaches: bool        # the arm that is not ``arm`` touches it in the empty context
+    open_with: list                # own combinations reachable with every other box present
 
 
 def analyse(scene: Scene, p: float | None = None) -> list[TargetAnalysis]:
@@ -258,12 +265,13 @@ def analyse(scene: Scene, p: float | None = None) -> list[TargetAnalysis]:
         def reachable(own, others):
             return any(f.reachable(t) for f in floods[(own, others)].values())
 
-        blind, aware = ceiling_values([own for own in combos if reachable(own, 1)], p)
+        open_in = [own for own in combos if reachable(own, 1)]
+        blind, aware = ceiling_values(open_in, p)
         out.append(TargetAnalysis(
             target=t, arm=arm, floods=floods, ceiling_blind=blind, ceiling_aware=aware,
             blocked_by_others=[combination_name(own) for own in combos
                                if reachable(own, 0) and not reachable(own, 1)],
-            other_arm_reaches=empty[other].reachable(t)))
+            other_arm_reaches=empty[other].reachable(t), open_with=open_in))
     return out
 
 
@@ -278,10 +286,58 @@ def ceilings(scene: Scene, p: float | None = None) -> list[dict]:
         reachable = [own for own in combinations()
                      if any(flood_fill(scene, arm, context_of(t, own, 1), stop_at=t).reachable(t)
                             for arm in arms)]
-        blind, aware = ceiling_values(reachable, p)
-        out.append({"target": t, "context_blind": blind, "context_aware": aware,
-                    "reachable_with": ["".join(map(str, own)) for own in reachable]})
+        out.append(ceiling_row(t, reachable, p))
     return out
+
+
+def ceiling_row(target: int, reachable: list[tuple], p: float) -> dict:
+    """One target's ceilings as results files keep them, from the own-box combinations in
+    which it is reachable (with every other box present)."""
+    blind, aware = ceiling_values(reachable, p)
+    return {"target": target, "context_blind": blind, "context_aware": aware,
+            "reachable_with": ["".join(map(str, own)) for own in reachable]}
+
+
+# --------------------------------------------------------------------------- the store
+def scene_key(config: SceneConfig) -> dict:
+    """A scene's settings as JSON stores them (tuples as lists): what a ceiling is keyed by."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def read_known_ceilings(path: str = KNOWN_CEILINGS) -> dict:
+    """The committed store: scene name -> {"scene": settings, "grid_step", "ceilings"}."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:          # an installed wheel carries no store: compute
+        return {}
+
+
+def known_ceilings(config: SceneConfig, step: float = GRID_STEP,
+                   path: str = KNOWN_CEILINGS) -> list[dict] | None:
+    """The stored ceilings of the scene with exactly these settings at grid ``step``, or
+    None: a scene nobody has analysed (or a named one since changed) is computed afresh."""
+    key = scene_key(config)
+    for entry in read_known_ceilings(path).values():
+        if entry["scene"] == key and entry["grid_step"] == step:
+            return entry["ceilings"]
+    return None
+
+
+def scene_ceilings(config: SceneConfig, path: str = KNOWN_CEILINGS) -> list[dict]:
+    """:func:`ceilings` of the scene, from the store when it holds them (a flood fill of
+    every combination takes 10-30 s; the store, milliseconds)."""
+    held = known_ceilings(config, GRID_STEP, path)
+    return held if held is not None else ceilings(Scene(config))
+
+
+def remember_ceilings(name: str, config: SceneConfig, found: list[dict],
+                      path: str = KNOWN_CEILINGS) -> None:
+    """Store (or replace) the ceilings of the named scene: ``reachability.py`` does it."""
+    store = read_known_ceilings(path)
+    store[name] = {"scene": scene_key(config), "grid_step": GRID_STEP, "ceilings": found}
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(json.dumps(dict(sorted(store.items())), indent=1) + "\n")
 
 
 def ceiling_values(reachable: list[tuple], p: float) -> tuple[float, float]:
@@ -379,6 +435,10 @@ def main(argv=None) -> int:
                                                                np.random.default_rng(0))
     text = report(args.scene, scene, analysis, rows)
     print(text)
+    p = scene.config.obstacle_prob
+    remember_ceilings(args.scene, scene.config,
+                      [ceiling_row(a.target, a.open_with, p) for a in analysis])
+    print(f"stored the ceilings of {args.scene!r} in {os.path.relpath(KNOWN_CEILINGS)}")
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, f"reachability-{args.scene}.md")
     with open(path, "w", encoding="utf-8") as f:

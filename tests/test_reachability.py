@@ -3,13 +3,17 @@
 The flood fill is checked against the forward kinematics (its grid), the RRT planner (an
 independent search) and the two scenes' required properties.
 """
+import json
+
 import numpy as np
 import pytest
 
+import analysis
+import experiment
 import kinematics as kin
 import planning
 import reachability as R
-from scene import N_OBSTACLES, Scene, SceneConfig
+from scene import N_OBSTACLES, SCENES, Scene, SceneConfig
 
 OPEN, PIE = Scene(SceneConfig.preset("open")), Scene(SceneConfig.preset("pie"))
 ALL = np.ones(N_OBSTACLES, np.uint8)
@@ -35,7 +39,9 @@ def test_the_grid_is_home_aligned_and_its_points_are_the_forward_kinematics():
 def test_open_scene_every_target_reachable_with_all_nine_boxes_so_bandits_ceiling_is_100():
     for t in range(3):
         assert any(R.flood_fill(OPEN, arm, ALL, stop_at=t).reachable(t) for arm in kin.ARMS)
-    assert all(c["context_blind"] == 1.0 for c in R.ceilings(OPEN))
+    found = R.ceilings(OPEN)
+    assert all(c["context_blind"] == 1.0 for c in found)
+    assert found == R.known_ceilings(OPEN.config)       # the committed store holds the same
 
 
 @pytest.mark.parametrize("t,arm", SIDE_TARGETS)
@@ -59,7 +65,9 @@ def test_pie_side_targets_are_never_blocked_by_other_targets_boxes(t, arm):
 
 def test_pie_ceilings_at_its_presence_probability():
     p = PIE.config.obstacle_prob
-    for c in R.ceilings(PIE):
+    found = R.ceilings(PIE)
+    assert found == R.known_ceilings(PIE.config)        # the committed store holds the same
+    for c in found:
         if c["target"] == 1:                             # the centre: as in the default scene
             assert c["context_blind"] == pytest.approx(1.0)
             continue
@@ -85,6 +93,40 @@ def test_the_flood_fill_agrees_with_the_planner_on_the_pie():
         found = path is not None and planning.path_contact(PIE, arm, path, context) == t
         assert found == (own != (1, 1, 1))
         assert R.flood_fill(PIE, arm, context).reachable(t) == found
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_the_store_holds_every_named_scene_as_its_preset_makes_it(name):
+    """A named scene whose settings changed without ``reachability.py --scene NAME`` would
+    be recomputed by every run: this test says so first."""
+    assert R.known_ceilings(SceneConfig.preset(name)) is not None, \
+        f"run python reachability.py --scene {name} to store its ceilings"
+
+
+def test_a_run_reuses_the_stored_ceilings_and_computes_those_of_an_unanalysed_scene(
+        tmp_path, monkeypatch):
+    computed = []
+    monkeypatch.setattr(R, "ceilings", lambda scene: computed.append(scene.config) or ["new"])
+    store = str(tmp_path / "ceilings.json")
+    main = SceneConfig()
+    R.remember_ceilings("main", main, [{"target": 0}], path=store)
+    assert R.scene_ceilings(main, path=store) == [{"target": 0}] and computed == []
+    other = SceneConfig(obstacle_prob=0.3)              # the same geometry, another p: a key
+    assert R.scene_ceilings(other, path=store) == ["new"] and computed == [other]
+    assert R.known_ceilings(main, step=R.GRID_STEP / 2, path=store) is None   # the step too
+    assert R.scene_ceilings(main, path=str(tmp_path / "none.json")) == ["new"]  # no store
+
+
+def test_a_results_folder_keeps_its_ceilings_and_names_the_scene_they_belong_to(
+        tmp_path, monkeypatch):
+    exp = experiment.Experiment(systems=("bandit",), seeds=(0,), trials=1, checkpoint_every=1,
+                                eval_every=1, eval_trials=1)
+    monkeypatch.setattr(R, "ceilings", lambda scene: pytest.fail("the main scene is stored"))
+    found = analysis.scene_ceilings(str(tmp_path), exp)
+    assert found == R.known_ceilings(SceneConfig())
+    held = json.loads((tmp_path / "reachability.json").read_text())
+    assert held == {"scene": R.scene_key(SceneConfig()), "grid_step": R.GRID_STEP,
+                    "ceilings": found}
 
 
 def test_the_command_refuses_an_unknown_scene(capsys):
