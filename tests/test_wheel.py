@@ -79,9 +79,11 @@ def test_every_module_imports_from_the_installed_wheel(installed):
 def test_the_installed_run_paper_helps_and_runs_from_another_folder(installed):
     python, elsewhere, _ = installed
     assert "--set FIELD=VALUE" in run(python, "-m", "run_paper", "--help", cwd=elsewhere)
+    # The open scene: a wheel carries no results/ceilings.json, and its ceilings are the
+    # quickest to compute (0.1 s; the main scene's 15 s would be what this test waits for).
     run(python, "-m", "run_paper", "--systems", "bandit", "--seeds", "1", "--trials", "20",
         "--eval-every", "0", "--final-eval-trials", "2", "--jobs", "1", "--no-progress",
-        "--out", "res", cwd=elsewhere)
+        "--scene", "open", "--out", "res", cwd=elsewhere)
     for name in ("experiment.json", "summary.json", "comparison.md", "fig3_performance.png",
                  os.path.join("runs", "bandit-seed0", "log.csv.gz")):
         assert (elsewhere / "res" / name).exists(), name
