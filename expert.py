@@ -33,7 +33,7 @@ from kinematics import _arm_points
 from scene import NO_CONTACT, _move_arm
 
 N_JOINTS = 4
-RBF_PER_DIM = 5
+RBF_PER_DIM = 5          # per joint; _joint_factors writes the 5 factors out
 SUMS = {"reassoc"}       # fastmath flags of the 625-term sums (see the module docstring)
 N_FEATURES = RBF_PER_DIM ** N_JOINTS   # 625
 
@@ -84,30 +84,35 @@ class Expert:
 
 
 @njit(cache=True)
-def rbf_features(q, centres, inv_two_sigma2, out):
-    """y_i = exp(-sum_d (q_d - c_id)^2 / (2 sigma_d^2)) on the 5^4 grid (separable product).
+def _joint_factors(q, centres, inv_two_sigma2, d):
+    """The 5 Gaussian factors exp(-(q_d - c_dk)^2 / (2 sigma_d^2)) of joint d, a tuple
+    (kept in registers: the step loop calls this 4 times a step)."""
+    x, c, s = q[d], centres[d], inv_two_sigma2[d]
+    return (math.exp(-(x - c[0]) * (x - c[0]) * s), math.exp(-(x - c[1]) * (x - c[1]) * s),
+            math.exp(-(x - c[2]) * (x - c[2]) * s), math.exp(-(x - c[3]) * (x - c[3]) * s),
+            math.exp(-(x - c[4]) * (x - c[4]) * s))
 
-    The grid size is the module constant, so the compiler unrolls the short inner loops.
-    """
-    n = RBF_PER_DIM
-    if centres.shape[1] != n or out.shape[0] != n ** 4:
+
+@njit(cache=True)
+def rbf_features(q, centres, inv_two_sigma2, out):
+    """y_i = exp(-sum_d (q_d - c_id)^2 / (2 sigma_d^2)) on the 5^4 grid (separable product:
+    y = ((a0 a1) a2) a3 of the joints' factors, the last joint varying fastest)."""
+    if centres.shape[1] != RBF_PER_DIM or out.shape[0] != RBF_PER_DIM ** 4:
         raise ValueError("rbf_features needs RBF_PER_DIM centres per joint and an output "
                          "of RBF_PER_DIM ** 4 features")
-    act = np.empty((4, n))
-    for d in range(4):
-        for k in range(n):
-            diff = q[d] - centres[d, k]
-            act[d, k] = math.exp(-diff * diff * inv_two_sigma2[d])
-    a0, a1, a2, a3 = act[0], act[1], act[2], act[3]
+    a0 = _joint_factors(q, centres, inv_two_sigma2, 0)
+    a1 = _joint_factors(q, centres, inv_two_sigma2, 1)
+    a2 = _joint_factors(q, centres, inv_two_sigma2, 2)
+    e0, e1, e2, e3, e4 = _joint_factors(q, centres, inv_two_sigma2, 3)
     i = 0
-    for a in range(n):
-        for b in range(n):
+    for a in range(RBF_PER_DIM):
+        for b in range(RBF_PER_DIM):
             ab = a0[a] * a1[b]
-            for c in range(n):
+            for c in range(RBF_PER_DIM):
                 abc = ab * a2[c]
-                for e in range(n):
-                    out[i + e] = abc * a3[e]
-                i += n
+                out[i], out[i + 1], out[i + 2] = abc * e0, abc * e1, abc * e2
+                out[i + 3], out[i + 4] = abc * e3, abc * e4
+                i += RBF_PER_DIM
     return out
 
 

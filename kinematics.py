@@ -200,29 +200,43 @@ def _arm_chain(arm: str) -> ArmChain:
 
 
 @njit(cache=True)
-def _axis_rotation(axis, angle, out):
-    """Rodrigues' formula: ``out`` = rotation matrix of ``angle`` about the unit ``axis``."""
+def _rotation_about(axis, angle):
+    """Rodrigues' formula: the rotation of ``angle`` about the unit ``axis``, as its 9
+    entries in row order (a tuple: kept in registers by the compiled chain)."""
     x, y, z = axis[0], axis[1], axis[2]
     c, s = math.cos(angle), math.sin(angle)
     t = 1.0 - c
-    out[0, 0] = t * x * x + c
-    out[0, 1] = t * x * y - s * z
-    out[0, 2] = t * x * z + s * y
-    out[1, 0] = t * x * y + s * z
-    out[1, 1] = t * y * y + c
-    out[1, 2] = t * y * z - s * x
-    out[2, 0] = t * x * z - s * y
-    out[2, 1] = t * y * z + s * x
-    out[2, 2] = t * z * z + c
+    return (t * x * x + c, t * x * y - s * z, t * x * z + s * y,
+            t * x * y + s * z, t * y * y + c, t * y * z - s * x,
+            t * x * z - s * y, t * y * z + s * x, t * z * z + c)
 
 
 @njit(cache=True)
-def _matmul3(a, b, out):
-    """``out`` = a b for 3x3 matrices, written out: no BLAS, so jitted and plain Python
-    round alike. ``out`` must not be ``a`` or ``b``."""
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+def _times(a, b):
+    """The product a b of two rotations given as 9-tuples in row order, written out: no
+    BLAS, so jitted and plain Python round alike."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = b
+    return (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21,
+            a00 * b02 + a01 * b12 + a02 * b22,
+            a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21,
+            a10 * b02 + a11 * b12 + a12 * b22,
+            a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21,
+            a20 * b02 + a21 * b12 + a22 * b22)
+
+
+@njit(cache=True)
+def _entries(m):
+    """A 3x3 array's 9 entries in row order."""
+    return (m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2])
+
+
+@njit(cache=True)
+def _moved(rot, t):
+    """rot t: the offset t of a frame, seen in the world through rotation ``rot``."""
+    return (rot[0] * t[0] + rot[1] * t[1] + rot[2] * t[2],
+            rot[3] * t[0] + rot[4] * t[1] + rot[5] * t[2],
+            rot[6] * t[0] + rot[7] * t[1] + rot[8] * t[2])
 
 
 @njit(cache=True)
@@ -231,27 +245,22 @@ def _arm_points(rotations, translations, axes, tip, q, out):
 
     Writes ``out[0..3]`` (joint origins) and ``out[4]`` (scoop point) in place.
     Same arithmetic as ``pin.forwardKinematics`` on the reduced model: each joint's
-    placement in its parent, then the rotation about its axis. One scratch allocation per
-    call (the hot loop runs this every step). Compiled and unchecked: Python code calls
-    :func:`scoop_point` or :func:`both_arms_points`, which check the arm and the angles.
+    placement in its parent, then the rotation about its axis. The orientation is carried
+    as a 9-tuple, which the compiler keeps in registers (the hot loop runs this every
+    step: 2x faster than 3x3 scratch arrays, the same numbers). Compiled and unchecked:
+    Python code calls :func:`scoop_point` or :func:`both_arms_points`, which check the arm
+    and the angles.
     """
-    work = np.empty((3, 3, 3))
-    rot, placed, turn = work[0], work[1], work[2]
-    for i in range(3):
-        for j in range(3):
-            rot[i, j] = 1.0 if i == j else 0.0
+    rot = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     px = py = pz = 0.0
     for k in range(4):
-        t = translations[k]                                  # pos += rot @ t
-        px += rot[0, 0] * t[0] + rot[0, 1] * t[1] + rot[0, 2] * t[2]
-        py += rot[1, 0] * t[0] + rot[1, 1] * t[1] + rot[1, 2] * t[2]
-        pz += rot[2, 0] * t[0] + rot[2, 1] * t[1] + rot[2, 2] * t[2]
-        _matmul3(rot, rotations[k], placed)                  # rot = rot @ R_k @ R(axis_k, q_k)
-        _axis_rotation(axes[k], q[k], turn)
-        _matmul3(placed, turn, rot)
+        dx, dy, dz = _moved(rot, translations[k])            # pos += rot @ t
+        px, py, pz = px + dx, py + dy, pz + dz
+        rot = _times(_times(rot, _entries(rotations[k])),      # rot = rot @ R_k @ R(axis_k, q_k)
+                     _rotation_about(axes[k], q[k]))
         out[k, 0], out[k, 1], out[k, 2] = px, py, pz
-    for i in range(3):
-        out[4, i] = out[3, i] + (rot[i, 0] * tip[0] + rot[i, 1] * tip[1] + rot[i, 2] * tip[2])
+    dx, dy, dz = _moved(rot, tip)
+    out[4, 0], out[4, 1], out[4, 2] = out[3, 0] + dx, out[3, 1] + dy, out[3, 2] + dz
 
 
 def scoop_point(arm: str, q) -> np.ndarray:

@@ -77,7 +77,6 @@ def _grid_points(v0, v1, v2, v3, rotations, translations, axes, tip):
     out = np.empty((v0.size * v1.size * v2.size * v3.size, 3))
     rot = np.empty((5, 3, 3))            # rot[k]: orientation after joints 0..k-1
     pos = np.zeros((5, 3))               # pos[k]: origin of joint k (after its placement)
-    placed, turn = np.empty((3, 3)), np.empty((3, 3))
     rot[0] = np.eye(3)
     values = (v0, v1, v2, v3)
     index = np.zeros(4, np.int64)
@@ -90,13 +89,14 @@ def _grid_points(v0, v1, v2, v3, rotations, translations, axes, tip):
             if level >= 0:
                 index[level] += 1
             continue
-        t = translations[level]
+        above = kin._entries(rot[level])
+        offset = kin._moved(above, translations[level])
+        turned = kin._times(kin._times(above, kin._entries(rotations[level])),
+                            kin._rotation_about(axes[level], values[level][index[level]]))
         for r in range(3):
-            pos[level + 1, r] = pos[level, r] + (rot[level, r, 0] * t[0] + rot[level, r, 1] * t[1]
-                                                 + rot[level, r, 2] * t[2])
-        kin._matmul3(rot[level], rotations[level], placed)
-        kin._axis_rotation(axes[level], values[level][index[level]], turn)
-        kin._matmul3(placed, turn, rot[level + 1])
+            pos[level + 1, r] = pos[level, r] + offset[r]
+            for c in range(3):
+                rot[level + 1, r, c] = turned[3 * r + c]
         if level < 3:
             level += 1
             continue
