@@ -13,11 +13,12 @@ Each expert is one actor-critic of one arm. Per time step of a trial (Algorithm 
     W_j   += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y
 
 Why a module of its own: ``expert.py`` runs these equations compiled, with the TD update and
-the next step's five 625-term sums fused into one pass over the features and those sums
-reassociated into vector lanes (docs/performance.md), which is what makes the protocol fast
+the next step's five 625-term sums fused into one pass over the features, those sums
+reassociated into vector lanes and each multiply-add fused into one instruction
+(docs/performance.md), which is what makes the protocol fast
 and the equations hard to see. Here each is a few lines in the paper's symbols, and
 ``tests/test_actor_critic.py`` checks the compiled kernels against them on random inputs:
-the updated weights bit for bit, values and outputs to 1e-12. The agent itself runs two of
+the updated weights to one rounding, values and outputs to 1e-12. The agent itself runs two of
 them, once per trial: the noise scale S, and the TD update of the trial's last transition,
 which waits for goal matching to give its reward.
 

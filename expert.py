@@ -12,13 +12,15 @@ with ``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python (tests/te
 compares the two). All sums are written out (no BLAS calls). The compiled kernels trust their
 inputs and are private (``_``); the agent's methods are the checked way in.
 
-The 625-term sums of the critic and the actor are compiled with ``fastmath={"reassoc"}``:
-summed in one running total they are chains of 625 dependent additions, which bounded the
-whole loop; reassociated, the compiler splits them into vector lanes (the five sums of a
-step: 0.73 -> 0.26 us). Their last bits then differ from the plain run's in-order sums: after
-10,000 trials of C-GRAIL every expert's weights agree with the in-order code's to 1e-14 of
-their size, and the per-trial logs are identical: the golden log test, and every line of the
-reference protocol (docs/performance.md).
+The 625-term passes of the critic and the actor are compiled with
+``fastmath={"reassoc", "contract"}`` (:data:`SUMS`): summed in one running total they are
+chains of 625 dependent additions, which bounded the whole loop; reassociated, the compiler
+splits them into vector lanes (the five sums of a step: 0.73 -> 0.26 us); contracted, each
+multiply-add (a weight's update, a term of a sum) is one fused instruction that rounds once
+instead of twice, which halves the arithmetic of the TD pass, the loop's bound. The last bits
+then differ from the plain equations': an updated weight by at most one rounding, values
+and outputs by ~1e-15, and the per-trial logs are identical: the golden log test, and every
+line of the reference protocol (docs/performance.md).
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from scene import NO_CONTACT, _move_arm
 
 N_JOINTS = 4
 RBF_PER_DIM = 5          # per joint; _joint_factors writes the 5 factors out
-SUMS = {"reassoc"}       # fastmath flags of the 625-term sums (see the module docstring)
+SUMS = {"reassoc", "contract"}   # fastmath flags of the 625-term passes (module docstring)
 N_FEATURES = RBF_PER_DIM ** N_JOINTS   # 625
 
 # The step loop's inputs as named bundles (numba compiles namedtuples of arrays and numbers).
@@ -104,15 +106,17 @@ def rbf_features(q, centres, inv_two_sigma2, out):
     a1 = _joint_factors(q, centres, inv_two_sigma2, 1)
     a2 = _joint_factors(q, centres, inv_two_sigma2, 2)
     e0, e1, e2, e3, e4 = _joint_factors(q, centres, inv_two_sigma2, 3)
-    i = 0
     for a in range(RBF_PER_DIM):
         for b in range(RBF_PER_DIM):
             ab = a0[a] * a1[b]
             for c in range(RBF_PER_DIM):
                 abc = ab * a2[c]
-                out[i], out[i + 1], out[i + 2] = abc * e0, abc * e1, abc * e2
-                out[i + 3], out[i + 4] = abc * e3, abc * e4
-                i += RBF_PER_DIM
+                i = 125 * a + 25 * b + 5 * c     # from the loop counters: never negative,
+                out[i] = abc * e0                # so the compiler drops the wrap-around test
+                out[i + 1] = abc * e1
+                out[i + 2] = abc * e2
+                out[i + 3] = abc * e3
+                out[i + 4] = abc * e4
     return out
 
 
@@ -155,7 +159,7 @@ def _value_and_action(y, actor_w, actor_b, critic_w, critic_b, o):
 
 @njit(cache=True)
 def td_error(reward, gamma, v_next, v_prev):
-    """delta = r + gamma V_t - V_{t-1} (kept out of the reassociated functions)."""
+    """delta = r + gamma V_t - V_{t-1} (kept out of the fast-math functions)."""
     return reward + gamma * v_next - v_prev
 
 
@@ -172,8 +176,9 @@ def _td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_
     at ``y_next`` with the updated weights, in one pass over the features.
 
     The step loop's every step does both; in one pass each weight is loaded and stored once
-    (1.6x faster). The updated weights are those of ``actor_critic.td_update``, bit for bit;
-    the sums are formed as :func:`_value_and_action` forms them. Writes ``o``, returns
+    (1.6x faster). The updated weights are those of ``actor_critic.td_update`` to one
+    rounding (each update is one fused multiply-add); the sums are formed as
+    :func:`_value_and_action` forms them. Writes ``o``, returns
     V(y_next).
     """
     delta = td_error(reward, gamma, v_next, v_prev)
@@ -247,10 +252,12 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
         for j in range(4):
             noise[j] += c.noise_smoothing * (c.noise_sd * rng.standard_normal() - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)          # Alg.1 L22
-        buffers.command_log[t] = command
+        for j in range(4):                   # element by element: a row copy costs 3x
+            buffers.command_log[t, j] = command[j]
         hit = _move_arm(q, command, c.max_speed, c.dt, chain, objects, present,    # Alg.1 L23
                        points, p_prev)
-        buffers.q_log[t + 1] = q                                      # Alg.1 L24
+        for j in range(4):                                            # Alg.1 L24
+            buffers.q_log[t + 1, j] = q[j]
         if hit != NO_CONTACT or t == c.n_steps - 1:                   # Alg.1 L21: the end
             break
         rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y_next)

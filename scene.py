@@ -543,5 +543,5 @@ def _move_arm(q, command, max_speed, dt, chain, objects, present, points, p_prev
     _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
     hit = _first_contact(p_prev, points[4], objects.centres, objects.radius, objects.box_lo,
                         objects.box_hi, present)
-    p_prev[:] = points[4]
+    p_prev[0], p_prev[1], p_prev[2] = points[4, 0], points[4, 1], points[4, 2]
     return hit

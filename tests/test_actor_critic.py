@@ -1,7 +1,8 @@
 """The compiled kernels of expert.py compute the plain equations of actor_critic.py.
 
-On random inputs: the updated weights bit for bit (no sum is involved), the critic's value
-and the actor's output to 1e-12 (the kernels reassociate their 625-term sums, expert.SUMS),
+On random inputs: the updated weights to one rounding (the kernels fuse each multiply-add,
+expert.SUMS), the critic's value and the actor's output to 1e-12 (they reassociate their
+625-term sums),
 and the noise filter and the command of a whole compiled trial to the same tolerance.
 """
 import numpy as np
@@ -75,8 +76,9 @@ def test_td_update_is_the_compiled_step_of_the_loop(seed):
     o_fused = o.copy()
     v_fused = _td_update_and_act(y, y_next, o_fused, command, v_prev, v_next, reward, gamma,
                                  lr_critic, lr_actor, *(getattr(fused, w) for w in WEIGHTS))
-    for name in WEIGHTS:                                   # the same weights, bit for bit
-        np.testing.assert_array_equal(getattr(fused, name), getattr(plain, name), err_msg=name)
+    for name in WEIGHTS:                            # the same weights, to one rounding
+        np.testing.assert_allclose(getattr(fused, name), getattr(plain, name), rtol=1e-15,
+                                   atol=1e-16, err_msg=name)
     assert v_fused == pytest.approx(ac.critic_value(y_next, plain.critic_w, plain.critic_b),
                                     rel=1e-12)
     np.testing.assert_allclose(o_fused, ac.actor_output(y_next, plain.actor_w, plain.actor_b),

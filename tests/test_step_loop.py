@@ -1,7 +1,7 @@
 """The compiled step loop agrees with its own source run as plain Python (NUMBA_DISABLE_JIT=1).
 
-The compiled 625-term sums are reassociated into vector lanes (``expert.SUMS``), the plain
-ones run in feature order: steps and contacts must agree exactly, angles, values and weights
+The compiled 625-term sums are reassociated into vector lanes and their multiply-adds fused
+(``expert.SUMS``), the plain ones run in feature order, rounding twice: steps and contacts must agree exactly, angles, values and weights
 to the last few bits.
 """
 import os
