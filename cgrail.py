@@ -22,9 +22,9 @@ import numpy as np
 
 import checks as check
 import kinematics as kin
-from actor_critic import Transition, noise_scale, td_update
-from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, draw_index,
-                    rbf_grid, _run_steps)
+from actor_critic import Transition, noise_scale
+from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, draw_index, mean,
+                    rbf_grid, td_update, _run_steps)
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")
@@ -219,7 +219,7 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     if half == 0:
         return 0.0, 0.0, 0.0
     window = np.array(cp_history)[-2 * half:]
-    older, recent = float(window[:half].mean()), float(window[half:].mean())
+    older, recent = mean(window[:half]), mean(window[half:])
     return older, recent, recent - older
 
 

@@ -275,14 +275,52 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
 
 
 # ---------------------------------------------------------------------------------------
-# The selectors' draw, outside the loop but here with the other code kept fast
+# Once-a-trial arithmetic of the agent, here with the other code kept fast: each helper is
+# the plain numpy expression it names, the same numbers bit for bit (tests/test_components.py)
 # ---------------------------------------------------------------------------------------
 
 def draw_index(rng: np.random.Generator, p: np.ndarray) -> int:
     """The index ``rng.choice(len(p), p=p)`` draws, drawn as it draws it: one uniform
     through the cumulative sum, so the same index and the same random stream (tested in
     tests/test_components.py). Without Generator.choice's argument checks, which take
-    about 25 us: two draws per trial would add 4-8% to the protocol's time."""
-    cdf = p.cumsum()
-    cdf /= cdf[-1]
-    return int(cdf.searchsorted(rng.random(), side="right"))
+    about 25 us: two draws per trial would add 4-8% to the protocol's time. The cumulative
+    sum of a few probabilities is summed in Python floats, in numpy's order (left to right),
+    and the count of its normalised values <= u is ``searchsorted(u, side="right")``."""
+    total, cdf = 0.0, []
+    for x in p.tolist():
+        total += x
+        cdf.append(total)
+    u = rng.random()
+    return sum(c / total <= u for c in cdf)
+
+
+def mean(values) -> float:
+    """``float(np.mean(values))``, bit for bit: the reduction and the division that np.mean
+    runs, without its wrapper (2-3 us a call, twice a trial)."""
+    arr = np.asarray(values, dtype=float)
+    return float(np.add.reduce(arr) / arr.size)
+
+
+def td_update(expert: Expert, step: Transition, reward: float, v_next: float, gamma: float,
+              lr_critic: float, lr_actor: float) -> float:
+    """``actor_critic.td_update``, compiled: the same weights bit for bit (no fused
+    multiply-add here), a few us instead of 15. The agent's last step of each trial."""
+    return _td_update(step.y, step.v, step.o, step.command, reward, v_next, gamma, lr_critic,
+                      lr_actor, expert.actor_w, expert.actor_b, expert.critic_w, expert.critic_b)
+
+
+@njit(cache=True)
+def _td_update(y, v, o, command, reward, v_next, gamma, lr_critic, lr_actor, actor_w, actor_b,
+               critic_w, critic_b):
+    """The kernel of :func:`td_update`: ``actor_critic.td_update``'s operations in its order."""
+    delta = td_error(reward, gamma, v_next, v)
+    step_c = lr_critic * delta
+    for i in range(y.shape[0]):
+        critic_w[i] += step_c * y[i]
+    critic_b[0] += step_c
+    for j in range(actor_w.shape[0]):
+        a = actor_step(lr_actor, delta, command[j], o[j])
+        for i in range(y.shape[0]):
+            actor_w[j, i] += a * y[i]
+        actor_b[j] += a
+    return delta

@@ -9,7 +9,8 @@ import kinematics as kin
 from actor_critic import Transition, td_update
 from cgrail import CM, GM, Config, chi, competence_improvement, is_new_goal, \
     normalised_event, softmax
-from expert import N_FEATURES, Expert, draw_index, rbf_features, rbf_grid
+import expert
+from expert import N_FEATURES, Expert, draw_index, mean, rbf_features, rbf_grid
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
@@ -203,6 +204,30 @@ def test_draw_index_is_the_draw_of_generator_choice():
         p = softmax(np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4), 0.01)
         assert [int(a.choice(len(p), p=p)) for _ in range(30)] == [draw_index(b, p) for _ in range(30)]
         assert a.bit_generator.state == b.bit_generator.state
+
+
+@given(st.lists(st.sampled_from([k / 20 for k in range(21)]) | st.floats(0, 1), min_size=1,
+                max_size=40))
+def test_the_mean_helper_is_np_mean_bit_for_bit(values):
+    """Sums of many terms depend on their order: the helper must sum as numpy does."""
+    assert mean(values) == float(np.mean(values))
+    assert mean(np.array(values)[:len(values) // 2 + 1]) == float(np.array(values)[:len(values) // 2 + 1].mean())
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_compiled_last_step_update_is_td_update_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    plain, compiled = Expert(0, 0), Expert(0, 1)
+    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+        getattr(plain, name)[:] = rng.normal(0, 0.5, getattr(plain, name).shape)
+        getattr(compiled, name)[:] = getattr(plain, name)
+    step = Transition(rng.random(N_FEATURES), float(rng.normal()), rng.random(4), rng.random(4))
+    reward = float(rng.choice([1.0, -1.0, -0.5, 0.0]))
+    a = td_update(plain, step, reward, 0.0, 0.99, 0.02, 0.4)
+    b = expert.td_update(compiled, step, reward, 0.0, 0.99, 0.02, 0.4)
+    assert a == b
+    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(plain, name), err_msg=name)
 
 
 def test_the_goal_selector_averages_the_absolute_competence_change_by_default():
