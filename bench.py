@@ -21,18 +21,22 @@ Prints, as medians over repeats with their spread (min, max):
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
 
 import cgrail
 from cgrail import SYSTEMS, Agent, Config
+import experiment as ex
 from experiment import PAPER_PROTOCOL
+from run_paper import LONGEST_FIRST
 from expert import Expert
 from scene import N_TARGETS, Scene, SceneConfig
 
@@ -69,20 +73,45 @@ def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     cgrail._run_steps = timed
     try:
         agent = Agent(Config.preset(system), np.random.default_rng(seed))
-        for _ in range(max(1, skip)):
-            agent.run_trial()
+        log = [ex.log_row(agent.run_trial()) for _ in range(max(1, skip))]
         inside[0], calls[0] = 0.0, 0
         start = time.perf_counter()
-        steps = sum(agent.run_trial().steps for _ in range(trials))
+        records = [agent.run_trial() for _ in range(trials)]
         elapsed = time.perf_counter() - start
     finally:
         cgrail._run_steps = compiled
+    steps = sum(r.steps for r in records)
+    log += [ex.log_row(r) for r in records]
     return {"system": system, "trials_per_s": trials / elapsed, "us_per_step": elapsed / steps * 1e6,
             "loop_us_per_step": inside[0] / steps * 1e6,
             "outside_us_per_trial": (elapsed - inside[0]) / trials * 1e6,
             "outside_share": 1 - inside[0] / elapsed, "steps_per_trial": steps / trials,
-            "loop_calls": calls[0],
+            "loop_calls": calls[0], **harness_costs(agent, log, seed),
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def harness_costs(agent: Agent, log: list, seed: int, eval_trials: int = 20) -> dict:
+    """What a run spends beside its training trials, measured on this agent and its log:
+    a held-out trial (learning off), a checkpoint split into its agent part and its log
+    part per row, and the gzipped log per row (tests/test_bench.py runs it small)."""
+    start = time.perf_counter()
+    ex.held_out_evaluation(agent, np.random.default_rng([seed, 1]), eval_trials)
+    held_out = (time.perf_counter() - start) / (eval_trials * len(agent.known_goals) or 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        def timed_save(rows):
+            state = {"format_version": ex.FORMAT_VERSION, "system": "bench", "seed": seed,
+                     "agent": agent, "log": rows, "evaluation": [], "started_at": [0]}
+            os.makedirs(ex.run_dir(tmp, "bench", seed), exist_ok=True)
+            t = time.perf_counter()
+            ex.save_checkpoint(tmp, state)
+            return time.perf_counter() - t
+        agent_only, with_log = timed_save([]), timed_save(log)
+        t = time.perf_counter()
+        ex.write_log(os.path.join(tmp, "log.csv.gz"), log)
+        log_write = time.perf_counter() - t
+    return {"held_out_s": held_out, "checkpoint_agent_s": agent_only,
+            "checkpoint_row_s": max(with_log - agent_only, 0.0) / len(log),
+            "log_row_s": log_write / len(log)}
 
 
 def all_experts_peak_mb() -> dict:
@@ -132,11 +161,141 @@ def real_mean_steps(path: str = REFERENCE_SUMMARY) -> dict | None:
         return None
 
 
+# --------------------------------------------------------------------------- the protocol
+def startup_costs() -> dict:
+    """The main process's start (interpreter and imports, until it could start the sweep),
+    and a worker's first trial with the kernels loaded from numba's cache and compiled
+    afresh (a fresh clone's first run: every worker compiles at once)."""
+    def timed(code, env=None):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], cwd=HERE, check=True,
+                       env=dict(os.environ, **(env or {})), capture_output=True)
+        return time.perf_counter() - t
+    first = ("import numpy as np; from cgrail import Agent, Config; "
+             "Agent(Config(), np.random.default_rng(0)).run_trial()")
+    with tempfile.TemporaryDirectory() as cache:
+        cold = timed(first, {"NUMBA_CACHE_DIR": cache})
+    return {"main_s": timed("import run_paper"), "worker_warm_s": timed(first),
+            "worker_cold_s": cold}
+
+
+def outputs_costs(rows: tuple = (400, 2400)) -> dict:
+    """summary.json, comparison.md and the figures of a finished folder, timed by
+    run_paper.py itself (timing.json) on two small real runs: a fixed part and a part per
+    log row, to be scaled to the protocol's rows."""
+    seconds = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in rows:
+            out = os.path.join(tmp, str(n))
+            subprocess.run([sys.executable, os.path.join(HERE, "run_paper.py"), "--systems",
+                            "c_grail,bandit", "--seeds", "1", "--trials", str(n // 2),
+                            "--eval-every", str(n // 4), "--final-eval-trials", "5", "--jobs",
+                            "1", "--no-progress", "--out", out], cwd=HERE, check=True,
+                           capture_output=True)
+            t = ex.read_json(ex.timing_path(out))
+            seconds.append(t["outputs_ended"] - t["sweep_ended"])
+    per_row = max(seconds[1] - seconds[0], 0.0) / (rows[1] - rows[0])
+    return {"fixed_s": seconds[0] - per_row * rows[0], "row_s": per_row}
+
+
+def schedule(durations: list[float], cores: int) -> float:
+    """The sweep's wall time: each task, in order, to the first core free (as joblib hands
+    them out), so the last tasks may run while other cores idle."""
+    free = [0.0] * cores
+    for d in durations:
+        free[free.index(min(free))] += d
+    return max(free)
+
+
+def projection(measured: dict, real_steps: dict, startup: dict, outputs: dict, cores: int,
+               protocol: dict = PAPER_PROTOCOL, cold: bool = True) -> dict:
+    """The full protocol's wall time from the measured costs, by part (seconds of wall
+    time: the sweep's parts are core-seconds divided among the cores)."""
+    pr = protocol
+    evals = (pr["trials"] // pr["eval_every"]) * N_TARGETS * pr["eval_trials"]
+    finals = N_TARGETS * pr["final_eval_trials"]
+    checkpoints = pr["trials"] // pr["checkpoint_every"]
+    mean_rows = pr["trials"] * (1 + 1 / checkpoints) / 2            # the log in a checkpoint
+    run_parts, durations = {}, {}
+    for s in SYSTEMS:
+        m = measured[s]
+        parts = {"compiled loop": pr["trials"] * real_steps[s] * m["loop_us_per_step"] * 1e-6,
+                 "per-trial Python": pr["trials"] * m["outside_us_per_trial"] * 1e-6,
+                 "held-out evaluations": (evals + finals) * m["held_out_s"],
+                 "checkpoints and logs": checkpoints * (m["checkpoint_agent_s"]
+                                                        + mean_rows * m["checkpoint_row_s"])
+                                         + pr["trials"] * m["log_row_s"]}
+        run_parts[s] = parts
+        durations[s] = sum(parts.values())
+    order = sorted(((s, k) for s in SYSTEMS for k in range(pr["seeds"])),
+                   key=lambda run: (LONGEST_FIRST.index(run[0]), run[1]))
+    first = startup["worker_cold_s" if cold else "worker_warm_s"]
+    tasks = [durations[s] + (first if i < cores else 0.0) for i, (s, _) in enumerate(order)]
+    sweep = schedule(tasks, cores)
+    busy = sum(tasks)
+    parts = {name: sum(run_parts[s][name] for s, _ in order) / cores for name in run_parts[SYSTEMS[0]]}
+    parts["start-up and compilation"] = startup["main_s"] + first * min(cores, len(order)) / cores
+    parts["analysis and figures"] = outputs["fixed_s"] + outputs["row_s"] * len(order) * pr["trials"]
+    parts["cores idle at the end"] = (cores * sweep - busy) / cores
+    return {"parts": parts, "wall_s": sum(parts.values()), "per_run_s": durations}
+
+
+def account(folder: str, loop_us_per_step: dict | None = None) -> dict:
+    """Where a measured protocol's wall time went, from the timing.json files that
+    run_paper.py wrote (seconds of wall time, as :func:`projection` gives them). The
+    training trials are split into the compiled loop and per-trial Python with the loop's
+    cost per step measured by this benchmark, when given."""
+    top = ex.read_json(ex.timing_path(folder))
+    runs = [ex.read_json(p) for p in sorted(glob.glob(os.path.join(folder, "runs", "*", "timing.json")))]
+    cores = top["workers"] if (top.get("workers") or -1) > 0 else top["cores"]
+    sweep = top["sweep_ended"] - top["sweep_started"]
+    total = lambda phase: sum(r["seconds"].get(phase, 0.0) for r in runs) / cores  # noqa: E731
+    loop = (sum(r["steps"] * loop_us_per_step[r["system"]] * 1e-6 for r in runs) / cores
+            if loop_us_per_step else None)
+    trials = total("trials")
+    parts = {"compiled loop": loop, "per-trial Python": trials - loop if loop else None,
+             "training trials (loop and Python)": None if loop else trials,
+             "held-out evaluations": total("evaluations") + total("final evaluation"),
+             "checkpoints and logs": total("checkpoints") + total("log and final.json"),
+             "start-up and compilation": (top["sweep_started"] - top["process_started"])
+             + total("first trial") + total("state")}
+    workers: dict = {}
+    for r in runs:
+        workers.setdefault(r["pid"], []).append(r)
+    spawn = sum(min(r["started"] for r in rs) - top["sweep_started"] for rs in workers.values())
+    tail = sum(top["sweep_ended"] - max(r["ended"] for r in rs) for rs in workers.values())
+    tail += (cores - len(workers)) * sweep                          # a worker never used
+    in_tasks = sum(r["ended"] - r["started"] for r in runs) / cores
+    named = sum(v for k, v in parts.items() if v is not None and k != "start-up and compilation")
+    parts["start-up and compilation"] += spawn / cores
+    parts["cores idle at the end"] = tail / cores
+    parts["analysis and figures"] = top["outputs_ended"] - top["sweep_ended"]
+    parts["the rest (between tasks, the log in memory)"] = (
+        sweep - in_tasks - (spawn + tail) / cores) + (in_tasks - named - total("first trial")
+                                                      - total("state"))
+    return {"parts": {k: v for k, v in parts.items() if v is not None},
+            "wall_s": top["outputs_ended"] - top["process_started"], "cores": cores,
+            "runs": len(runs)}
+
+
+def print_parts(title: str, result: dict) -> None:
+    print(title)
+    for name, seconds in result["parts"].items():
+        print(f"  {name:45s} {seconds:7.1f} s  {seconds / result['wall_s']:6.1%}")
+    print(f"  {'total':45s} {result['wall_s']:7.1f} s  ({result['wall_s'] / 60:.1f} min)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer repeats and trials")
     p.add_argument("--repeats", type=int, default=None, help="repeats per measurement")
+    p.add_argument("--account", metavar="FOLDER", help="also break down the protocol measured "
+                   "in FOLDER (a finished run_paper.py folder with its timing.json files) and "
+                   "set the projection beside it")
     args = p.parse_args(argv)
+    if args.account and not os.path.isfile(ex.timing_path(args.account)):
+        p.error(f"--account {args.account}: no {ex.timing_path(args.account)} (a folder that "
+                "run_paper.py finished with this version writes one)")
     if args.repeats is not None and args.repeats < 1:
         p.error("--repeats must be at least 1")
     repeats = args.repeats or (3 if args.quick else 5)
@@ -191,13 +350,22 @@ def main(argv=None) -> int:
     print(f"\nC-Transfer worst case: {worst['experts']} experts, {worst['weights_mb']:.0f} MB of "
           f"weights, process peak {worst['peak_mb']:.0f} MB")
 
+    print("\n== start-up, compilation, analysis and figures (subprocesses)")
+    startup, outputs = startup_costs(), outputs_costs()
+    print(f"main process to the sweep {startup['main_s']:.1f} s; a worker's first trial "
+          f"{startup['worker_warm_s']:.1f} s (cached kernels), {startup['worker_cold_s']:.1f} s "
+          f"(compiled: a fresh clone); figures {outputs['fixed_s']:.1f} s + "
+          f"{outputs['row_s'] * 1e6:.1f} us per log row")
+    projected = projection(measured, real, startup, outputs, cores)
     pr = PAPER_PROTOCOL
-    trials_per_run = (pr["trials"] * (1 + N_TARGETS * pr["eval_trials"] / pr["eval_every"])
-                      + N_TARGETS * pr["final_eval_trials"])
-    seconds = sum(pr["seeds"] * trials_per_run * per_trial[s] * 1e-6 for s in SYSTEMS) / cores
-    print(f"\nprojected full protocol (4 x {pr['seeds']} x {pr['trials']:,} trials, with the held-out "
-          f"evaluations) on {cores} cores: {seconds / 60:.0f} min (checkpoints, figures and "
-          "compilation come on top)")
+    print_parts(f"\n== projected full protocol (4 x {pr['seeds']} x {pr['trials']:,} trials, "
+                f"held-out evaluations, checkpoints, a fresh clone's compilation) on {cores} "
+                "cores", projected)
+    if args.account:
+        measured_wall = account(args.account, {s: measured[s]["loop_us_per_step"] for s in SYSTEMS})
+        print_parts(f"\n== measured: {args.account} ({measured_wall['runs']} runs on "
+                    f"{measured_wall['cores']} cores, from its timing.json files)", measured_wall)
+        print(f"projection / measured: {projected['wall_s'] / measured_wall['wall_s']:.3f}")
     return 0
 
 

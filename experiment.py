@@ -9,9 +9,11 @@ layout of a results folder,
         .lock                        held by the task that computes the run
         checkpoint.pkl               the run's whole state (agent, Generator, log so far, held-out)
         progress.txt                 trials done, for the progress bar
+        timing.json                  where the task's time went (bench.py --account reads it)
         log.csv.gz                   one line per trial (cgrail.TrialRecord)
         final.json                   held-out evaluations and the goals' summaries
     <out>/summary.json, comparison.md, reachability.json, *.png   (analysis.py, plots.py)
+    <out>/timing.json                the invocation's phases: start-up, sweep, figures
 
 how each file is written (atomically: write, then rename) and read back, and the held-out
 trials that both the evaluation and the replay run (section V has none: the paper measures
@@ -20,6 +22,7 @@ performance on the attempts the agent chooses).
 from __future__ import annotations
 
 import ast
+import contextlib
 import csv
 import dataclasses
 import gzip
@@ -268,6 +271,33 @@ def write_progress(out: str, system: str, seed: int, trials: int) -> None:
     save_atomically(progress_path(out, system, seed), lambda f: f.write(b"%d" % trials))
 
 
+def timing_path(out: str, system: str | None = None, seed: int | None = None) -> str:
+    """A run's timing.json (the folder's own without a run)."""
+    folder = out if system is None else run_dir(out, system, seed)
+    return os.path.join(folder, "timing.json")
+
+
+class Stopwatch:
+    """Seconds spent in named phases (``with watch("checkpoints"): ...``), and when the
+    watch was started and last read (time.time()): what timing.json holds."""
+
+    def __init__(self):
+        self.started = time.time()
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, phase: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[phase] = self.seconds.get(phase, 0.0) + time.perf_counter() - start
+
+    def record(self, **counts) -> dict:
+        return {"started": self.started, "ended": time.time(), "pid": os.getpid(),
+                "seconds": self.seconds, **counts}
+
+
 def read_progress(out: str, system: str, seed: int) -> int:
     try:
         with open(progress_path(out, system, seed)) as f:
@@ -416,13 +446,14 @@ def goal_summaries(agent: Agent) -> list[dict]:
     return out
 
 
-def write_final(out: str, state: dict, exp: Experiment) -> None:
-    """A finished run's log and final.json (held-out evaluations, the goals' summaries)."""
+def write_final(out: str, state: dict, exp: Experiment, evaluation: dict | None = None) -> None:
+    """A finished run's log and final.json (held-out evaluations, the goals' summaries);
+    ``evaluation``: the final evaluation if already computed."""
     system, seed, agent = state["system"], state["seed"], state["agent"]
     digest = write_log(log_path(out, system, seed), state["log"])
     write_json(final_path(out, system, seed),
                {"evaluation": state["evaluation"], "goals": goal_summaries(agent),
-                "final_evaluation": final_evaluation(agent, exp, seed),
+                "final_evaluation": evaluation or final_evaluation(agent, exp, seed),
                 "started_at": state["started_at"], "log_sha256": digest})
 
 

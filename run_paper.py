@@ -40,6 +40,7 @@ PROGRESS_EVERY = 100        # trials between updates of a run's progress file
 # Scheduling order: mean steps per trial over whole reference runs 266, 326, 111 and 53.
 LONGEST_FIRST = ("smart_c_bandit", "c_transfer", "c_grail", "bandit")
 SCHEDULER_TIMEOUT = 10      # s to reach a dask scheduler given by --scheduler
+IMPORTED = time.time()      # (process_started's fallback)
 
 
 class UsageError(Exception):
@@ -138,25 +139,38 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
         main.check_alive()
         save(*args)
 
+    watch = ex.Stopwatch()                         # where the time goes: bench.py --account
     ex.make_run_dir(out, system, seed)
     with ex.RunLock(out, system, seed):
         ex.remove_temporary_files(ex.run_dir(out, system, seed))    # a killed writer's
         resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
-        state = ex.load_checkpoint(out, system, seed) if resumed else \
-            ex.fresh_state(exp, system, seed)
+        with watch("state"):
+            state = ex.load_checkpoint(out, system, seed) if resumed else \
+                ex.fresh_state(exp, system, seed)
         agent, log = state["agent"], state["log"]
         start = agent.trial
         state["started_at"].append(start)          # 0, then each resume's checkpoint
+        steps = 0
         while agent.trial < exp.trials:
-            log.append(ex.log_row(agent.run_trial()))
+            with watch("first trial" if agent.trial == start else "trials"):   # the first
+                record = agent.run_trial()         # compiles the kernels, or loads them
+            steps += record.steps
+            log.append(ex.log_row(record))
             if exp.eval_every and agent.trial % exp.eval_every == 0:
-                state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
-            if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
-                write(ex.save_checkpoint, out, state)
-            if agent.trial % PROGRESS_EVERY == 0:
-                write(ex.write_progress, out, system, seed, agent.trial)
-        write(ex.write_final, out, state, exp)
-        write(ex.write_progress, out, system, seed, agent.trial)
+                with watch("evaluations"):
+                    state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
+            with watch("checkpoints"):
+                if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
+                    write(ex.save_checkpoint, out, state)
+                if agent.trial % PROGRESS_EVERY == 0:
+                    write(ex.write_progress, out, system, seed, agent.trial)
+        with watch("final evaluation"):
+            evaluation = ex.final_evaluation(agent, exp, seed)
+        with watch("log and final.json"):
+            write(ex.write_final, out, state, exp, evaluation)
+            write(ex.write_progress, out, system, seed, agent.trial)
+        write(ex.write_json, ex.timing_path(out, system, seed),
+              watch.record(system=system, seed=seed, trials=agent.trial - start, steps=steps))
     return system, seed, agent.trial - start
 
 
@@ -319,6 +333,7 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
     the temporary files they were writing are removed before it goes on, the lock held."""
     ex.prepare(out, exp)
     with ex.FolderLock(out):
+        sweep_started = time.time()
         try:
             run_sweep(out, exp, parallel, context, progress)
         except Stopped:
@@ -326,7 +341,26 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
                 with contextlib.suppress(ResultsError), ex.RunLock(out, system, seed, wait=0):
                     ex.remove_temporary_files(ex.run_dir(out, system, seed))
             raise
-        return plots.write_outputs(out, exp)   # summary, comparison, figures
+        sweep_ended = time.time()
+        paths = plots.write_outputs(out, exp)   # summary, comparison, figures
+        ex.write_json(ex.timing_path(out), {     # for bench.py --account
+            "process_started": process_started(), "sweep_started": sweep_started,
+            "sweep_ended": sweep_ended, "outputs_ended": time.time(),
+            "workers": getattr(parallel, "n_jobs", None), "cores": os.cpu_count()})
+        return paths
+
+
+def process_started() -> float:
+    """When this process started (time.time() scale): from Linux's /proc, so that the
+    interpreter's start and the imports count; else when this module was imported."""
+    try:
+        with open("/proc/self/stat") as f:
+            ticks = int(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/stat") as f:
+            boot = next(int(line.split()[1]) for line in f if line.startswith("btime"))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, StopIteration):
+        return IMPORTED
 
 
 def regenerate(folder: str, systems: tuple | None, parallel, context, progress: bool,
