@@ -511,10 +511,8 @@ class Agent:
         if attempt.touched == NO_CONTACT or attempt.touched >= FIRST_OBSTACLE_ID:
             return None
         before_q, after_q = attempt.q_trajectory[-2], attempt.q_trajectory[-1]
-        change = self.scene.touch_event(phi, attempt.touched,
-                                        kin.both_arms_points(attempt.arm, before_q),
-                                        kin.both_arms_points(attempt.arm, after_q))
-        return normalised_event(change)
+        return normalised_event(self.scene.arm_touch_event(phi, attempt.touched, attempt.arm,
+                                                           before_q, after_q))
 
     def learn_last_step(self, expert: Expert, attempt: Attempt, gm: int, learn: bool) -> None:
         """The final transition's TD update, once GM has given its reward (V_t = 0)."""

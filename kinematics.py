@@ -280,7 +280,7 @@ def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
     out = []
     for index, arm in enumerate(ARMS):
         if index != acting_arm:
-            out.append(_home_points(arm))
+            out.append(home_points(arm))
             continue
         c = arm_chain(arm)
         points = np.empty((5, 3))
@@ -290,7 +290,8 @@ def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
 
 
 @lru_cache(maxsize=None)
-def _home_points(arm: str) -> np.ndarray:
+def home_points(arm: str) -> np.ndarray:
+    """(5, 3) FK points of ``arm`` at home (read-only, shared by every caller)."""
     c = arm_chain(arm)
     points = np.empty((5, 3))
     _arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(HOME_ANGLES, float), points)

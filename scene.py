@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 
 import checks as check
+import kinematics as kin
 from kinematics import _arm_points, _integrate
 
 N_TARGETS = 3
@@ -284,6 +285,26 @@ class Scene:
                       check_arm_points("arms_after", arms_after), out)
         return out
 
+    def arm_touch_event(self, context, touched: int, arm: int, q_before, q_after) -> np.ndarray:
+        """:meth:`touch_event` of the step in which ``arm`` (0 left, 1 right), moving from
+        the joint angles ``q_before`` to ``q_after``, touched target ``touched``, the other
+        arm at home: the agent's call, once per touch, with both arms' points computed in
+        the compiled kernel (the same map as ``touch_event`` given
+        ``kinematics.both_arms_points`` of each posture, tested)."""
+        context = check_context(context)
+        if not isinstance(touched, (int, np.integer)) or not 0 <= touched < N_TARGETS:
+            raise ValueError(f"touched must be a target id 0..{N_TARGETS - 1}, got {touched!r}")
+        if arm not in (0, 1) or isinstance(arm, bool):
+            raise ValueError(f"arm must be an arm index 0 (left) or 1 (right), got {arm!r}")
+        out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
+        xs, ys = self._pixel_xy
+        _arm_touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
+                          self.target_centres, self.target_radius ** 2, int(touched),
+                          kin.arm_chain(kin.ARMS[arm]).arrays(), int(arm),
+                          kin.home_points(kin.ARMS[1 - arm]), kin.check_q(q_before, "q_before"),
+                          kin.check_q(q_after, "q_after"), out)
+        return out
+
 
 ARM_HALF_WIDTH = 0.012   # m, half width of the drawn arm links
 SCOOP_RADIUS = 0.018     # m, radius of the drawn scoop
@@ -425,6 +446,19 @@ def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radiu
                         px, py = _arm_outline(arms[a])
                         visible = not _on_arm(x, y, px, py)
             out[r, k] = visible
+
+
+@njit(cache=True)
+def _arm_touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
+                      chain, acting, home, q_before, q_after, out):
+    """:func:`_touch_change` with the acting arm's points at ``q_before`` and ``q_after``
+    (``chain``: its ``kinematics.ChainArrays``) and the other arm's ``home`` points."""
+    before, after = np.empty((2, 5, 3)), np.empty((2, 5, 3))
+    before[1 - acting], after[1 - acting] = home, home
+    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_before, before[acting])
+    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_after, after[acting])
+    _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
+                  before, after, out)
 
 
 def check_arm_points(name: str, arm_points) -> np.ndarray:

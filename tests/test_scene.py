@@ -233,6 +233,28 @@ def test_event_maps_equal_rendering_only_on_object_state_change(paths):
                                  kin.both_arms_points(a, qs[last]))
         assert [step for step, _ in events] == [last]
         np.testing.assert_array_equal(events[0][1], fast)
+        np.testing.assert_array_equal(SCENE.arm_touch_event(ALL, touched, a, qs[last - 1], qs[last]),
+                                      fast)
+
+
+def test_the_agents_touch_event_is_touch_event_of_both_arms_points():
+    """Scene.arm_touch_event (the agent's call: the arms' points computed in the kernel)
+    gives the map of touch_event given kinematics.both_arms_points, arms over the discs."""
+    rng = np.random.default_rng(3)
+    for scene in (SCENE, Scene()):
+        for _ in range(300):
+            a, touched = int(rng.integers(2)), int(rng.integers(3))
+            chain = kin.arm_chain(kin.ARMS[a])
+            before, after = (rng.uniform(chain.lower, chain.upper) for _ in range(2))
+            context = (rng.random(N_OBSTACLES) < 0.5).astype(np.uint8)
+            np.testing.assert_array_equal(
+                scene.arm_touch_event(context, touched, a, before, after),
+                scene.touch_event(context, touched, kin.both_arms_points(a, before),
+                                  kin.both_arms_points(a, after)))
+    with pytest.raises(ValueError, match="arm must be an arm index"):
+        SCENE.arm_touch_event(ALL, 0, 2, before, after)
+    with pytest.raises(ValueError, match="q_after must have shape"):
+        SCENE.arm_touch_event(ALL, 0, 1, before, after[:3])
 
 
 def test_moving_arm_without_contact_makes_no_event():
