@@ -345,8 +345,9 @@ class Agent:
 
     def __init__(self, config: Config | None = None, rng: np.random.Generator | None = None,
                  scene: Scene | None = None):
-        if rng is None:
-            raise ValueError("rng must be the run's numpy.random.Generator (no global RNG)")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng must be the run's numpy.random.Generator (no global RNG), "
+                             f"got {rng!r}; make it with numpy.random.default_rng(seed)")
         self.config = config or Config()
         self.rng = rng
         self.scene = scene or Scene()

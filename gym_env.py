@@ -24,6 +24,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import WrapperSpec
+from gymnasium.utils import seeding
 
 import checks as check
 import kinematics as kin
@@ -69,28 +71,20 @@ class ICubReachEnv(gym.Env):
 
     # -- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """A new episode; every input is checked (:func:`check_reset`) before anything is
+        seeded, drawn or stored, so that a refused reset leaves the env as it was."""
+        options = check_reset(seed, options)
         super().reset(seed=seed)
-        if options is not None and not isinstance(options, dict):
-            raise ValueError(f"options must be a dict (or None), got {options!r}")
-        options = dict(options or {})
-        unknown = set(options) - {"context", "goal", "arm"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
-                             "use 'context', 'goal' and 'arm'")
         goal = options.get("goal")
         if goal is None:
             goal = int(self.np_random.integers(N_TARGETS))
-        elif not isinstance(goal, (int, np.integer)) or isinstance(goal, bool) \
-                or not 0 <= goal < N_TARGETS:
-            raise ValueError(f"options['goal'] must be a target index 0, 1 or 2, got {goal!r}")
         arm = options.get("arm")
         if arm is None:
             arm = kin.ARMS[int(self.np_random.integers(2))]   # both reach every target (sealed scene)
-        kin.check_arm(arm)
         context = options.get("context")
         if context is None:
             context = self.scene.sample_context(self.np_random)
-        self.context = check_context(context).copy()
+        self.context = context.copy()
         self.goal, self.arm = int(goal), arm
         self.chain = kin.arm_chain(arm).arrays()      # as the compiled world step takes it
         self.q = kin.HOME_ANGLES.copy()
@@ -185,4 +179,45 @@ class ICubReachEnv(gym.Env):
         return p + hi * (q - p)
 
 
-gym.register(id=ENV_ID, entry_point="gym_env:ICubReachEnv", max_episode_steps=None)
+def check_reset(seed, options) -> dict:
+    """``reset``'s inputs checked, without side effects: the options given, the context as
+    its 9 bits (uint8). Raises ValueError naming the option, or gymnasium's own error for a
+    seed it does not take (the same seeding call, on a Generator thrown away)."""
+    if seed is not None:
+        seeding.np_random(seed)
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"options must be a dict (or None), got {options!r}")
+    options = dict(options or {})
+    unknown = set(options) - {"context", "goal", "arm"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
+                         "use 'context', 'goal' and 'arm'")
+    goal = options.get("goal")
+    if goal is not None and (not isinstance(goal, (int, np.integer)) or isinstance(goal, bool)
+                             or not 0 <= goal < N_TARGETS):
+        raise ValueError(f"options['goal'] must be a target index 0, 1 or 2, got {goal!r}")
+    if options.get("arm") is not None:
+        kin.check_arm(options["arm"])
+    if options.get("context") is not None:
+        options["context"] = check_context(options["context"])
+    return options
+
+
+class CheckedReset(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """The outermost wrapper of ``gym.make``'s env: it refuses a bad ``reset`` before
+    gymnasium's passive checker sees it. That checker marks its first reset as done before
+    calling the env's, so a refused first reset left it without the reset's data, and its
+    first ``step`` then failed with a TypeError of its own, after a valid reset
+    (docs/robustness.md)."""
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_reset(seed, options)
+        return self.env.reset(seed=seed, options=options)
+
+
+gym.register(id=ENV_ID, entry_point="gym_env:ICubReachEnv", max_episode_steps=None,
+             additional_wrappers=(WrapperSpec("CheckedReset", "gym_env:CheckedReset", {}),))

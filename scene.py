@@ -251,9 +251,7 @@ class Scene:
         (4 joint origins and the scoop), drawn as thick blue segments and a scoop disc.
         """
         context = check_context(context)
-        targets_on = np.asarray(targets_on, dtype=bool)
-        if targets_on.shape != (N_TARGETS,):
-            raise ValueError(f"targets_on must have {N_TARGETS} entries, got {targets_on.shape}")
+        targets_on = check_targets_on(targets_on)
         arms = check_arm_points("arm_points_list", arm_points_list)
         image = np.empty((IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
         xs, ys = self._pixel_xy
@@ -451,6 +449,21 @@ def change_map(before: np.ndarray, after: np.ndarray) -> np.ndarray:
                          f"and {after.shape}")
     changed = np.any(before != after, axis=-1)
     return changed & ~is_blue(before) & ~is_blue(after)
+
+
+def check_targets_on(targets_on) -> np.ndarray:
+    """Which targets are lit, one switch per target (booleans, or 0 and 1) as a bool array;
+    a ValueError naming ``targets_on`` for anything else (2, 0.5 or nan would otherwise be
+    cast to True silently)."""
+    arr = np.asarray(targets_on)
+    if arr.shape != (N_TARGETS,):
+        raise ValueError(f"targets_on must have {N_TARGETS} entries (one per target), "
+                         f"got shape {arr.shape}")
+    if arr.dtype != bool and not (np.issubdtype(arr.dtype, np.number)
+                                  and np.all((arr == 0) | (arr == 1))):
+        raise ValueError(f"targets_on must be {N_TARGETS} switches (True/False or 0/1), "
+                         f"got {arr.tolist()}")
+    return arr.astype(bool)
 
 
 def check_context(context) -> np.ndarray:

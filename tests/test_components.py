@@ -7,7 +7,7 @@ from hypothesis import given, strategies as st
 
 import kinematics as kin
 from actor_critic import Transition, td_update
-from cgrail import CM, GM, Config, chi, competence_improvement, is_new_goal, \
+from cgrail import CM, GM, Agent, Config, chi, competence_improvement, is_new_goal, \
     normalised_event, softmax
 from expert import N_FEATURES, Expert, draw_index, rbf_features, rbf_grid
 
@@ -261,3 +261,11 @@ def test_a_system_is_its_two_switches_and_inherit_at_split_a_variant_of_any():
         assert system_of(config.context_detection, config.transfer) == system
         assert Config.preset(system, inherit_at_split=not config.inherit_at_split).system == system
     assert Config.preset("c_grail", detector_proximity_px=float("inf")).detector_proximity_px == float("inf")
+
+
+@pytest.mark.parametrize("rng", [0, None, np.random.RandomState(0)], ids=["0", "None", "RandomState"])
+def test_an_agent_refuses_an_rng_that_is_not_a_generator_when_made(rng):
+    """Refused by Agent(...), not later by the first trial's draw."""
+    with pytest.raises(ValueError, match=r"rng must be the run's numpy.random.Generator .*got "
+                                         r".*default_rng\(seed\)"):
+        Agent(Config.preset("c_grail"), rng)

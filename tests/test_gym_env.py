@@ -166,3 +166,31 @@ def test_the_envs_other_doors_refuse_bad_input_by_name(call, message):
     env.reset(seed=0)
     with pytest.raises((ValueError, RuntimeError), match=message):
         call(env)
+
+
+@pytest.mark.parametrize("bad", [dict(options={"goal": 7}), dict(options="x"),
+                                 dict(options={"arm": "middle"}), dict(seed=-1)],
+                         ids=["goal=7", "options=x", "arm=middle", "seed=-1"])
+def test_a_refused_first_reset_leaves_a_made_env_usable(bad):
+    """gymnasium's passive checker marks its first reset done before it calls the env's: a
+    refused first reset left it without the reset's data, and the first step of the valid
+    episode after it raised the checker's TypeError. The registered env's outer wrapper
+    (gym_env.CheckedReset) refuses before the checker sees the reset."""
+    env = gym.make(gym_env.ENV_ID)
+    with pytest.raises((ValueError, gym.error.Error)):
+        env.reset(**bad)
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert info["steps"] == 1
+
+
+def test_a_refused_reset_leaves_the_episode_and_the_seeding_as_they_were():
+    env = gym_env.ICubReachEnv()
+    env.reset(seed=3, options={"goal": 1, "arm": "left"})
+    before = (env.goal, env.arm, env.context.copy(), env.np_random.bit_generator.state)
+    for bad in ({"goal": 7}, {"context": [2] * 9}, {"goal": 0, "arm": "middle"}):
+        with pytest.raises(ValueError):
+            env.reset(seed=11, options=bad)
+        assert (env.goal, env.arm) == before[:2]
+        np.testing.assert_array_equal(env.context, before[2])
+        assert env.np_random.bit_generator.state == before[3]        # not reseeded by 11

@@ -427,6 +427,10 @@ def test_a_segment_starting_inside_a_target_touches_it_first():
      r"arm_points_list must have shape \(N, 5, 3\)"),
     (lambda: SCENE.render(NONE, np.zeros(3, bool), [np.full((5, 3), np.inf)]),
      "arm_points_list must be finite"),
+    (lambda: SCENE.render(NONE, [2, 0.5, np.nan], []),
+     r"targets_on must be 3 switches \(True/False or 0/1\), got \[2.0, 0.5, nan\]"),
+    (lambda: SCENE.render(NONE, ["yes", "no", ""], []), "targets_on must be 3 switches"),
+    (lambda: SCENE.render(NONE, [True, False], []), r"targets_on must have 3 entries"),
     (lambda: SCENE.touch_event(NONE, 1.5, [], []), "touched must be a target id"),
     (lambda: SCENE.touch_event(NONE, 0, np.zeros((5, 2)), []), "arms_before must have shape"),
     (lambda: SCENE.image_position(np.zeros(2)), r"point must have shape \(3,\)"),
@@ -455,5 +459,7 @@ def test_the_checked_doors_still_take_what_they_took():
     home = kin.both_arms_points(0, kin.HOME_ANGLES)
     assert SCENE.render(NONE, [False] * 3, home).shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
     assert SCENE.render(NONE, [False] * 3, np.stack(home)).shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
+    lit = SCENE.render(NONE, [0, 1, 0], home)               # 0/1 read as switches
+    np.testing.assert_array_equal(lit, SCENE.render(NONE, np.array([False, True, False]), home))
     assert SCENE.touch_event(NONE, np.int64(1), home, home).any()
     assert len(boxes_beside([list(c) for c in OPEN_TARGETS])) == N_OBSTACLES
