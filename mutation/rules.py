@@ -1,4 +1,4 @@
-"""The thirteen rules of docs/robustness.md: make each rule's change, one at a time, run the
+"""The sixteen rules of docs/robustness.md: make each rule's change, one at a time, run the
 test named for it, and put the file back.
 
     python mutation/rules.py              # every change
@@ -70,6 +70,18 @@ CHANGES = [
      "gm = GM(event, goal.goal_map)",
      "gm = int(any(GM(event, k.goal_map) for k in self.known_goals))",
      "test_rule_goal_matching_is_against_the_selected_goal_only"),
+    ("expert selector greedy (argmax)", "cgrail.py",
+     "arm = draw_index(self.rng, softmax(record.expert_values, self.config.expert_tau))",
+     "arm = int(np.argmax(record.expert_values))",
+     "test_rule_the_expert_selector_draws_at_its_temperature_not_the_greedy_arm"),
+    ("held-out trials learn", "experiment.py",
+     "attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)",
+     "attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=True, rng=rng)",
+     "test_rule_held_out_trials_leave_the_experts_weights_untouched"),
+    ("compiled loop: TD error's sign flipped", "expert.py",
+     "c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,",
+     "c.gamma, -c.lr_critic, -c.lr_actor, e.actor_w, e.actor_b,",
+     "test_rule_the_compiled_loop_learns_each_step_by_the_plain_td_update"),
 ]
 
 

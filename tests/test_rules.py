@@ -1,4 +1,4 @@
-"""Thirteen rules of the agent and the harness that no other test held (issue 20).
+"""Sixteen rules of the agent and the harness that no other test held (issues 20 and 27).
 
 Each of these rules could be changed, one at a time, with the whole suite still passing, or
 failing only in the golden log's hash, which says that something changed but not what.
@@ -10,6 +10,7 @@ one test.
 import numpy as np
 import pytest
 
+import actor_critic as ac
 import experiment
 import kinematics as kin
 import planning
@@ -112,6 +113,24 @@ def test_rule_held_out_trials_discover_no_goal():
     assert [goal.target for goal in agent.known_goals] == known
 
 
+def test_rule_held_out_trials_leave_the_experts_weights_untouched():
+    """Learning off in every held-out trial: the experts that act (the selector's best, in a
+    context the agent has met: no boxes in this scene) keep their weights and their d."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0),
+                  Scene(SceneConfig(obstacle_prob=0.0)))
+    while not (agent.known_goals and agent.known_goals[0].contexts):
+        agent.run_trial()
+    experts = [e for goal in agent.known_goals for record in goal.contexts.values()
+               for e in record.experts if e is not None]
+    weights = ("actor_w", "actor_b", "critic_w", "critic_b", "noise_decrease")
+    before = [{name: np.copy(getattr(e, name)) for name in weights} for e in experts]
+    trials = list(experiment.held_out_trials(agent, np.random.default_rng(1), 3))
+    assert len(trials) == 3 * len(agent.known_goals) and all(t.attempt.steps > 1 for t in trials)
+    for expert, saved in zip(experts, before):
+        for name in weights:
+            np.testing.assert_array_equal(getattr(expert, name), saved[name], err_msg=name)
+
+
 # --------------------------------------------------------------------------- the detector
 def test_rule_the_detector_compares_prior_prob_with_the_competence_threshold():
     """Not the learning threshold: both are 0.4 by default, so they are set apart here."""
@@ -135,6 +154,48 @@ def test_rule_the_goal_selector_draws_with_the_goal_temperature():
             agent.known_goals.append(goal)
         draws = [agent.select_goal([(), ()]) for _ in range(4000)]
         assert np.mean(draws) == pytest.approx(p, abs=0.03)
+
+
+# --------------------------------------------------------------------------- expert selector
+def test_rule_the_expert_selector_draws_at_its_temperature_not_the_greedy_arm():
+    """IV-B.5: P(arm) = softmax(expert_values / expert_tau); here [0.5, 0.55] at tau 0.05
+    gives the right arm 1 / (1 + e^-1) = 0.73 of the draws, where argmax gives it all."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    record = ContextRecord()
+    record.expert_values[:] = [0.5, 0.55]
+    arms = [agent.select_expert(record).arm for _ in range(4000)]
+    assert np.mean(arms) == pytest.approx(1 / (1 + np.exp(-1)), abs=0.03)
+
+
+# --------------------------------------------------------------------------- the step loop
+def test_rule_the_compiled_loop_learns_each_step_by_the_plain_td_update():
+    """Every step but the last of a compiled trial (expert._run_steps) changes the weights as
+    actor_critic.td_update does, delta = 0 + gamma V_t - V_{t-1} with its sign: the trial
+    replayed through the plain equations, from the same random weights."""
+    agent = Agent(Config.preset("c_grail", max_steps=6), np.random.default_rng(0))
+    rng = np.random.default_rng(5)
+    compiled = agent._new_expert(0)
+    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+        getattr(compiled, name)[:] = rng.normal(0, 0.3, getattr(compiled, name).shape)
+    plain = agent._new_expert(0)
+    plain.copy_policy_from(compiled)
+    attempt = agent.act(compiled, NONE, learn=True, rng=np.random.default_rng(6))
+    assert attempt.steps == 6                             # five steps learnt from, the last not
+    c, (centres, inv) = agent.config, agent.rbf[0]
+    for t in range(attempt.steps - 1):
+        y, y_next = (ac.features(q, centres, inv) for q in attempt.q_trajectory[t:t + 2])
+        step = Transition(y, ac.critic_value(y, plain.critic_w, plain.critic_b),
+                          ac.actor_output(y, plain.actor_w, plain.actor_b), attempt.commands[t])
+        delta = ac.td_update(plain, step, 0.0, ac.critic_value(y_next, plain.critic_w,
+                                                                plain.critic_b),
+                             c.gamma, c.lr_critic, c.lr_actor)
+        assert abs(delta) > 1e-3                          # a step that moves the weights
+    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
+        np.testing.assert_allclose(getattr(compiled, name), getattr(plain, name),
+                                   rtol=1e-9, atol=1e-12, err_msg=name)
+    assert attempt.last_step.v == pytest.approx(ac.critic_value(
+        ac.features(attempt.q_trajectory[-2], centres, inv), plain.critic_w, plain.critic_b),
+        rel=1e-9)
 
 
 # --------------------------------------------------------------------------- the last step
