@@ -26,6 +26,7 @@ import gzip
 import hashlib
 import io
 import json
+import math
 import operator
 import os
 import pickle
@@ -285,6 +286,10 @@ def fresh_state(exp: Experiment, system: str, seed: int) -> dict:
             "agent": agent, "log": [], "evaluation": [], "started_at": []}
 
 
+# What a checkpoint's state holds beside its header (fresh_state), with each value's kind.
+STATE_FIELDS = {"agent": Agent, "log": list, "evaluation": list, "started_at": list}
+
+
 def save_checkpoint(out: str, state: dict) -> None:
     save_atomically(checkpoint_path(out, state["system"], state["seed"]),
                     lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
@@ -311,6 +316,11 @@ def load_checkpoint(out: str, system: str, seed: int) -> dict:
             or state.get("system") != system or state.get("seed") != seed):
         raise CheckpointError(f"checkpoint {path} belongs to another experiment or version "
                               "(system, seed or format differ); " + checkpoint_advice(out, system, seed))
+    wrong = [key for key, kind in STATE_FIELDS.items() if not isinstance(state.get(key), kind)]
+    if wrong:
+        raise CheckpointError(f"checkpoint {path} is not a run's state (its "
+                              f"{', '.join(wrong)} missing or of the wrong kind); "
+                              + checkpoint_advice(out, system, seed))
     return state
 
 
@@ -335,6 +345,102 @@ def saved_runs(out: str) -> dict[str, list[int]]:
         if seed.isdigit() and os.path.exists(os.path.join(runs, name, "checkpoint.pkl")):
             held.setdefault(system, []).append(int(seed))
     return {system: sorted(seeds) for system, seeds in held.items()}
+
+
+# --------------------------------------------------------------------------- verifying a run
+def first_difference(a, b, path: str = ""):
+    """The first place where two JSON values differ, as (path, a's value, b's value), the
+    path in dots and brackets (``final_evaluation.trials_per_goal``, ``goals[1].ucf``); None
+    if they are equal. A key one side lacks is compared as ``<absent>``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            found = first_difference(a.get(key, ABSENT), b.get(key, ABSENT),
+                                     f"{path}.{key}" if path else str(key))
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        for i, (x, y) in enumerate(zip(a, b)):
+            found = first_difference(x, y, f"{path}[{i}]")
+            if found:
+                return found
+        return None if len(a) == len(b) else (f"{path} (its length)", len(a), len(b))
+    if a == b and isinstance(a, bool) == isinstance(b, bool):     # true is not 1 in JSON
+        return None
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return None
+    return path, a, b
+
+
+ABSENT = "<absent>"
+
+
+def difference_text(found: tuple, a_name: str, b_name: str) -> str:
+    """``final_evaluation.trials_per_goal: 1000 (rerun) vs 999 (committed)``."""
+    path, a, b = found
+    return f"{path}: {short(a)} ({a_name}) vs {short(b)} ({b_name})"
+
+
+def short(value) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def verify_finished_run(out: str, exp: Experiment, system: str, seed: int) -> None:
+    """Check a finished run's log, and its checkpoint if it has one, against its final.json
+    before they are used (:func:`verify_log`, :func:`verify_checkpoint`)."""
+    final = read_json_or_refuse(final_path(out, system, seed))
+    verify_log(out, system, seed, final)
+    if os.path.exists(checkpoint_path(out, system, seed)):
+        verify_checkpoint(out, exp, system, seed, final)
+
+
+def run_name(out: str, system: str, seed: int) -> str:
+    return f"{system} seed {seed} ({run_dir(out, system, seed)})"
+
+
+def verify_log(out: str, system: str, seed: int, final: dict) -> None:
+    """The log's sha256 is final.json's log_sha256; ResultsError naming the run otherwise."""
+    digest = log_digest(log_path(out, system, seed))
+    if digest is None:
+        raise ResultsError(f"{run_name(out, system, seed)}: final.json is present but "
+                           "log.csv.gz is missing or unreadable (results folders commit "
+                           "final.json, not the logs); rebuild it with python run_paper.py "
+                           f"--regenerate {out}")
+    if digest != final.get("log_sha256"):
+        raise ResultsError(f"{run_name(out, system, seed)}: log.csv.gz does not match "
+                           "final.json: " + difference_text(
+                               ("log_sha256", digest, final.get("log_sha256")), "log.csv.gz",
+                               "final.json") + "; delete the log and the checkpoint and rebuild "
+                           f"them with python run_paper.py --regenerate {out}")
+
+
+def verify_checkpoint(out: str, exp: Experiment, system: str, seed: int, final: dict) -> dict:
+    """A finished run's checkpoint is the final state its final.json describes: the agent at
+    the experiment's last trial, its log's sha256 and its goals' summaries those of
+    final.json. Returns the state; ResultsError naming the run and the first differing field
+    otherwise (CheckpointError for a checkpoint that is no run's state)."""
+    state = load_checkpoint(out, system, seed)
+    agent = state["agent"]
+    held = {"trial": agent.trial, "log_sha256": hashlib.sha256(log_text(state["log"])).hexdigest(),
+            "goals": goal_summaries(agent)}
+    wanted = {"trial": exp.trials, "log_sha256": final.get("log_sha256"),
+              "goals": final.get("goals")}
+    found = first_difference(held, wanted)
+    if found:
+        raise ResultsError(f"{run_name(out, system, seed)}: checkpoint.pkl is not the final "
+                           "state final.json describes: " + difference_text(
+                               found, "checkpoint", "final.json") + "; delete the checkpoint "
+                           f"and rebuild it with python run_paper.py --regenerate {out}")
+    return state
+
+
+def read_json_or_refuse(path: str):
+    """A JSON file of a results folder, or a ResultsError naming it."""
+    try:
+        return read_json(path)
+    except (OSError, ValueError) as exc:
+        raise ResultsError(f"{path} is unreadable ({exc})") from None
 
 
 # --------------------------------------------------------------------------- held-out trials

@@ -15,6 +15,7 @@ HTML inlines meshcat's viewer JavaScript and every command: no server, no networ
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from dataclasses import dataclass
@@ -169,14 +170,42 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
     return total
 
 
+class NumberedIds:
+    """Stands in for the ``uuid`` module inside meshcat.geometry, whose objects take a
+    time-based ``uuid1`` each: numbered ids instead, so that the same replay is the same
+    bytes (the ids only link a scene's objects to their geometries and materials)."""
+
+    def __init__(self):
+        self.count = 0
+
+    def uuid1(self):
+        import uuid
+        self.count += 1
+        return uuid.UUID(int=self.count)
+
+
+@contextlib.contextmanager
+def numbered_meshcat_ids():
+    """While it lasts, meshcat's objects get :class:`NumberedIds`' ids."""
+    import meshcat.geometry
+    saved = meshcat.geometry.uuid
+    meshcat.geometry.uuid = NumberedIds()
+    try:
+        yield
+    finally:
+        meshcat.geometry.uuid = saved
+
+
 def replay_html(trials: list[ReplayedTrial], scene: Scene) -> str:
-    """One self-contained HTML page (meshcat viewer inlined) playing the trials."""
+    """One self-contained HTML page (meshcat viewer inlined) playing the trials; the same
+    trials give the same bytes."""
     import html
     import meshcat
     from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
     window = RecordingWindow()
     viewer = meshcat.Visualizer(window=window)
-    total = build_scene(viewer, scene, trials)
+    with numbered_meshcat_ids():
+        total = build_scene(viewer, scene, trials)
     with open(os.path.join(VIEWER_ROOT, "main.min.js")) as f:
         viewer_js = f.read()
     commands = "".join(create_command(c) for c in window.commands)
@@ -223,6 +252,45 @@ def rebuild_if_absent(folder: str, system: str, seed: int) -> None:
     print(run_paper.rebuild_run(folder, system, seed))
 
 
+def check_run_is_held(folder: str, system: str, seed: int) -> None:
+    """ResultsError unless ``folder`` is a results folder whose experiment has the run
+    (system, seed); the message lists what the folder holds."""
+    exp = run_paper.results_folder(folder)
+    absent = [f"system {system}"] * (system not in exp.systems) + \
+        [f"seed {seed}"] * (seed not in exp.seeds)
+    if absent:
+        raise ResultsError(f"{folder} holds no {' and no '.join(absent)}: it holds "
+                           f"{', '.join(exp.systems)} with seeds {', '.join(map(str, exp.seeds))}")
+
+
+def verified_agent(folder: str, system: str, seed: int):
+    """The run's agent from its checkpoint; a finished run's checkpoint is first checked
+    against its final.json (experiment.verify_checkpoint: the final trial, the log's sha256,
+    the goals)."""
+    final = ex.final_path(folder, system, seed)
+    if os.path.exists(final) and os.path.exists(ex.checkpoint_path(folder, system, seed)):
+        exp = ex.Experiment.load(folder)
+        return ex.verify_checkpoint(folder, exp, system, seed, ex.read_json_or_refuse(final))["agent"]
+    return load_agent(folder, system, seed)
+
+
+def write_replay(out: str, text: str, default: bool, overwrite: bool) -> str:
+    """Write the replay to ``out``; the default file (``RESULTS/replay-...html``, committed
+    for the reference runs) is replaced only if it is missing, or ``overwrite``. Returns
+    what was done."""
+    data = text.encode("utf-8")
+    if default and os.path.exists(out) and not overwrite:
+        with open(out, "rb") as f:
+            if f.read() == data:
+                return "identical to the file there, left as it was"
+        raise ResultsError(f"{out} exists and this replay differs from it (another agent, or "
+                           "a replay made before ids were numbered); write it elsewhere with "
+                           "--out FILE, or replace it with --overwrite")
+    with open(out, "wb") as f:
+        f.write(data)
+    return "written"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("results", help="a results folder of run_paper.py")
@@ -231,6 +299,8 @@ def main(argv=None) -> int:
     p.add_argument("--trials-per-goal", type=int, default=2)
     p.add_argument("--replay-seed", type=int, default=0, help="seed of the replayed contexts")
     p.add_argument("--out", help="HTML file (default RESULTS/replay-<system>-seed<k>.html)")
+    p.add_argument("--overwrite", action="store_true", help="replace the default HTML file if "
+                   "it exists and differs (a committed one, for the reference runs)")
     p.add_argument("--live", action="store_true", help="stream to a live meshcat viewer instead")
     args = p.parse_args(argv)
     if args.trials_per_goal < 1:
@@ -246,8 +316,9 @@ def main(argv=None) -> int:
               "not exist", file=sys.stderr)
         return 2
     try:
+        check_run_is_held(args.results, args.system, args.seed)
         rebuild_if_absent(args.results, args.system, args.seed)
-        agent = load_agent(args.results, args.system, args.seed)
+        agent = verified_agent(args.results, args.system, args.seed)
     except (CheckpointError, ResultsError) as exc:
         print(f"replay.py: error: {exc}", file=sys.stderr)
         return 2
@@ -263,12 +334,15 @@ def main(argv=None) -> int:
         input()
         return 0
     try:
-        with open(out, "w") as f:
-            f.write(replay_html(trials, agent.scene))
+        done = write_replay(out, replay_html(trials, agent.scene), default=args.out is None,
+                            overwrite=args.overwrite)
+    except ResultsError as exc:
+        print(f"replay.py: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"replay.py: error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB")
+    print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")
     return 0
 
 

@@ -170,11 +170,19 @@ def checkpointed_trials(out: str, system: str, seed: int) -> int:
 def reset_progress(out: str, runs: list) -> None:
     """Before a sweep, each unfinished run's progress file says what its checkpoint holds
     (a killed run counted further than its last checkpoint, and restarts from there), so
-    that the progress bar never runs backwards; under the run's lock, as every write."""
+    that the progress bar never runs backwards; under the run's lock, as every write.
+    Reading the checkpoints checks them: one CheckpointError names every bad one."""
+    bad = []
     for system, seed in runs:
         ex.make_run_dir(out, system, seed)
         with ex.RunLock(out, system, seed):
-            ex.write_progress(out, system, seed, checkpointed_trials(out, system, seed))
+            try:
+                ex.write_progress(out, system, seed, checkpointed_trials(out, system, seed))
+            except CheckpointError as exc:
+                bad.append(str(exc))
+    if bad:
+        raise CheckpointError(bad[0] if len(bad) == 1 else
+                              f"{len(bad)} bad checkpoints: " + " | ".join(bad))
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -194,6 +202,7 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
             raise UsageError("--backend dask needs the dask extra: pip install -e '.[dask]'") from None
         stack = contextlib.ExitStack()
         if scheduler:
+            check_dask_scheduler(scheduler, SCHEDULER_TIMEOUT)
             try:
                 client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
             except (OSError, TimeoutError) as exc:
@@ -214,9 +223,64 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
         except ImportError:
             raise UsageError("--backend ray needs the ray extra: pip install -e '.[ray]'") from None
         register_ray()
-        ray.init(address=scheduler, ignore_reinit_error=True)
+        within(SCHEDULER_TIMEOUT, lambda: ray.init(address=scheduler, ignore_reinit_error=True),
+               f"--scheduler {scheduler}: no ray cluster answered within {SCHEDULER_TIMEOUT} s")
         return joblib.Parallel(return_as="generator_unordered"), joblib.parallel_config(backend="ray")
     raise UsageError(f"unknown backend {backend!r}")
+
+
+def check_dask_scheduler(address: str, limit: float) -> None:
+    """Connect to ``address``, handshake and ask who answers, all within ``limit`` seconds:
+    a UsageError unless a dask scheduler says it is one. dask's own Client bounds the
+    connection alone, and waited without end for a server that accepts and says nothing, or
+    read a garbage answer as a message of any size."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def identity():
+        comm = await connect(address, timeout=limit)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    where = f"--scheduler {address}"
+    try:
+        answer = asyncio.run(asyncio.wait_for(identity(), limit))
+    except TimeoutError:
+        raise UsageError(f"{where}: no dask scheduler answered within {limit:g} s (is it a "
+                         "dask scheduler's address? its usual port is 8786)") from None
+    except OSError as exc:
+        raise UsageError(f"{where}: no dask scheduler reached within {limit:g} s "
+                         f"({type(exc).__name__})") from None
+    except Exception as exc:  # noqa: BLE001 - whatever a garbage answer makes dask raise
+        raise UsageError(f"{where}: something answered that is not a dask scheduler "
+                         f"({type(exc).__name__}: {str(exc)[:80]})") from None
+    if not (isinstance(answer, dict) and answer.get("type") == "Scheduler"):
+        raise UsageError(f"{where}: something answered that is not a dask scheduler "
+                         f"(it said {str(answer)[:60]!r})")
+
+
+def within(limit: float, call, message: str):
+    """``call()``'s result if it returns within ``limit`` seconds, else a UsageError(message);
+    the call goes on in a daemon thread, which ends with the process."""
+    result, error = [], []
+
+    def target():
+        try:
+            result.append(call())
+        except Exception as exc:  # noqa: BLE001 - reported below, by name
+            error.append(exc)
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(limit)
+    if thread.is_alive():
+        raise UsageError(message)
+    if error:
+        raise UsageError(f"{message.split(':')[0]}: {type(error[0]).__name__}: {error[0]}")
+    return result[0]
 
 
 def start_resource_trackers() -> None:
@@ -319,6 +383,7 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
     the temporary files they were writing are removed before it goes on, the lock held."""
     ex.prepare(out, exp)
     with ex.FolderLock(out):
+        check_finished_runs(out, exp)
         try:
             run_sweep(out, exp, parallel, context, progress)
         except Stopped:
@@ -329,13 +394,71 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
         return plots.write_outputs(out, exp)   # summary, comparison, figures
 
 
+def check_finished_runs(out: str, exp: Experiment) -> None:
+    """Every finished run of ``out`` verified against its final.json before a sweep resumes
+    beside it and the analysis reads it (experiment.verify_finished_run). Runs without a log
+    (a committed folder's) are named together, with the command that rebuilds them."""
+    finished = [run for run in exp.runs() if ex.run_finished(out, *run)]
+    no_log = [run for run in finished if ex.log_digest(ex.log_path(out, *run)) is None]
+    if no_log:
+        raise ResultsError(
+            f"{len(no_log)} of the {len(finished)} finished runs in {out} have a final.json "
+            f"but no log.csv.gz ({', '.join(f'{s} seed {k}' for s, k in no_log[:6])}"
+            f"{', ...' if len(no_log) > 6 else ''}): a committed results folder holds "
+            f"final.json, not the logs; rebuild them with python run_paper.py --regenerate {out}")
+    for system, seed in finished:
+        ex.verify_finished_run(out, exp, system, seed)
+
+
+def results_folder(folder: str) -> Experiment:
+    """The experiment of a results folder of run_paper.py, or a ResultsError saying what
+    ``folder`` is instead (missing, a file, a folder without a readable experiment.json)."""
+    if not os.path.exists(folder):
+        raise ResultsError(f"{folder}: no such folder (a results folder of run_paper.py)")
+    if not os.path.isdir(folder):
+        raise ResultsError(f"{folder} is a file, not a results folder of run_paper.py")
+    path = ex.experiment_path(folder)
+    if not os.path.isfile(path):
+        raise ResultsError(f"{folder} is not a results folder of run_paper.py (it holds no "
+                           "experiment.json)")
+    try:
+        return ex.Experiment.load(folder)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ResultsError(f"{path} is not an experiment.json of run_paper.py "
+                           f"({type(exc).__name__}: {exc})") from None
+
+
+def selected_runs(folder: str, exp: Experiment, systems: tuple | None, seeds: tuple | None,
+                  first_seed: int = 0) -> list[tuple[str, int]]:
+    """The folder's finished runs that ``systems`` and ``seeds`` (None: all) and
+    ``first_seed`` select; a ResultsError naming what the folder holds when one asked for
+    is not there, or is not finished."""
+    holds = (f"{folder} holds {', '.join(exp.systems)} with seeds "
+             f"{', '.join(map(str, exp.seeds))}")
+    absent = [s for s in systems or () if s not in exp.systems] + \
+        [f"seed {k}" for k in seeds or () if k not in exp.seeds]
+    chosen = [(s, k) for s, k in exp.runs() if (systems is None or s in systems)
+              and (seeds is None or k in seeds) and k >= first_seed]
+    if absent or not chosen:
+        raise ResultsError(f"{', '.join(absent) or f'--first-seed {first_seed}'}: not in "
+                           f"{folder}; {holds}")
+    unfinished = [(s, k) for s, k in chosen if not ex.run_finished(folder, s, k)]
+    if unfinished:
+        raise ResultsError(f"{', '.join(f'{s} seed {k}' for s, k in unfinished)}: no "
+                           f"final.json in {folder}, nothing to regenerate it against; "
+                           "--regenerate rebuilds finished runs (resume an unfinished one "
+                           "with the command that started it)")
+    return chosen
+
+
 def regenerate(folder: str, systems: tuple | None, parallel, context, progress: bool,
-               seeds: tuple | None = None) -> list[str]:
+               seeds: tuple | None = None, first_seed: int = 0) -> list[str]:
     """Recompute the logs and checkpoints a results folder does not commit (their runs are
     deterministic): each selected run whose log or checkpoint is missing is rerun from its seed in a
     temporary folder beside ``folder``; its log and final agent are moved in only if its
-    final.json equals the committed one, the log's sha256 included. Returns a line per run."""
-    exp = ex.Experiment.load(folder)
+    final.json equals the committed one, the log's sha256 included. The runs present are
+    verified against their final.json first. Returns a line per run."""
+    exp = results_folder(folder)
     held, here = ex.read_json(ex.experiment_path(folder)), exp.fingerprint()
     if without(held, "code") != without(here, "code"):
         raise ResultsError(f"{folder}'s experiment.json holds settings this checkout does not "
@@ -343,11 +466,14 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     note = [] if held.get("code") == here.get("code") else [
         f"note: {folder} was computed by code with hash {held.get('code')}, this checkout's is "
         f"{here.get('code')}; each rerun is kept only if it reproduces the committed final.json"]
-    wanted = [(s, k) for s, k in exp.runs()
-              if (systems is None or s in systems) and (seeds is None or k in seeds)]
+    wanted = selected_runs(folder, exp, systems, seeds, first_seed)
     missing = [(s, k) for s, k in wanted if ex.log_digest(ex.log_path(folder, s, k)) is None
                or not os.path.exists(ex.checkpoint_path(folder, s, k))]
-    lines = note + [f"{s} seed {k}: log and checkpoint present" for s, k in wanted if (s, k) not in missing]
+    present = [run for run in wanted if run not in missing]
+    for system, seed in present:
+        ex.verify_finished_run(folder, exp, system, seed)
+    lines = note + [f"{s} seed {k}: log and checkpoint present, both match its final.json"
+                    for s, k in present]
     if not missing:
         return lines
     tmp = tempfile.mkdtemp(prefix=".regenerate-", dir=os.path.dirname(os.path.abspath(folder)))
@@ -386,12 +512,14 @@ def rebuild_run(folder: str, system: str, seed: int, progress: bool = True) -> s
 def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
     """Move a regenerated run's log and checkpoint into ``folder`` if its final.json is the
     committed one (the trials each invocation started from aside); a ResultsError if not."""
-    committed = ex.read_json(ex.final_path(folder, system, seed))
+    committed = ex.read_json_or_refuse(ex.final_path(folder, system, seed))
     again = ex.read_json(ex.final_path(tmp, system, seed))
-    if without(again, "started_at") != without(committed, "started_at"):
+    found = ex.first_difference(without(again, "started_at"), without(committed, "started_at"))
+    if found:
         raise ResultsError(f"{system} seed {seed} rerun differs from {ex.final_path(folder, system, seed)} "
-                           f"(log sha256 {again.get('log_sha256')} vs {committed.get('log_sha256')}): "
-                           "this checkout's code or this machine's libraries compute other numbers")
+                           f"in {ex.difference_text(found, 'rerun', 'committed')}: the committed "
+                           "file was edited, or this checkout's code or this machine's libraries "
+                           "compute other numbers")
     for path in (ex.log_path, ex.checkpoint_path):
         shutil.move(path(tmp, system, seed), path(folder, system, seed))
     return f"{system} seed {seed}: regenerated, identical to the committed final.json (log sha256 {committed['log_sha256'][:12]}...)"
@@ -489,10 +617,11 @@ def build_parser() -> argparse.ArgumentParser:
     paper, quick = ex.PAPER_PROTOCOL, ex.QUICK_PROTOCOL
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--systems", default=",".join(SYSTEMS),
-                   help=f"comma-separated, from {', '.join(SYSTEMS)} (default: all four)")
+    p.add_argument("--systems", help=f"comma-separated, from {', '.join(SYSTEMS)} (default: "
+                   "all four; with --regenerate, all the folder's)")
     p.add_argument("--seeds", type=int, help=f"number of seeds per system (default "
-                   f"{paper['seeds']}; {quick['seeds']} with --quick)")
+                   f"{paper['seeds']}; {quick['seeds']} with --quick; with --regenerate, "
+                   "the folder's seeds from --first-seed on)")
     p.add_argument("--first-seed", type=int, default=0, help="seeds are first-seed .. first-seed+seeds-1")
     p.add_argument("--trials", type=int, help=f"trials per run (default {paper['trials']:,}; "
                    f"{quick['trials']:,} with --quick)")
@@ -514,7 +643,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--final-eval-trials", type=int, help="held-out attempts per goal by each "
                    f"run's final agent (default {paper['final_eval_trials']:,}; "
                    f"{quick['final_eval_trials']} with --quick; 0 = none)")
-    p.add_argument("--scene", default=MAIN_SCENE,
+    p.add_argument("--scene",
                    help=f"the scene: {', '.join(SCENES)} (default: {MAIN_SCENE}; docs/scenes.md)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="change a setting: a Config field for every system (detector_proximity_px=inf), "
@@ -541,13 +670,14 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
     first = positive("--first-seed", args.first_seed, allow_zero=True)
     seeds = given("seeds", args.seeds)
     exp = Experiment(
-        systems=parse_systems(args.systems), seeds=tuple(range(first, first + seeds)),
+        systems=parse_systems(args.systems or ",".join(SYSTEMS)),
+        seeds=tuple(range(first, first + seeds)),
         trials=given("trials", args.trials),
         checkpoint_every=given("checkpoint_every", args.checkpoint_every),
         eval_every=given("eval_every", args.eval_every, allow_zero=True),
         eval_trials=given("eval_trials", args.eval_trials),
         final_eval_trials=given("final_eval_trials", args.final_eval_trials, allow_zero=True),
-        scene=parse_scene(args.scene),
+        scene=parse_scene(args.scene or MAIN_SCENE),
         overrides=tuple(parse_override(text) for text in args.set))
     for system in exp.systems:           # every setting checked before anything runs
         try:
@@ -569,21 +699,14 @@ def main(argv=None) -> int:
     out = exp = context = None
     with stop_signals():
         try:
+            if args.regenerate:
+                return regenerate_from_args(args)
             out, exp = experiment_from_args(args)
             parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
             t0 = time.time()
-            if args.regenerate:
-                out, exp = args.regenerate, None
-                for line in regenerate(out, parse_systems(args.systems), parallel, context,
-                                       progress=not args.no_progress):
-                    print(line)
-                print(f"done in {time.time() - t0:.0f} s")
-                return 0
             paths = run(out, exp, parallel, context, progress=not args.no_progress)
-        except (UsageError, ResultsError) as exc:
+        except (UsageError, ResultsError, CheckpointError) as exc:
             return say(f"error: {exc}", 2)
-        except CheckpointError as exc:
-            return say(f"error: {exc}", 1)
         except Stopped as stop:
             return say(stop_message(out, exp, stop.signum), 128 + stop.signum)
         finally:
@@ -591,6 +714,35 @@ def main(argv=None) -> int:
     print(f"done in {time.time() - t0:.0f} s; {len(paths)} files in {out}")
     for line in analysis.findings(ex.read_json(os.path.join(out, "summary.json")), out):
         print(line)
+    return 0
+
+
+# What --regenerate cannot honour: the folder's experiment.json says what was run.
+NOT_WITH_REGENERATE = ("trials", "checkpoint_every", "eval_every", "eval_trials",
+                       "final_eval_trials", "scene", "set", "out", "quick")
+
+
+def regenerate_from_args(args) -> int:
+    """``--regenerate FOLDER``: --systems, --seeds and --first-seed select the folder's runs;
+    the options that would describe another experiment are refused, not ignored."""
+    given = [f"--{name.replace('_', '-')}" for name in NOT_WITH_REGENERATE
+             if getattr(args, name) not in (None, False, [])]
+    if given:
+        raise UsageError(f"{', '.join(given)}: not with --regenerate, which reruns what "
+                         f"{args.regenerate}'s experiment.json describes (--systems, --seeds "
+                         "and --first-seed select its runs)")
+    first = positive("--first-seed", args.first_seed, allow_zero=True)
+    seeds = None if args.seeds is None else \
+        tuple(range(first, first + positive("--seeds", args.seeds)))
+    systems = None if args.systems is None else parse_systems(args.systems)
+    parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
+    t0 = time.time()
+    with contextlib.ExitStack() as stack:
+        stack.callback(getattr(context, "close", lambda: None))     # a dask client, if any
+        for line in regenerate(args.regenerate, systems, parallel, context,
+                               progress=not args.no_progress, seeds=seeds, first_seed=first):
+            print(line)
+    print(f"done in {time.time() - t0:.0f} s")
     return 0
 
 

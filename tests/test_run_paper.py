@@ -360,13 +360,13 @@ def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
     with open(ckpt, "wb") as f:
         f.write(b"not a pickle")
     result = cli(*exp_args, "--out", out)
-    assert result.returncode == 1
+    assert result.returncode == 2                            # a bad file given: input error
     assert ckpt in result.stderr and "corrupt" in result.stderr
     assert open(ckpt, "rb").read() == b"not a pickle"       # never silently overwritten
     whole = open(os.path.join(out, "runs", "c_grail-seed0", "checkpoint.pkl"), "rb").read()
     with open(ckpt, "wb") as f:                              # a truncated one
         f.write(whole[:len(whole) // 2])
-    assert run_paper.main([*exp_args, "--out", out]) == 1
+    assert run_paper.main([*exp_args, "--out", out]) == 2
     assert ckpt in capsys.readouterr().err
 
 
@@ -477,3 +477,185 @@ def test_temporary_files_go_with_an_interrupted_write_and_a_killed_writers_are_r
     with pytest.raises(KeyboardInterrupt):
         experiment.save_atomically(str(folder / "final.json"), interrupted)
     assert sorted(os.listdir(folder)) == ["log.csv.gz", "notes.tmp"]
+
+
+# --------------------------------------------------------------------------- doors of issue 27
+# A finished folder of two tiny runs, made in this process (--jobs 1 runs the tasks here).
+FINISHED = ["--systems", "c_grail", "--seeds", "2", "--trials", "40", "--checkpoint-every", "40",
+            "--eval-every", "0", "--final-eval-trials", "5", "--jobs", "1", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def finished_folder(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("finished") / "res")
+    _, exp = run_paper.experiment_from_args(run_paper.build_parser().parse_args(FINISHED))
+    experiment.prepare(out, exp)
+    for system, seed in exp.runs():
+        run_paper.advance_run(out, system, seed, exp)
+    return out
+
+
+def copy_of_folder(folder, to, leave_out=()):
+    import shutil
+    shutil.copytree(folder, to, ignore=shutil.ignore_patterns(".lock", *leave_out))
+    return str(to)
+
+
+def edit_final(folder, seed, edit):
+    path = experiment.final_path(folder, "c_grail", seed)
+    final = json.load(open(path))
+    edit(final)
+    json.dump(final, open(path, "w"))
+
+
+def regenerate(folder, *args):
+    return run_paper.main(["--regenerate", folder, "--jobs", "1", "--no-progress", *args])
+
+
+def test_regenerate_verifies_the_runs_present_against_their_final_json(finished_folder, tmp_path, capsys):
+    """Runs present were reported present without a look: a junk log, a final.json edited."""
+    junk_log = copy_of_folder(finished_folder, tmp_path / "junk-log")
+    experiment.write_log(experiment.log_path(junk_log, "c_grail", 1), [(1, "junk")])
+    assert regenerate(junk_log) == 2
+    err = capsys.readouterr().err
+    assert "c_grail seed 1" in err and "log.csv.gz does not match final.json: log_sha256: " in err
+    assert "present" not in err and "Traceback" not in err
+    edited = copy_of_folder(finished_folder, tmp_path / "edited")
+    edit_final(edited, 0, lambda f: f["goals"][0].update(contexts=99))
+    assert regenerate(edited) == 2
+    err = capsys.readouterr().err
+    assert "c_grail seed 0" in err and "checkpoint.pkl is not the final state" in err
+    assert "goals[0].contexts: " in err and " (checkpoint) vs 99 (final.json)" in err
+    assert regenerate(finished_folder) == 0                  # the genuine ones pass
+    assert capsys.readouterr().out.count("both match its final.json") == 2
+
+
+def test_a_rerun_that_differs_names_the_first_differing_field(finished_folder, tmp_path, capsys):
+    """Not two equal hashes printed as "a difference": the field that differs, both values."""
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    edit_final(clone, 0, lambda f: f["final_evaluation"].update(trials_per_goal=4))
+    assert regenerate(clone, "--seeds", "1") == 2
+    err = capsys.readouterr().err
+    assert "c_grail seed 0 rerun differs" in err
+    assert "final_evaluation.trials_per_goal: 5 (rerun) vs 4 (committed)" in err
+    assert "sha256" not in err
+    assert experiment.first_difference({"a": [1, {"b": 2}]}, {"a": [1, {"b": 2}]}) is None
+    assert experiment.first_difference({"a": [1, 2]}, {"a": [1, 2, 3]}) == ("a (its length)", 2, 3)
+    assert experiment.first_difference({"a": True}, {"a": 1}) == ("a", True, 1)
+
+
+def test_a_folder_whose_finished_runs_lack_their_logs_is_refused_naming_regenerate(
+        finished_folder, tmp_path, capsys):
+    """run_paper.py --out on a committed folder (final.json, no logs) took the runs as
+    finished and failed in the analysis: FileNotFoundError."""
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    before = folder_state(clone)
+    assert run_paper.main([*FINISHED, "--out", clone]) == 2
+    err = capsys.readouterr().err
+    assert "2 of the 2 finished runs" in err and "c_grail seed 0, c_grail seed 1" in err
+    assert f"python run_paper.py --regenerate {clone}" in err and err.count("\n") == 1
+    assert {f: v for f, v in folder_state(clone).items() if not f.endswith(".lock")} == before
+    junk = copy_of_folder(finished_folder, tmp_path / "junk")      # a resume checks them too
+    experiment.write_log(experiment.log_path(junk, "c_grail", 0), [(1, "junk")])
+    assert run_paper.main([*FINISHED, "--out", junk]) == 2
+    assert "c_grail seed 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("make,message", [
+    (lambda p: p / "missing", "no such folder (a results folder of run_paper.py)"),
+    (lambda p: (p / "a-file").write_text("x") and p / "a-file", "is a file, not a results folder"),
+    (lambda p: (p / "empty").mkdir() or p / "empty", "is not a results folder of run_paper.py "
+                                                     "(it holds no experiment.json)"),
+    (lambda p: (p / "bad").mkdir() or (p / "bad" / "experiment.json").write_text("{}") and p / "bad",
+     "is not an experiment.json of run_paper.py (KeyError"),
+], ids=["missing", "file", "empty", "bad-experiment-json"])
+def test_regenerate_refuses_a_path_that_is_not_a_results_folder(tmp_path, capsys, make, message):
+    folder = str(make(tmp_path))
+    assert regenerate(folder) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("run_paper.py: error: ") and message in err and err.count("\n") == 1
+
+
+def test_regenerate_honours_seeds_and_first_seed_and_refuses_other_options(
+        finished_folder, tmp_path, capsys):
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    assert regenerate(clone, "--first-seed", "1") == 0
+    assert "c_grail seed 1: regenerated" in capsys.readouterr().out
+    assert not os.path.exists(experiment.log_path(clone, "c_grail", 0))     # seed 0 left alone
+    assert os.path.exists(experiment.log_path(clone, "c_grail", 1))
+    for args, message in ((["--seeds", "4"], "seed 2, seed 3: not in"),
+                          (["--first-seed", "5"], "--first-seed 5: not in"),
+                          (["--systems", "bandit"], "bandit: not in"),
+                          (["--trials", "10", "--set", "gamma=0.5"], "--trials, --set: not with "
+                                                                     "--regenerate")):
+        assert regenerate(clone, *args) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1
+        if "not in" in message:                          # what the folder holds, listed
+            assert f"{clone} holds c_grail with seeds 0, 1" in err
+
+
+def test_checkpoint_errors_exit_2_naming_every_bad_file(finished_folder, tmp_path, capsys):
+    """A pickle with the right header and no agent gave KeyError: 'agent'; a bad checkpoint
+    exited 1, naming the first bad file only."""
+    out = copy_of_folder(finished_folder, tmp_path / "res")
+    crafted = experiment.checkpoint_path(out, "c_grail", 0)
+    junk = experiment.checkpoint_path(out, "c_grail", 1)
+    for seed in (0, 1):
+        os.remove(experiment.final_path(out, "c_grail", seed))       # unfinished: resumed
+    pickle.dump({"format_version": experiment.FORMAT_VERSION, "system": "c_grail", "seed": 0},
+                open(crafted, "wb"))
+    open(junk, "wb").write(b"not a pickle")
+    assert run_paper.main([*FINISHED, "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "2 bad checkpoints" in err and crafted in err and junk in err
+    assert "is not a run's state (its agent, log, evaluation, started_at missing" in err
+    assert "Traceback" not in err and err.count("\n") == 1
+
+
+def silent_or_garbage_server(garbage: bytes):
+    """A TCP server on 127.0.0.1 that accepts, sends ``garbage`` (maybe nothing) and then
+    says nothing more; each connection is closed after 20 s. Returns (port, stop)."""
+    import threading
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.2)
+    stop = threading.Event()
+
+    def serve():
+        held = []
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                continue
+            conn.sendall(garbage)
+            held.append((time.time(), conn))
+            for opened, c in [h for h in held if time.time() - h[0] > 20]:
+                c.close()
+        for _, c in held:
+            c.close()
+        server.close()
+    threading.Thread(target=serve, daemon=True).start()
+    return server.getsockname()[1], stop
+
+
+@pytest.mark.parametrize("garbage", [b"", b"\xff" * 64 + b"HTTP/1.1 200 OK\r\n\r\nhello"],
+                         ids=["silent", "garbage"])
+def test_a_scheduler_address_where_something_else_answers_is_refused_within_the_limit(
+        tmp_path, capsys, monkeypatch, garbage):
+    pytest.importorskip("dask.distributed")
+    monkeypatch.setattr(run_paper, "SCHEDULER_TIMEOUT", 1.5)
+    port, stop = silent_or_garbage_server(garbage)
+    out = str(tmp_path / "res")
+    start = time.time()
+    try:
+        code = run_paper.main([*FINISHED, "--backend", "dask", "--scheduler",
+                               f"tcp://127.0.0.1:{port}", "--out", out])
+    finally:
+        stop.set()
+    assert time.time() - start < 5
+    err = capsys.readouterr().err
+    assert code == 2 and f"--scheduler tcp://127.0.0.1:{port}: " in err and "Traceback" not in err
+    assert ("no dask scheduler answered within 1.5 s" in err if not garbage
+            else "not a dask scheduler" in err or "within 1.5 s" in err)
+    assert not os.path.exists(out)
