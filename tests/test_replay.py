@@ -89,9 +89,12 @@ def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"RESULTS {tmp_path / 'nowhere'} is not a folder" in err and "--out" not in err
     folder = str(replay_file[0].parent)
-    assert replay.main([folder, "--system", "bandit"]) == 2
-    err = capsys.readouterr().err
-    assert "no saved run" in err and "holds c_grail (seeds 0)" in err   # what the folder holds
+    for args, absent in ((["--system", "bandit"], "system bandit"), (["--seed", "99"], "seed 99"),
+                         (["--system", "foo", "--seed", "7"], "system foo and no seed 7")):
+        assert replay.main([folder, *args]) == 2                      # what the folder holds
+        err = capsys.readouterr().err
+        assert f"{folder} holds no {absent}: it holds c_grail with seeds 0" in err
+        assert "run run_paper.py with --out" not in err
     assert replay.main([folder, "--out", str(tmp_path / "missing" / "r.html")]) == 2
     assert "does not exist" in capsys.readouterr().err
     broken = tmp_path / "broken"
@@ -148,3 +151,38 @@ def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(repla
     (folder / "experiment.json").write_text(json.dumps({**meta, "configs": configs}))
     assert run_paper.main(["--regenerate", str(folder), "--systems", "c_grail", "--no-progress"]) == 2
     assert "holds settings this checkout does not make" in capsys.readouterr().err
+
+
+def test_a_present_checkpoint_is_verified_against_final_json_before_the_replay(
+        replay_file, tmp_path, capsys):
+    """An edited final.json beside a checkpoint was replayed without a check."""
+    edited = tmp_path / "edited"
+    shutil.copytree(replay_file[0].parent, edited, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    final = edited / "runs" / "c_grail-seed0" / "final.json"
+    final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
+    assert replay.main([str(edited), "--out", str(tmp_path / "r.html")]) == 2
+    err = capsys.readouterr().err
+    assert "c_grail seed 0" in err and "checkpoint.pkl is not the final state" in err
+    assert "log_sha256: " in err and " (checkpoint) vs 0" in err
+    assert not (tmp_path / "r.html").exists()
+
+
+def test_the_replay_is_the_same_bytes_and_the_default_file_is_replaced_only_if_asked(
+        replay_file, tmp_path, capsys):
+    """meshcat's time-based ids made every replay differ, and the default file (committed for
+    the reference runs) was rewritten without a word."""
+    html, _ = replay_file
+    folder = tmp_path / "res"
+    shutil.copytree(html.parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    default = folder / "replay-c_grail-seed0.html"
+    assert replay.main([str(folder)]) == 0                      # the same run, the same bytes
+    assert default.read_bytes() == html.read_bytes()
+    assert replay.main([str(folder)]) == 0
+    assert "identical to the file there, left as it was" in capsys.readouterr().out
+    default.write_text("an older replay")
+    assert replay.main([str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{default} exists and this replay differs" in err and "--overwrite" in err
+    assert default.read_text() == "an older replay"
+    assert replay.main([str(folder), "--overwrite"]) == 0
+    assert default.read_bytes() == html.read_bytes()
