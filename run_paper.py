@@ -224,7 +224,7 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
             raise UsageError("--backend ray needs the ray extra: pip install -e '.[ray]'") from None
         register_ray()
         within(SCHEDULER_TIMEOUT, lambda: ray.init(address=scheduler, ignore_reinit_error=True),
-               f"--scheduler {scheduler}: no ray cluster answered within {SCHEDULER_TIMEOUT} s")
+               f"--scheduler {scheduler}", "no ray cluster answered")
         return joblib.Parallel(return_as="generator_unordered"), joblib.parallel_config(backend="ray")
     raise UsageError(f"unknown backend {backend!r}")
 
@@ -263,9 +263,10 @@ def check_dask_scheduler(address: str, limit: float) -> None:
                          f"(it said {str(answer)[:60]!r})")
 
 
-def within(limit: float, call, message: str):
-    """``call()``'s result if it returns within ``limit`` seconds, else a UsageError(message);
-    the call goes on in a daemon thread, which ends with the process."""
+def within(limit: float, call, where: str, silent: str):
+    """``call()``'s result if it returns within ``limit`` seconds; else a UsageError
+    "``where``: ``silent`` within ``limit`` s", or naming the error the call raised. A call
+    still waiting goes on in a daemon thread, which ends with the process."""
     result, error = [], []
 
     def target():
@@ -277,9 +278,9 @@ def within(limit: float, call, message: str):
     thread.start()
     thread.join(limit)
     if thread.is_alive():
-        raise UsageError(message)
+        raise UsageError(f"{where}: {silent} within {limit:g} s")
     if error:
-        raise UsageError(f"{message.split(':')[0]}: {type(error[0]).__name__}: {error[0]}")
+        raise UsageError(f"{where}: {type(error[0]).__name__}: {str(error[0])[:120]}")
     return result[0]
 
 

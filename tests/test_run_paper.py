@@ -659,3 +659,18 @@ def test_a_scheduler_address_where_something_else_answers_is_refused_within_the_
     assert ("no dask scheduler answered within 1.5 s" in err if not garbage
             else "not a dask scheduler" in err or "within 1.5 s" in err)
     assert not os.path.exists(out)
+
+
+def test_a_cluster_call_is_given_the_limit_and_its_error_is_named():
+    """ray.init is bounded so (ray itself is not installed by the test extras)."""
+    start = time.time()
+    with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: no ray cluster "
+                                                   r"answered within 0.2 s$"):
+        run_paper.within(0.2, lambda: time.sleep(5), "--scheduler ray://h:1", "no ray cluster answered")
+    assert time.time() - start < 1
+
+    def refused():
+        raise ConnectionError("refused")
+    with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: ConnectionError: refused$"):
+        run_paper.within(1, refused, "--scheduler ray://h:1", "no ray cluster answered")
+    assert run_paper.within(1, lambda: 7, "x", "y") == 7
