@@ -16,6 +16,7 @@ same joint placements and axes, checked against ``pin.forwardKinematics`` in the
 """
 from __future__ import annotations
 
+import hashlib
 import importlib.metadata
 import math
 import os
@@ -23,10 +24,30 @@ from collections import namedtuple
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 from numba import njit
 
 import checks as check
+
+# numba keys a cached kernel by its own file only, so a kernel that inlines another module's
+# (the step loop inlines this module's and the scene's) would outlive a change there and run
+# stale code. The cache lives instead in a folder named by the hash of every compiled module
+# (docs/performance.md); a NUMBA_CACHE_DIR that the caller sets is left as it is.
+COMPILED_MODULES = ("kinematics.py", "scene.py", "expert.py", "reachability.py", "actor_critic.py")
+
+
+def compiled_cache_dir(here: str = os.path.dirname(os.path.abspath(__file__))) -> str:
+    """``__pycache__/numba-<hash of the compiled modules' sources>`` beside them."""
+    digest = hashlib.sha256()
+    for name in COMPILED_MODULES:
+        with open(os.path.join(here, name), "rb") as f:
+            digest.update(f.read())
+    return os.path.join(here, "__pycache__", f"numba-{digest.hexdigest()[:16]}")
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = compiled_cache_dir()
 
 ARMS = ("left", "right")
 JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow")

@@ -150,3 +150,24 @@ def test_the_checked_doors_still_take_what_they_took():
     np.testing.assert_allclose(kin.pinocchio_scoop_point("left", list(kin.HOME_ANGLES)),
                                kin.scoop_point("left", kin.HOME_ANGLES), atol=1e-9)
     assert kin.reduced_q({}).shape == (8,) and kin.both_arms_points(np.int64(1), kin.HOME_ANGLES)
+
+
+def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
+    """numba keys a cached kernel by its own file: a change to a kernel it inlines from
+    another module must move the whole cache (kinematics.compiled_cache_dir)."""
+    import os
+    import shutil
+    import numba
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        assert numba.config.CACHE_DIR == kin.compiled_cache_dir()
+    root = os.path.dirname(os.path.abspath(kin.__file__))
+    for name in kin.COMPILED_MODULES:
+        shutil.copy(os.path.join(root, name), tmp_path / name)
+    before = kin.compiled_cache_dir(str(tmp_path))
+    assert before.startswith(str(tmp_path / "__pycache__" / "numba-"))
+    for name in kin.COMPILED_MODULES:
+        with open(tmp_path / name, "a") as f:
+            f.write("\n# changed\n")
+        after = kin.compiled_cache_dir(str(tmp_path))
+        assert after != before, name
+        before = after
