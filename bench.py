@@ -36,7 +36,7 @@ import cgrail
 from cgrail import SYSTEMS, Agent, Config
 import experiment as ex
 from experiment import PAPER_PROTOCOL
-from run_paper import LONGEST_FIRST
+from run_paper import LONGEST_FIRST, PROGRESS_EVERY
 from expert import Expert
 from scene import N_TARGETS, Scene, SceneConfig
 
@@ -61,6 +61,9 @@ def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     """One agent from scratch, timed over ``trials`` trials after ``skip`` untimed ones:
     rates, time outside the compiled loop, peak memory. The compiled loop is timed by
     wrapping ``cgrail._run_steps`` for the duration (``loop_calls`` counts its calls)."""
+    warm = Agent(Config.preset(system), np.random.default_rng(10_000 + seed))
+    for _ in range(100):             # load every kernel from numba's cache before timing
+        warm.run_trial()
     inside, calls = [0.0], [0]
     compiled = cgrail._run_steps
 
@@ -81,12 +84,15 @@ def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     finally:
         cgrail._run_steps = compiled
     steps = sum(r.steps for r in records)
+    t = time.perf_counter()
     log += [ex.log_row(r) for r in records]
+    log_rows = (time.perf_counter() - t) / trials
     return {"system": system, "trials_per_s": trials / elapsed, "us_per_step": elapsed / steps * 1e6,
             "loop_us_per_step": inside[0] / steps * 1e6,
             "outside_us_per_trial": (elapsed - inside[0]) / trials * 1e6,
             "outside_share": 1 - inside[0] / elapsed, "steps_per_trial": steps / trials,
-            "loop_calls": calls[0], **harness_costs(agent, log, seed),
+            "loop_calls": calls[0], "log_row_in_memory_s": log_rows,
+            **harness_costs(agent, log, seed),
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
@@ -109,7 +115,11 @@ def harness_costs(agent: Agent, log: list, seed: int, eval_trials: int = 20) -> 
         t = time.perf_counter()
         ex.write_log(os.path.join(tmp, "log.csv.gz"), log)
         log_write = time.perf_counter() - t
-    return {"held_out_s": held_out, "checkpoint_agent_s": agent_only,
+        t = time.perf_counter()
+        for n in range(20):
+            ex.write_progress(tmp, "bench", seed, n)
+        progress = (time.perf_counter() - t) / 20
+    return {"held_out_s": held_out, "checkpoint_agent_s": agent_only, "progress_s": progress,
             "checkpoint_row_s": max(with_log - agent_only, 0.0) / len(log),
             "log_row_s": log_write / len(log)}
 
@@ -179,18 +189,19 @@ def startup_costs() -> dict:
             "worker_cold_s": cold}
 
 
-def outputs_costs(rows: tuple = (400, 2400)) -> dict:
+def outputs_costs(rows: tuple = (800, 12_000)) -> dict:
     """summary.json, comparison.md and the figures of a finished folder, timed by
-    run_paper.py itself (timing.json) on two small real runs: a fixed part and a part per
-    log row, to be scaled to the protocol's rows."""
+    run_paper.py itself (timing.json) on two small real runs of the four systems: a fixed
+    part (the figures of four systems) and a part per log row (rough: the two differ by a
+    second at most; a sample of the protocol measures it better, :func:`sample_projection`)."""
     seconds = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in rows:
             out = os.path.join(tmp, str(n))
-            subprocess.run([sys.executable, os.path.join(HERE, "run_paper.py"), "--systems",
-                            "c_grail,bandit", "--seeds", "1", "--trials", str(n // 2),
-                            "--eval-every", str(n // 4), "--final-eval-trials", "5", "--jobs",
-                            "1", "--no-progress", "--out", out], cwd=HERE, check=True,
+            subprocess.run([sys.executable, os.path.join(HERE, "run_paper.py"), "--seeds", "1",
+                            "--trials", str(n // len(SYSTEMS)), "--eval-every",
+                            str(n // len(SYSTEMS) // 2), "--final-eval-trials", "5",
+                            "--no-progress", "--out", out], cwd=HERE, check=True,
                            capture_output=True)
             t = ex.read_json(ex.timing_path(out))
             seconds.append(t["outputs_ended"] - t["sweep_ended"])
@@ -207,10 +218,25 @@ def schedule(durations: list[float], cores: int) -> float:
     return max(free)
 
 
+def trial_model(first: dict, later: dict) -> tuple[float, float]:
+    """A trial's cost as (per trial, per step) in seconds, from two stretches of one preset
+    with different trial lengths (early trials are long, learnt ones short): the line
+    through their (steps per trial, seconds per trial). Everything a trial costs is in it:
+    the compiled loop, its call and the random draws it discards, the Python around it."""
+    s1, s2 = first["steps_per_trial"], later["steps_per_trial"]
+    e1, e2 = 1 / first["trials_per_s"], 1 / later["trials_per_s"]
+    per_step = (e1 - e2) / (s1 - s2) if abs(s1 - s2) > 20 else later["loop_us_per_step"] * 1e-6
+    if per_step <= 0:                        # noise: the later stretch's loop alone
+        per_step = later["loop_us_per_step"] * 1e-6
+    return e2 - per_step * s2, per_step
+
+
 def projection(measured: dict, real_steps: dict, startup: dict, outputs: dict, cores: int,
-               protocol: dict = PAPER_PROTOCOL, cold: bool = True) -> dict:
+               protocol: dict = PAPER_PROTOCOL, cold: bool = True, first: dict | None = None) -> dict:
     """The full protocol's wall time from the measured costs, by part (seconds of wall
-    time: the sweep's parts are core-seconds divided among the cores)."""
+    time: the sweep's parts are core-seconds divided among the cores). With ``first`` (the
+    same measurements on the first trials), a trial costs :func:`trial_model`'s line; else
+    the loop's measured cost per step and the Python's per trial."""
     pr = protocol
     evals = (pr["trials"] // pr["eval_every"]) * N_TARGETS * pr["eval_trials"]
     finals = N_TARGETS * pr["final_eval_trials"]
@@ -219,17 +245,20 @@ def projection(measured: dict, real_steps: dict, startup: dict, outputs: dict, c
     run_parts, durations = {}, {}
     for s in SYSTEMS:
         m = measured[s]
-        parts = {"compiled loop": pr["trials"] * real_steps[s] * m["loop_us_per_step"] * 1e-6,
-                 "per-trial Python": pr["trials"] * m["outside_us_per_trial"] * 1e-6,
+        per_trial, per_step = (trial_model(first[s], m) if first else
+                               (m["outside_us_per_trial"] * 1e-6, m["loop_us_per_step"] * 1e-6))
+        parts = {"compiled loop": pr["trials"] * real_steps[s] * per_step,
+                 "per-trial Python": pr["trials"] * (per_trial + m["log_row_in_memory_s"]),
                  "held-out evaluations": (evals + finals) * m["held_out_s"],
                  "checkpoints and logs": checkpoints * (m["checkpoint_agent_s"]
                                                         + mean_rows * m["checkpoint_row_s"])
-                                         + pr["trials"] * m["log_row_s"]}
+                                         + pr["trials"] * (m["log_row_s"]
+                                                           + m["progress_s"] / PROGRESS_EVERY)}
         run_parts[s] = parts
         durations[s] = sum(parts.values())
     order = sorted(((s, k) for s in SYSTEMS for k in range(pr["seeds"])),
                    key=lambda run: (LONGEST_FIRST.index(run[0]), run[1]))
-    first = startup["worker_cold_s" if cold else "worker_warm_s"]
+    first = startup["main_s"] + startup["worker_cold_s" if cold else "worker_warm_s"]
     tasks = [durations[s] + (first if i < cores else 0.0) for i, (s, _) in enumerate(order)]
     sweep = schedule(tasks, cores)
     busy = sum(tasks)
@@ -238,6 +267,74 @@ def projection(measured: dict, real_steps: dict, startup: dict, outputs: dict, c
     parts["analysis and figures"] = outputs["fixed_s"] + outputs["row_s"] * len(order) * pr["trials"]
     parts["cores idle at the end"] = (cores * sweep - busy) / cores
     return {"parts": parts, "wall_s": sum(parts.values()), "per_run_s": durations}
+
+
+def sample_projection(folder: str, seeds: int, startup: dict, outputs: dict,
+                      per_step: dict, cold: bool = True) -> dict:
+    """The protocol of ``seeds`` seeds projected from a sample: a finished folder of the
+    same settings with fewer seeds per system (:func:`run_sample`), whose timing.json
+    files say what each run cost, phase by phase. Each run of the protocol costs the mean
+    of its system's sample runs; the runs are scheduled on the sample's cores in the sweep's order;
+    the first run of each worker pays the start of a worker and a fresh clone's
+    compilation (``startup``); the figures cost ``outputs``'s fixed part plus the sample's
+    cost per log row (``per_step``: seconds per step of the compiled loop, by system)."""
+    top = ex.read_json(ex.timing_path(folder))
+    cores = top["workers"] if (top.get("workers") or -1) > 0 else top["cores"]
+    sample: dict = {}
+    for p in sorted(glob.glob(os.path.join(folder, "runs", "*", "timing.json"))):
+        r = ex.read_json(p)
+        sample.setdefault(r["system"], []).append(r)
+    runs = {s: mean_run(rs) for s, rs in sample.items()}
+    order = sorted(((s, k) for s in runs for k in range(seeds)),
+                   key=lambda run: (LONGEST_FIRST.index(run[0]), run[1]))
+    spawn = startup["main_s"] + startup["worker_cold_s" if cold else "worker_warm_s"]
+    totals: dict = {}
+    tasks = []
+    for i, (s, _) in enumerate(order):
+        r = runs[s]
+        phases = dict(r["seconds"])
+        trials = phases.pop("trials")
+        phases.pop("first trial")         # loading the kernels: ``spawn``, once per worker
+        loop = r["steps"] * per_step[s] * 1e-6
+        parts = {"compiled loop": loop, "per-trial Python": trials - loop,
+                 "held-out evaluations": phases.pop("evaluations", 0.0)
+                 + phases.pop("final evaluation", 0.0),
+                 "checkpoints and logs": phases.pop("checkpoints", 0.0)
+                 + phases.pop("log and final.json", 0.0),
+                 "start-up and compilation": phases.pop("state", 0.0)
+                 + (spawn if i < cores else 0.0)}
+        parts["the rest (between tasks, the log in memory)"] = (
+            r["ended"] - r["started"] - sum(r["seconds"].values()))
+        for name, seconds in parts.items():
+            totals[name] = totals.get(name, 0.0) + seconds
+        tasks.append(sum(parts.values()))
+    sweep = schedule(tasks, cores)
+    rows = sum(r["trials"] for rs in sample.values() for r in rs)
+    per_row = max(top["outputs_ended"] - top["sweep_ended"] - outputs["fixed_s"], 0.0) / rows
+    parts = {name: seconds / cores for name, seconds in totals.items()}
+    parts["start-up and compilation"] += top["sweep_started"] - top["process_started"]
+    parts["cores idle at the end"] = (cores * sweep - sum(tasks)) / cores
+    parts["analysis and figures"] = outputs["fixed_s"] + per_row * len(order) * (rows / sum(
+        len(rs) for rs in sample.values()))
+    return {"parts": parts, "wall_s": sum(parts.values()), "cores": cores, "runs": len(order)}
+
+
+def mean_run(records: list[dict]) -> dict:
+    """One system's sample runs as one: the mean of their durations, phases and steps."""
+    n = len(records)
+    phases = {k for r in records for k in r["seconds"]}
+    return {"started": 0.0, "ended": sum(r["ended"] - r["started"] for r in records) / n,
+            "seconds": {k: sum(r["seconds"].get(k, 0.0) for r in records) / n for k in phases},
+            "steps": sum(r["steps"] for r in records) / n,
+            "trials": sum(r["trials"] for r in records) / n}
+
+
+def run_sample(out: str, seeds: int = 2, trials: int = PAPER_PROTOCOL["trials"]) -> None:
+    """The protocol's settings with ``seeds`` seeds per system, into ``out`` (two seeds: a
+    minute and a half on two cores)."""
+    subprocess.run([sys.executable, os.path.join(HERE, "run_paper.py"), "--seeds", str(seeds),
+                    "--trials", str(trials), "--no-progress", "--out", out], cwd=HERE,
+                   check=True, capture_output=True)
 
 
 def account(folder: str, loop_us_per_step: dict | None = None) -> dict:
@@ -313,7 +410,7 @@ def main(argv=None) -> int:
 
     skip = 2400 if args.quick else 8000
     cores = os.cpu_count() or 1
-    measured = {}
+    measured, first_stretch = {}, {}
     for phase, offset in (("first", 0), ("later", skip)):
         print(f"\n== end to end, {phase} {trials} trials of a fresh agent per preset (trials "
               f"{offset + 1}-{offset + trials}; {cores} runs at once, one process per core, "
@@ -322,7 +419,7 @@ def main(argv=None) -> int:
             runs = _call_together([f"preset_run({system!r}, {trials}, {k}, {offset})"
                                    for k in range(cores)])
             m = {key: float(np.median([r[key] for r in runs])) for key in runs[0] if key != "system"}
-            measured[system] = m          # the later stretch stays for the projection
+            (first_stretch if phase == "first" else measured)[system] = m
             print(f"{system:15s} trials/s {median_spread([r['trials_per_s'] for r in runs])}"
                   f"  us/step {m['us_per_step']:5.2f} (loop {m['loop_us_per_step']:4.2f})"
                   f"  outside loop {m['outside_us_per_trial']:4.0f} us/trial = {m['outside_share']:5.1%}"
@@ -356,13 +453,25 @@ def main(argv=None) -> int:
           f"{startup['worker_warm_s']:.1f} s (cached kernels), {startup['worker_cold_s']:.1f} s "
           f"(compiled: a fresh clone); figures {outputs['fixed_s']:.1f} s + "
           f"{outputs['row_s'] * 1e6:.1f} us per log row")
-    projected = projection(measured, real, startup, outputs, cores)
+    projected = projection(measured, real, startup, outputs, cores, first=first_stretch)
     pr = PAPER_PROTOCOL
-    print_parts(f"\n== projected full protocol (4 x {pr['seeds']} x {pr['trials']:,} trials, "
-                f"held-out evaluations, checkpoints, a fresh clone's compilation) on {cores} "
-                "cores", projected)
+    print_parts(f"\n== projected full protocol from the measurements above (4 x {pr['seeds']} "
+                f"x {pr['trials']:,} trials, held-out evaluations, checkpoints, a fresh clone's "
+                f"compilation) on {cores} cores", projected)
+    # The loop as the wrapper times it (its call, its discarded draws): the same split in
+    # the projections and the account.
+    per_step = {s: measured[s]["loop_us_per_step"] for s in SYSTEMS}
+    if not args.quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            run_sample(os.path.join(tmp, "sample"))
+            took = time.perf_counter() - start
+            projected = sample_projection(os.path.join(tmp, "sample"), pr["seeds"], startup,
+                                          outputs, per_step)
+        print_parts(f"\n== projected full protocol from a sample (the protocol with two seeds "
+                    f"per system, run here in {took:.0f} s) on {cores} cores", projected)
     if args.account:
-        measured_wall = account(args.account, {s: measured[s]["loop_us_per_step"] for s in SYSTEMS})
+        measured_wall = account(args.account, per_step)
         print_parts(f"\n== measured: {args.account} ({measured_wall['runs']} runs on "
                     f"{measured_wall['cores']} cores, from its timing.json files)", measured_wall)
         print(f"projection / measured: {projected['wall_s'] / measured_wall['wall_s']:.3f}")

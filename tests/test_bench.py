@@ -22,7 +22,8 @@ def test_the_reference_run_gives_the_realistic_trial_lengths():
 
 def test_preset_run_measures_the_harness_costs_of_a_run():
     r = bench.preset_run("bandit", trials=5, seed=1, skip=3)
-    for key in ("held_out_s", "checkpoint_agent_s", "checkpoint_row_s", "log_row_s"):
+    for key in ("held_out_s", "checkpoint_agent_s", "checkpoint_row_s", "log_row_s",
+                "progress_s", "log_row_in_memory_s"):
         assert r[key] >= 0.0, key
     assert r["checkpoint_agent_s"] > 0.0
 
@@ -35,7 +36,8 @@ def test_the_schedule_hands_each_task_to_the_first_free_core():
 
 def test_the_projection_adds_up_and_counts_the_idle_tail():
     measured = {s: {"loop_us_per_step": 1.0, "outside_us_per_trial": 50.0, "held_out_s": 1e-3,
-                    "checkpoint_agent_s": 0.01, "checkpoint_row_s": 1e-7, "log_row_s": 1e-6}
+                    "checkpoint_agent_s": 0.01, "checkpoint_row_s": 1e-7, "log_row_s": 1e-6,
+                    "progress_s": 5e-4, "log_row_in_memory_s": 1e-6}
                 for s in bench.SYSTEMS}
     steps = {"bandit": 40, "c_transfer": 200, "smart_c_bandit": 180, "c_grail": 120}
     startup = {"main_s": 1.0, "worker_warm_s": 0.5, "worker_cold_s": 8.0}
@@ -46,6 +48,17 @@ def test_the_projection_adds_up_and_counts_the_idle_tail():
     assert p["per_run_s"]["c_transfer"] > p["per_run_s"]["bandit"]
     # 50,000 trials x 200 steps x 1 us = 10 s of loop per C-Transfer run
     assert abs(p["per_run_s"]["c_transfer"] - p["per_run_s"]["bandit"] - 50_000 * 160e-6) < 1e-6
+
+
+def test_the_trial_model_is_the_line_through_two_stretches():
+    first = {"steps_per_trial": 300, "trials_per_s": 1 / (100e-6 + 300 * 1.2e-6),
+             "loop_us_per_step": 1.3}
+    later = {"steps_per_trial": 100, "trials_per_s": 1 / (100e-6 + 100 * 1.2e-6),
+             "loop_us_per_step": 1.4}
+    per_trial, per_step = bench.trial_model(first, later)
+    assert abs(per_trial - 100e-6) < 1e-12 and abs(per_step - 1.2e-6) < 1e-15
+    same = dict(later, steps_per_trial=105)          # too close to fit: the loop's own figure
+    assert bench.trial_model(same, later)[1] == 1.4e-6
 
 
 def test_the_account_of_a_measured_protocol_adds_up_to_its_wall_time(tmp_path):
