@@ -14,9 +14,14 @@ Prints, as medians over repeats with their spread (min, max):
   system over a whole 50,000-trial run, read from ``results/sealed/summary.json`` (early trials
   are long, ~400 steps, learnt ones short, 20-60);
 - the memory of C-Transfer's worst case, all 3 x 512 x 2 experts allocated;
-- the projected wall time of the full protocol (4 x 10 x 50,000 trials plus the held-out
-  evaluations) on this machine's cores, from the later stretch's per-step and per-trial costs
-  at the real runs' mean trial lengths.
+- the full protocol's wall time projected on this machine's cores, by part (the compiled
+  loop, per-trial Python, the held-out evaluations, checkpoints and logs, start-up and a
+  fresh clone's compilation, analysis and figures, the cores idle at the end): once from
+  the measurements above (a trial's cost as the line through the two stretches), once from
+  a sample, the protocol's settings with two seeds per system, whose runs' timing.json
+  files are scheduled as the sweep schedules them (``--quick`` leaves the sample out);
+- with ``--account FOLDER``, a finished protocol's wall time broken down into the same
+  parts from the timing.json files that run_paper.py wrote, beside the projection.
 """
 from __future__ import annotations
 
