@@ -385,12 +385,12 @@ class Agent:
         phi = self.scene.sample_context(self.rng)                     # Alg.1 L7, L10: the boxes
         if not self.known_goals:                                      # not in Alg.1: no goal
             return self.exploration_trial(phi)                        # not in Alg.1: explore
-        phi_g_of, created = self.determine_contexts(phi)              # Alg.1 L11-L17
+        phi_g_of, created = self.determine_contexts(phi)              # Alg.1 L11-L15
         g = self.select_goal(phi_g_of)                                # Alg.1 L19
         goal, phi_g = self.known_goals[g], phi_g_of[g]                # Alg.1 L19: (g, phi_g)
         record = goal.contexts[phi_g]                                 # Alg.1 L20: chi's record
         prior_prob = record.chi                                       # Alg.1 L20
-        phi_k, source = self.transfer_source(g, phi_g, prior_prob)    # not in Alg.1: IV-B.7
+        phi_k, source = self.transfer_source(g, phi_g, prior_prob)    # Alg.1 L16, moved: IV-B.7
         acting = source or self.select_expert(record)                 # not in Alg.1: IV-B.5
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
         event = self.camera_event(attempt, phi)                       # Alg.1 L25: the camera
@@ -398,7 +398,7 @@ class Agent:
         self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26: last step
         new_goal = self.discover_goal(event, attempt.touched)         # not in Alg.1: IV-B.2
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
-        done = self.transfer(phi_k, source, record, gm)               # not in Alg.1: IV-B.7
+        done = self.transfer(phi_k, source, record, gm)               # Alg.1 L17, moved: IV-B.7
         self.update_expert_selector(record, acting, gm,               # not in Alg.1: IV-B.5
                                     trained=source is None)           # and the noise's d
         posterior_prob, delta_c = self.update_competence(g, phi_g, gm)  # Alg.1 L33-L35
@@ -419,7 +419,7 @@ class Agent:
         for goal in self.known_goals:                                 # Alg.1 L11
             phi_g = CM(phi, goal.ucf)                                 # Alg.1 L12
             if phi_g not in goal.contexts:                            # Alg.1 L13
-                goal.contexts[phi_g] = self.new_context(goal, phi_g)  # Alg.1 L14-L17
+                goal.contexts[phi_g] = self.new_context(goal, phi_g)  # Alg.1 L14-L15
                 created += 1
             phi_g_of.append(phi_g)
         return phi_g_of, created
@@ -438,8 +438,11 @@ class Agent:
         """
         record = ContextRecord()                                      # Alg.1 L14
         parent = parent_context(goal, phi_g) if self.config.inherit_at_split else None
-        if parent is not None:                                        # Alg.1 L16-L17, read as
-            record.expert_values[:] = parent.expert_values            # the parent copy
+        # Not in Alg.1: ours, the parent copy. Section III starts a new context from "the
+        # context most similar"; L16-L17 read literally copy only a policy already above the
+        # transfer threshold, which a context just split off almost never has.
+        if parent is not None:
+            record.expert_values[:] = parent.expert_values
             for arm, source in enumerate(parent.experts):
                 if source is not None:
                     record.experts[arm] = self._new_expert(arm)
@@ -454,7 +457,10 @@ class Agent:
 
     def transfer_source(self, g: int, phi_g: tuple,
                         prior_prob: float) -> tuple[tuple | None, Expert | None]:
-        """Transfer, first half: pick a competent expert of the same goal in another context.
+        """Transfer, first half (Alg.1 L16, moved): pick a competent expert of the same goal
+        in another context. Algorithm 1 does it once, when a context is created; section
+        IV-B.7 describes it at every trial in which the goal's competence is low, which is
+        where it runs here (docs/design.md).
 
         If chi(g|phi_g) < learning threshold and some other live context phi_k of g (one seen
         through the current ucf_g: a superseded context's record is frozen) has chi(g|phi_k)
@@ -473,9 +479,10 @@ class Agent:
                       if rec.chi > c.transfer_threshold and phi_k != phi_g
                       and {k for k, _ in phi_k} == live
                       and not (c.transfer_test and len(tests.get(phi_k, ())) >= c.transfer_tests)]
-        if not candidates or self.rng.random() >= c.transfer_prob:
-            return None, None
-        phi_k, source = candidates[int(self.rng.integers(len(candidates)))]
+        if not candidates or self.rng.random() >= c.transfer_prob:    # Alg.1 L16: "with a
+            return None, None                                         # certain probability"
+        phi_k, source = candidates[int(self.rng.integers(len(candidates)))]  # Alg.1 L16: at
+                                                                      # random among the competent
         expert = source.experts[int(np.argmax(source.expert_values))]
         return (phi_k, expert) if expert is not None else (None, None)
 
@@ -563,8 +570,8 @@ class Agent:
 
     def transfer(self, phi_k: tuple | None, source: Expert | None,
                  record: ContextRecord, gm: int) -> bool:
-        """Transfer, second half: copy the source into phi_g once it has shown it can achieve
-        the goal there: after its first success, or, with the transfer test, once its
+        """Transfer, second half (Alg.1 L17, moved): copy the source into phi_g once it has shown
+        it can achieve the goal there: after its first success, or, with the transfer test, once its
         transfer_tests trials in phi_g succeeded at least transfer_threshold of the time."""
         if source is None:
             return False
@@ -577,7 +584,7 @@ class Agent:
         elif not gm:
             return False
         target = self._expert_of(record, source.arm)
-        target.copy_policy_from(source, with_noise=c.transfer_noise)  # IV-B.7: Alg.1 L17's copy
+        target.copy_policy_from(source, with_noise=c.transfer_noise)  # Alg.1 L17
         return True
 
     def update_expert_selector(self, record: ContextRecord, acting: Expert, gm: int,
@@ -603,7 +610,10 @@ class Agent:
             record.cp_history.popleft()
         _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window)  # eq. (4)
         signal = abs(delta_c) if c.motivation_signal == "absolute" else delta_c
-        record.motivation += c.goal_value_smoothing * (signal - record.motivation)  # Alg.1 L35
+        # Alg.1 L35, departs twice: Delta C is eq. (4)'s change between two windows of CP (the
+        # Appendix's window order read reversed, docs/design.md), not posterior_prob -
+        # prior_prob; and Q averages |Delta C| (motivation_signal, docs/deviations.md)
+        record.motivation += c.goal_value_smoothing * (signal - record.motivation)
         return posterior_prob, delta_c
 
     def exploration_trial(self, phi: np.ndarray) -> TrialRecord:

@@ -33,10 +33,10 @@
 # | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `expert._run_steps` |
 # | 3. goal discovery | L1-L4, L25 | `cgrail.normalised_event`, `is_new_goal`, `Agent.discover_goal`, `GM` |
 # | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `expert._td_update_and_act` |
-# | 5. competence and the goal selector | L5, L19-L20, L33-L35 | `cgrail.chi`, `competence_improvement`, `softmax` |
+# | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs) | `cgrail.chi`, `competence_improvement`, `softmax` |
 # | 6. the smart context detector | L27-L31 | `Agent.smart_context_detector`, `Scene.image_distance` |
-# | 7. a split and the parent copy | L11-L17 | `Agent.new_context`, `cgrail.parent_context` |
-# | 8. transfer | (IV-B.7) | `Agent.transfer_source`, `Agent.transfer` |
+# | 7. a split and the parent copy | L11-L15 (the copy: ours) | `Agent.new_context`, `cgrail.parent_context` |
+# | 8. transfer | L16-L17, moved (IV-B.7) | `Agent.transfer_source`, `Agent.transfer` |
 # | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json` |
 # | 10. exercises | | |
 
@@ -447,6 +447,13 @@ for name, t, r, last in (("mid-trial", mid, 0.0, False),
 #   before them (`cgrail.competence_improvement`).
 # - **Q(g|phi_g)** (L5, L35): the intrinsic motivation, Q += 0.3 (|Delta C| - Q).
 #
+# Here the code departs from Algorithm 1 twice, at L35. Algorithm 1 sets Delta C =
+# posterior_prob - prior_prob, one trial's change of chi; the code takes eq. (4)'s change
+# between two windows of predictions, with the Appendix's window order read reversed (as
+# printed, motivation would be negative while competence grows: docs/design.md). And Q
+# averages |Delta C|, not Delta C: with the signed change, a goal whose competence fell
+# would never be chosen again (`Config.motivation_signal`, docs/deviations.md).
+#
 # The goal selector (L19) draws g from softmax(Q / tau), tau = 0.01, over the known goals,
 # each in its current context (`Agent.select_goal`, `cgrail.softmax`).
 
@@ -598,13 +605,16 @@ fig.tight_layout()
 show(fig, "07_detector.png")
 
 # %% [markdown]
-# ## 7. A split and the parent copy (Alg.1 L11-L17)
+# ## 7. A split and the parent copy (Alg.1 L11-L15, and a copy of ours)
 #
 # Adding a feature to `ucf_g` splits the goal's contexts: phi_g = CM(phi, ucf_g) (L12) now
 # also reads that bit, so the next trials meet contexts never seen (L13) and create their
 # records (L14). In C-GRAIL a context born from a split starts from copies of its
-# **parent**'s experts, the context without the newest feature (L16-L17 as this code reads
-# them; `Agent.new_context`, `cgrail.parent_context`); Smart C-Bandit starts them from zero.
+# **parent**'s experts, the context without the newest feature (`Agent.new_context`,
+# `cgrail.parent_context`); Smart C-Bandit starts them from zero. The copy is ours, not
+# Algorithm 1's: section III starts a new context from "the context most similar", while
+# L16-L17, read literally, copy only a policy already above the transfer threshold, which a
+# context just split off almost never has (`Config.inherit_at_split`, docs/deviations.md).
 # We follow the split whose parent context had the most attempts; each later context of
 # that goal is counted in the child it refines (its bits of the features known right after
 # the split).
@@ -682,8 +692,11 @@ for system in ("smart_c_bandit", "c_grail"):
               f"{s['before']:.0%} -> {s['after']:.0%}")
 
 # %% [markdown]
-# ## 8. Transfer (section IV-B.7)
+# ## 8. Transfer (Alg.1 L16-L17, moved; section IV-B.7)
 #
+# Algorithm 1 transfers once, when a context is created (L16-L17); section IV-B.7, which
+# the code follows, at every trial of a goal whose competence is low, so the tags say
+# "moved".
 # When chi(g|phi_g) < 0.4 and another live context phi_k of g has chi > 0.7, then with
 # probability 0.5 phi_k's best expert acts in phi_g, learning off (`Agent.transfer_source`).
 # With the transfer test (`Config.transfer_test`, ours) a candidate acts 5 times; it is

@@ -53,8 +53,12 @@ def test_the_trial_function_carries_the_tags():
 
 
 def test_run_trial_lists_the_steps_of_algorithm_1_in_its_order():
+    """In Algorithm 1's order, but for the tags marked ", moved": the transfer (L16-L17), which
+    section IV-B.7 runs in the trial of a goal with low competence, not at a new context."""
     source = inspect.getsource(Agent.run_trial)
-    firsts = [int(n) for n in re.findall(r"# Alg\.1 L(\d+)", source)]
+    firsts = [int(n) for n in re.findall(r"# Alg\.1 L(\d+)\b(?!, moved)", source)]
+    moved = [int(n) for n in re.findall(r"# Alg\.1 L(\d+), moved", source)]
+    assert moved == [16, 17]
     assert firsts == sorted(firsts), f"tags out of Algorithm 1's order: {firsts}"
     assert firsts[0] == 6 and firsts[-1] == 33
 
