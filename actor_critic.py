@@ -1,5 +1,15 @@
 """An expert's equations in plain numpy: the reference to read (section IV-B.6, Appendix).
 
+| paper | code |
+|---|---|
+| y_i(s), the RBF features of the state (4 joint angles) | ``features(q, ...)``, ``y`` |
+| u_i, b_V: the critic's weights; V(s) | ``critic_w``, ``critic_b``; ``critic_value`` |
+| u^a_ji, b_j: the actor's weights; o_j | ``actor_w``, ``actor_b``; ``actor_output`` |
+| n, sd, d, S = sd (1 - d) | ``noise``, ``Config.noise_sd``, ``Expert.noise_decrease``, ``noise_scale`` |
+| o^n = clip(o + n, 0, 1) | ``command`` |
+| V_{t-1}, V_t | ``Transition.v`` (the step's own state), ``v_next`` |
+| delta, eta_c, eta_a, gamma_k | the value ``td_update`` returns, ``lr_critic``, ``lr_actor``, ``gamma`` |
+
 Each expert is one actor-critic of one arm. Per time step of a trial (Algorithm 1 L22-L26):
 
     y      = features(q)                           5^4 Gaussian RBFs of the 4 joint angles
@@ -22,14 +32,19 @@ the updated weights to one rounding, values and outputs to 1e-12. The agent itse
 them, once per trial: the noise scale S, and the TD update of the trial's last transition,
 which waits for goal matching to give its reward.
 
-The noise starts at 0 in every trial (``expert._run_steps``); weights start at 0
-(``expert.Expert``), so an untrained actor outputs 0.5 everywhere: rest.
+The noise starts at 0 in every trial; weights start at 0 (``expert.Expert``), so an
+untrained actor outputs 0.5 everywhere: rest. :func:`run_steps` is the whole time-step loop
+of one trial, these equations in the paper's order; ``expert._run_steps`` is the same loop
+compiled, tested equal to it (tests/test_actor_critic.py: steps and contacts exactly,
+weights to 1e-12).
 """
 from __future__ import annotations
 
 from collections import namedtuple
 
 import numpy as np
+
+import kinematics as kin
 
 # One time step as the TD update needs it: the features y of the state it started from, the
 # critic's V there (V_{t-1}), the actor's output o and the command o^n that was sent.
@@ -80,3 +95,47 @@ def td_update(expert, step: Transition, reward: float, v_next: float, gamma: flo
     expert.actor_w += np.outer(actor_steps, step.y)
     expert.actor_b += actor_steps
     return delta
+
+
+def run_steps(expert, rbf, scene, phi, q, constants, rng) -> tuple[int, int, Transition]:
+    """Algorithm 1's time-step loop for one trial (L21-L26), learning on, in plain numpy.
+
+    ``expert`` acts with its arm from the joint angles ``q``; ``rbf``: (centres,
+    1 / (2 sigma^2)) of that arm; ``scene`` and ``phi``: the world and its 9 boxes;
+    ``constants``: ``expert.StepConstants``; ``rng``: the run's Generator. Each step, in the
+    paper's order: the noise and the command (L22); the action (L23): the commands as joint
+    velocities, integrated within the limits, and the scoop's path tested for contact; the
+    next state (L24) and, unless that step ended the trial, the TD update with r_t = 0 (L26).
+    The last transition is returned unlearnt: its reward waits for goal matching (L25).
+
+    A trial that ends early still draws its remaining steps' noise and throws it away, so
+    every trial takes ``n_steps`` x 4 draws from the run's stream, and the draws of the next
+    trial do not depend on where this one ended (what a change of the step loop must keep).
+
+    Returns (steps taken, the object touched or -1, the last Transition).
+    """
+    c = constants
+    arm = kin.ARMS[expert.arm]
+    chain = kin.arm_chain(arm)
+    scoop = kin.scoop_point(arm, q)
+    y = features(q, *rbf)
+    v, o = critic_value(y, expert.critic_w, expert.critic_b), actor_output(y, expert.actor_w,
+                                                                           expert.actor_b)
+    noise = np.zeros(4)
+    for t in range(c.n_steps):                                        # Alg.1 L21
+        noise = filtered_noise(noise, rng.standard_normal(4), c.noise_smoothing, c.noise_scale)
+        sent = command(o, noise)                                      # Alg.1 L22
+        q = np.clip(q + (2.0 * sent - 1.0) * c.max_speed * c.dt,       # Alg.1 L23
+                    chain.lower, chain.upper)
+        scoop, before = kin.scoop_point(arm, q), scoop
+        touched = scene.contact(before, scoop, phi)
+        step = Transition(y, v, o, sent)
+        if touched != -1 or t == c.n_steps - 1:                       # the trial's end
+            break
+        y = features(q, *rbf)                                         # Alg.1 L24
+        v_next = critic_value(y, expert.critic_w, expert.critic_b)
+        td_update(expert, step, 0.0, v_next, c.gamma, c.lr_critic, c.lr_actor)  # Alg.1 L26
+        v, o = (critic_value(y, expert.critic_w, expert.critic_b),
+                actor_output(y, expert.actor_w, expert.actor_b))
+    rng.standard_normal(4 * (c.n_steps - t - 1))                      # the unused draws
+    return t + 1, touched, step

@@ -500,11 +500,9 @@ class Agent:
         The noise is drawn inside the loop from ``rng`` (the run's by default), n_steps x 4
         draws whatever the trial's length.
         """
-        c, b = self.config, self._buffers
+        b = self._buffers
         q = kin.HOME_ANGLES.copy()                                    # Alg.1 L7: arms at home
-        constants = StepConstants(c.max_steps, noise_scale(c.noise_sd, expert.noise_decrease),
-                                  c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT, c.gamma,
-                                  c.lr_critic, c.lr_actor, learn)
+        constants = self.step_constants(expert, learn)
         weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
                                expert.critic_w, expert.critic_b)
         steps, touched, last_step = _run_steps(q, self.chains[expert.arm], self.scene.objects,
@@ -512,6 +510,14 @@ class Agent:
         return Attempt(arm=expert.arm, steps=steps, touched=touched,
                        q_trajectory=b.q_log[:steps + 1].copy(),
                        commands=b.command_log[:steps].copy(), last_step=last_step)
+
+    def step_constants(self, expert: Expert, learn: bool) -> StepConstants:
+        """The numbers of ``expert``'s trial: its length, the noise's scale S = sd (1 - d)
+        and smoothing, the arm's speed, TD(0)'s rates, learning on or off."""
+        c = self.config
+        return StepConstants(c.max_steps, noise_scale(c.noise_sd, expert.noise_decrease),
+                             c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT, c.gamma,
+                             c.lr_critic, c.lr_actor, learn)
 
     def camera_event(self, attempt: Attempt, phi: np.ndarray) -> np.ndarray | None:
         """The event of the trial's last step: what the camera saw change, as a normalised

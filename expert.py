@@ -42,8 +42,9 @@ N_FEATURES = RBF_PER_DIM ** N_JOINTS   # 625
 # The step loop's inputs as named bundles (numba compiles namedtuples of arrays and numbers).
 # One expert: its RBF grid and its weights (updated in place).
 ExpertArrays = namedtuple("ExpertArrays", "rbf_centres inv_two_sigma2 actor_w actor_b critic_w critic_b")
-# One trial's numbers: its length, the noise, the arm's speed, TD(0)'s rates, learning on/off.
-StepConstants = namedtuple("StepConstants", "n_steps noise_sd noise_smoothing max_speed dt "
+# One trial's numbers: its length, the noise's scale S = sd (1 - d) and smoothing, the arm's
+# speed, TD(0)'s rates, learning on/off.
+StepConstants = namedtuple("StepConstants", "n_steps noise_scale noise_smoothing max_speed dt "
                                             "gamma lr_critic lr_actor learn")
 # Scratch and output arrays: features, actor output, command; the postures and commands logged.
 StepBuffers = namedtuple("StepBuffers", "y o command q_log command_log")
@@ -250,7 +251,7 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
     t, hit = 0, NO_CONTACT
     for t in range(c.n_steps):                                        # Alg.1 L8, L21
         for j in range(4):
-            noise[j] += c.noise_smoothing * (c.noise_sd * rng.standard_normal() - noise[j])
+            noise[j] += c.noise_smoothing * (c.noise_scale * rng.standard_normal() - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)          # Alg.1 L22
         for j in range(4):                   # element by element: a row copy costs 3x
             buffers.command_log[t, j] = command[j]

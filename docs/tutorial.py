@@ -32,7 +32,7 @@
 # | 1. the scene and the camera | L10 | `scene.Scene`, `Scene.render`, `Scene.sample_context` |
 # | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `expert._run_steps` |
 # | 3. goal discovery | L1-L4, L25 | `cgrail.normalised_event`, `is_new_goal`, `Agent.discover_goal`, `GM` |
-# | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `expert._td_update_and_act` |
+# | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `actor_critic.run_steps`, `expert._td_update_and_act` |
 # | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs) | `cgrail.chi`, `competence_improvement`, `softmax` |
 # | 6. the smart context detector | L27-L31 | `Agent.smart_context_detector`, `Scene.image_distance` |
 # | 7. a split and the parent copy | L11-L15 (the copy: ours) | `Agent.new_context`, `cgrail.parent_context` |
@@ -432,6 +432,29 @@ for name, t, r, last in (("mid-trial", mid, 0.0, False),
     print(f"{name:>9} (step {t + 1} of {attempt.steps}): r = {r:+.1f}, delta = {d_plain:+.6f} "
           f"(td_update {d_reference:+.6f}); largest weight change {change:.2e}, "
           f"largest difference between the three versions {gap:.1e}")
+
+# %% [markdown]
+# ### The whole time-step loop, plain
+#
+# `actor_critic.run_steps` is the trial's loop in these equations, step by step in the
+# paper's order: the noise n and the command o^n = clip(o + n) (L22), the action (L23: the
+# commands as joint velocities, integrated within the limits, and the scoop's path tested
+# for contact), the next state (L24) and its TD update with r = 0 (L26), until a contact or
+# the time-out. Its last transition waits for goal matching (L25). A trial that ends early
+# still draws the rest of its noise, so the next trial's draws do not depend on where this
+# one ended. The agent runs the same loop compiled (`expert._run_steps`); here one learning
+# trial of each, from copies of the trained expert and the same random draws:
+
+# %%
+twins = [copy.deepcopy(trained) for _ in range(2)]
+compiled = learner.act(twins[0], no_boxes, learn=True, rng=np.random.default_rng(7))
+steps, touched, _ = ac.run_steps(twins[1], learner.rbf[trained.arm], learner.scene, no_boxes,
+                                 kin.HOME_ANGLES.copy(), learner.step_constants(twins[1], True),
+                                 np.random.default_rng(7))
+gap = max(np.abs(getattr(twins[0], k) - getattr(twins[1], k)).max() for k in WEIGHTS)
+print(f"compiled: {compiled.steps} steps, touched {compiled.touched}; plain: {steps} steps, "
+      f"touched {touched}; largest weight difference {gap:.1e}")
+assert (steps, touched) == (compiled.steps, compiled.touched) and gap < 1e-9
 
 # %% [markdown]
 # ## 5. Competence and the goal selector (Alg.1 L5, L19-L20, L33-L35; IV-B.4, IV-B.9)

@@ -16,6 +16,8 @@ from expert import (N_FEATURES, Expert, _critic_value, _td_update_and_act, _valu
 from scene import NO_CONTACT, Scene, SceneConfig
 
 TIGHT = dict(rtol=1e-12, atol=1e-14)
+# After whole trials: hundreds of updates and postures, each a few roundings apart.
+WHOLE_TRIALS = dict(rtol=1e-9, atol=1e-11)
 
 
 def random_expert(rng, arm=0) -> Expert:
@@ -111,3 +113,33 @@ def test_a_compiled_trial_sends_the_plain_command_with_the_plain_noise():
     np.testing.assert_allclose(last.o, o, **TIGHT)
     np.testing.assert_array_equal(last.command, attempt.commands[-1])
     assert last.v == pytest.approx(ac.critic_value(y, expert.critic_w, expert.critic_b), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_plain_step_loop_is_the_compiled_one(seed):
+    """actor_critic.run_steps, learning on, against expert._run_steps (Agent.act): the same
+    steps and the same object touched, the weights and the last transition to 1e-9 after
+    six trials, the random stream left at the same draw. In the main scene, with the arm's expert of a
+    trained run, so that trials end on targets and boxes as well as at the time-out."""
+    rng = np.random.default_rng(seed)
+    agent = Agent(Config(max_steps=300), np.random.default_rng(seed))
+    expert = random_expert(rng, arm=seed % 2)
+    expert.actor_w *= 6.0                       # a decided actor: it reaches something
+    plain = copy_of(expert)
+    outcomes = set()
+    for trial in range(6):
+        phi = (rng.random(9) < 0.5).astype(np.uint8)
+        a, b = np.random.default_rng([seed, trial]), np.random.default_rng([seed, trial])
+        attempt = agent.act(expert, phi, learn=True, rng=a)
+        constants = agent.step_constants(plain, learn=True)
+        steps, touched, last = ac.run_steps(plain, agent.rbf[plain.arm], agent.scene, phi,
+                                            kin.HOME_ANGLES.copy(), constants, b)
+        assert (steps, touched) == (attempt.steps, attempt.touched)
+        for name in WEIGHTS:
+            np.testing.assert_allclose(getattr(plain, name), getattr(expert, name),
+                                       **WHOLE_TRIALS, err_msg=name)
+        np.testing.assert_allclose(last.y, attempt.last_step.y, **WHOLE_TRIALS)
+        np.testing.assert_allclose(last.command, attempt.last_step.command, **WHOLE_TRIALS)
+        assert a.random() == b.random()          # n_steps x 4 draws each, whatever the end
+        outcomes.add("timeout" if touched == NO_CONTACT else "contact")
+    assert outcomes == {"timeout", "contact"}    # both ends of a trial compared
