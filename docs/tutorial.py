@@ -114,9 +114,10 @@ def show(fig, name: str, dpi: int = 100) -> None:
 
 
 def goal_label(index: int, target: int) -> str:
-    """The agent numbers its goals in the order it discovers them (g0, g1, ...); the paper's
-    goals 1, 2, 3 are the left, centre and right targets. Both, to avoid mixing them up."""
-    return f"g{index} ({TARGET_NAMES[target]} target)"
+    """A goal by the paper's name: goals 1, 2, 3 are the left, centre and right targets.
+    (The agent numbers its goals in the order it discovers them, ``index``; that internal
+    number is printed only where a goal is discovered.)"""
+    return analysis.PAPER_GOAL_NAMES[target]
 
 
 def bits(text: str) -> np.ndarray:
@@ -281,7 +282,8 @@ while record.new_goal < 0:
 attempt, phi, arm = kept[record.trial], bits(record.context), kin.ARMS.index(record.arm)
 touched = attempt.touched
 print(f"trial {record.trial}: the {record.arm} arm touched the {TARGET_NAMES[touched]} target "
-      f"after {record.steps} steps -> new goal {goal_label(record.new_goal, touched)}")
+      f"after {record.steps} steps -> new goal: {goal_label(record.new_goal, touched)} "
+      f"(the agent's goal index {record.new_goal}, in the order of discovery)")
 
 on = np.arange(3) == touched
 before = scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_trajectory[-2]))
@@ -500,8 +502,9 @@ for g in agent.known_goals:
           f"{len(g.contexts)} contexts")
 
 # %% [markdown]
-# Goals are numbered in the order the agent discovers them (g0, g1, g2); the paper's goals
-# 1, 2, 3 are the left, centre and right targets (`analysis.PAPER_GOAL_NAMES`).
+# Goals are named as the paper names them, goals 1, 2, 3 for the left, centre and right
+# targets (`analysis.PAPER_GOAL_NAMES`); the agent's own index of a goal (`Goal.index`, the
+# log's `goal` column) is the order of discovery, and its `goal_target` column the sphere.
 #
 # The paper's goal 1 (the left target) in two of its live contexts (those of the final
 # `ucf_g`): the most practised one, and the one with the largest Q now (full CP windows).
