@@ -11,9 +11,35 @@
 #     name: python3
 # ---
 
+
 # %% [markdown]
 # # C-GRAIL in pictures: a tutorial
 #
+# <img src="replay_screenshot.png" width="480" alt="the simulated iCub reaching for its three
+# target spheres and their boxes (the meshcat replay of a trained C-GRAIL)">
+#
+# A simulated iCub with two 4-DoF arms learns, on its own, to touch three spheres. It
+# discovers each sphere as a goal when a touch lights it, chooses which goal to practise by
+# how fast its competence there is changing, and learns one actor-critic expert per goal.
+# The boxes around each sphere are the contexts: **what C-GRAIL adds over the Bandit** (one
+# expert per goal, whatever the boxes) is to notice when a box made a competent skill fail
+# and learn a new expert for that goal and context, and to start such experts from the
+# goal's competent ones (transfer), so that it masters every context a blind skill cannot.
+#
+# The whole agent, as a three-line program (`cgrail.py`, Algorithm 1 of the paper):
+
+# %%
+import tutorial_helpers   # this repository's modules first on the path (docs/tutorial_helpers.py)
+
+from cgrail import Agent, Config
+import numpy as np
+agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))   # the main scene
+records = [agent.run_trial() for _ in range(2_000)]                 # one TrialRecord each
+
+print(f"{len(agent.known_goals)} goals discovered; the last 500 trials reached their goal "
+      f"{np.mean([r.gm for r in records[-500:]]):.0%} of the time")
+
+# %% [markdown]
 # An afternoon with the paper beside you: Santucci, Montella, da Silva, Baldassarre,
 # *Autonomous learning of multiple, context-dependent tasks*. Every section names the lines of
 # the paper's **Algorithm 1** it shows ("Alg.1 L25") and the code that implements them
@@ -25,7 +51,8 @@
 # `docs/tutorial_files/`): `python docs/render_tutorial.py` (jupytext, nbclient, nbconvert;
 # `pip install -e '.[test]'` installs them).
 # The figures go to the folder named by the environment variable `TUTORIAL_FIGURES`
-# (default `docs/tutorial_files/`).
+# (default `docs/tutorial_files/`); the small helpers that save and show them, and run the
+# agent's trials keeping the arm's path, are in `docs/tutorial_helpers.py`.
 #
 # | section | Algorithm 1 | code |
 # |---|---|---|
@@ -40,141 +67,33 @@
 # | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json` |
 # | 10. exercises | | |
 
+
 # %%
 import copy
 import json
 import math
 import os
-import sys
 import time
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, curve_x, goal_label, performance_panel,
+                              phi_of, plt, run_trials, show, show_file)
 
-matplotlib.use("Agg")            # figures are files first; the notebook shows the saved file
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np               # noqa: E402
-
-# The repository's own modules, whether this runs as a script, as a notebook in docs/ or in
-# the test (an installed copy of the package elsewhere must not be picked up instead).
-_start = [Path(__file__).resolve().parent] if "__file__" in globals() else []
-ROOT = next(p for d in [*_start, Path.cwd()] for p in (d, *d.parents) if (p / "cgrail.py").is_file())
-sys.path.insert(0, str(ROOT))
-
-import actor_critic as ac        # noqa: E402
-import analysis                  # noqa: E402
-import cgrail                    # noqa: E402
-import experiment as ex          # noqa: E402
-import expert as ek              # noqa: E402
-import kinematics as kin         # noqa: E402
-import plots                     # noqa: E402
-from cgrail import (CM, GM, SYSTEM_TITLES, SYSTEMS, Agent, Config, image_centroid,  # noqa: E402
+import actor_critic as ac
+import analysis
+import cgrail
+import experiment as ex
+import expert as ek
+import kinematics as kin
+import plots
+from cgrail import (CM, GM, SYSTEM_TITLES, SYSTEMS, Agent, Config, image_centroid,
                     is_new_goal, normalised_event, softmax)
-from scene import (N_OBSTACLES, SIDES, TARGET_NAMES, Scene, SceneConfig,  # noqa: E402
-                   change_map)
+from scene import N_OBSTACLES, SIDES, TARGET_NAMES, Scene, SceneConfig, change_map
 
-assert Path(cgrail.__file__).resolve().parent == ROOT.resolve(), cgrail.__file__
-
-FIG_DIR = Path(os.environ.get("TUTORIAL_FIGURES", ROOT / "docs" / "tutorial_files"))
-FIG_DIR.mkdir(parents=True, exist_ok=True)
 SEED = 0             # one seeded Generator per run (docs/design.md, "Determinism")
 TRIALS = 3000        # the main C-GRAIL run (sections 5-8) and each quick run (9, 10)
 STARTED = time.perf_counter()
-
-# %% [markdown]
-# Small helpers used below: figures saved under stable names and shown; the agent's trials
-# run with the arm's path kept where a section draws it; log fields parsed back.
-
-# %%
-def in_notebook() -> bool:
-    try:
-        from IPython import get_ipython
-    except ImportError:
-        return False
-    return get_ipython() is not None
-
-
-def show_file(path: Path) -> None:
-    """Show a saved figure: in a notebook as a markdown link to the file, relative to the
-    notebook's folder (so that the rendered markdown links the PNG instead of embedding
-    it); as a script, by its path."""
-    if in_notebook():
-        from IPython.display import Markdown, display
-        link = os.path.relpath(path, Path.cwd()).replace(os.sep, "/")
-        display(Markdown(f"![{path.stem}]({link})"))
-    else:
-        print(f"[figure] {path}")
-
-
-def show(fig, name: str, dpi: int = 100) -> None:
-    """Save ``fig`` as FIG_DIR/name (fixed size: no tight bounding box) and show it."""
-    fig.savefig(FIG_DIR / name, dpi=dpi)
-    plt.close(fig)
-    show_file(FIG_DIR / name)
-
-
-def goal_label(index: int, target: int) -> str:
-    """A goal by the paper's name: goals 1, 2, 3 are the left, centre and right targets.
-    (The agent numbers its goals in the order it discovers them, ``index``; that internal
-    number is printed only where a goal is discovered.)"""
-    return analysis.PAPER_GOAL_NAMES[target]
-
-
-def bits(text: str) -> np.ndarray:
-    """A TrialRecord's context string ("010000110") as the 9 bits phi."""
-    return np.array([int(c) for c in text], dtype=np.uint8)
-
-
-def run_trials(agent: Agent, n: int, keep=lambda record: False):
-    """``agent.run_trial()`` n times: the TrialRecords, and the Attempt (the arm's path) of
-    the trials that ``keep(record)`` selects. A TrialRecord does not carry the path, so
-    ``agent.act`` is wrapped for the duration to remember the last one."""
-    act, last, records, kept = agent.act, [], [], {}
-
-    def act_and_remember(*args, **kwargs):
-        last[:] = [act(*args, **kwargs)]
-        return last[0]
-
-    agent.act = act_and_remember
-    try:
-        for _ in range(n):
-            record = agent.run_trial()
-            records.append(record)
-            if keep(record):
-                kept[record.trial] = last[0]
-    finally:
-        del agent.act                 # back to the class's method
-    return records, kept
-
-
-def phi_of(text: str) -> tuple:
-    """A TrialRecord's phi_g string ("0:1,1:0") as the context tuple ((0, 1), (1, 0))."""
-    return tuple(tuple(int(v) for v in pair.split(":")) for pair in text.split(",") if pair)
-
-
-def curve_x(trials: int) -> np.ndarray:
-    """The trials at which analysis.performance_curve reads the performance."""
-    w = analysis.window_size(trials)
-    return np.arange(1, int(np.ceil(trials / w)) + 1) * w
-
-
-def performance_panel(ax, records, title: str) -> None:
-    """The paper's performance (Fig. 3) of each goal over one run's TrialRecords."""
-    run = as_run(records)
-    for t in range(3):
-        ax.plot(curve_x(TRIALS), analysis.performance_curve(run, t, TRIALS),
-                color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
-    ax.set_title(title, fontsize=10)
-    ax.set_xlabel("trial")
-    ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
-
-
-def as_run(records) -> dict:
-    """TrialRecords as the arrays ``analysis`` reads from a log (experiment.load_run)."""
-    return {"trial": np.array([r.trial for r in records]),
-            "target": np.array([r.goal_target for r in records]),
-            "gm": np.array([r.gm for r in records])}
 
 
 # %% [markdown]
@@ -805,6 +724,9 @@ print("\nsystem          " + "".join(f"{t:^17}" for t in TARGET_NAMES) + "   (tr
 for system, numbers in quick_numbers.items():
     print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
         f"{numbers[t][0]:>10.0%} / {numbers[t][1]:<4.0%}" for t in range(3)))
+ahead = [t for t in range(3) if quick_numbers["c_grail"][t][1] > quick_numbers["bandit"][t][1]]
+print(f"\nafter {TRIALS:,} trials, C-GRAIL's held-out success is above the Bandit's on "
+      f"{len(ahead)} of 3 goals" + (f" ({', '.join(TARGET_NAMES[t] for t in ahead)})" if ahead else ""))
 
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.3), sharey=True)
 for ax, (system, (a, recs)) in zip(axes, quick.items()):
@@ -815,6 +737,15 @@ fig.tight_layout()
 show(fig, "10_quick_comparison.png")
 
 # %% [markdown]
+# **What this figure shows** (the line printed above says it for this run): after a few
+# thousand trials of one seed, the context-blind Bandit is level with C-GRAIL or ahead of
+# it. The Bandit's one expert per goal learns one path in every context at once, while
+# C-GRAIL is still splitting its goals' contexts and training an expert for each; a
+# context that blocks the Bandit's path costs it only the trials where that box is present.
+# The paper's picture, C-GRAIL above the Bandit on every goal, needs whole runs here: the
+# committed protocol below (in its mean, C-GRAIL is above the Bandit on every goal from
+# about trial 34,000: docs/experiments.md, section 7).
+#
 # A few thousand trials are the start of a run. The committed full protocol,
 # `results/sealed/summary.json`: 4 systems x 10 seeds x 50,000 trials
 # (`python run_paper.py`). Per system and goal it holds the performance curve

@@ -1,0 +1,123 @@
+"""The tutorial's helpers (docs/tutorial.py), kept out of what a student reads.
+
+Importing this module puts the repository's own modules first on the path (whether the
+tutorial runs as a script, as a notebook in docs/ or in the tests: an installed copy of the
+package elsewhere must not be picked up instead), makes matplotlib draw into files, and
+names the figures' folder (the environment variable TUTORIAL_FIGURES, by default
+docs/tutorial_files/). Then: figures saved under stable names and shown; the agent's trials
+run with the arm's path kept where a section draws it; log fields parsed back.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import matplotlib
+
+ROOT = Path(__file__).resolve().parent.parent          # docs/.. : the repository
+sys.path.insert(0, str(ROOT))
+matplotlib.use("Agg")            # figures are files first; the notebook shows the saved file
+
+import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
+import numpy as np  # noqa: E402
+
+import analysis  # noqa: E402  (after the path: the repository's own modules)
+import plots  # noqa: E402
+import cgrail  # noqa: E402
+from cgrail import Agent  # noqa: E402
+
+assert Path(cgrail.__file__).resolve().parent == ROOT, cgrail.__file__
+FIG_DIR = Path(os.environ.get("TUTORIAL_FIGURES", ROOT / "docs" / "tutorial_files"))
+FIG_DIR.mkdir(parents=True, exist_ok=True)
+
+
+def in_notebook() -> bool:
+    try:
+        from IPython import get_ipython
+    except ImportError:
+        return False
+    return get_ipython() is not None
+
+
+def show_file(path: Path) -> None:
+    """Show a saved figure: in a notebook as a markdown link to the file, relative to the
+    notebook's folder (so that the rendered markdown links the PNG instead of embedding
+    it); as a script, by its path."""
+    if in_notebook():
+        from IPython.display import Markdown, display
+        link = os.path.relpath(path, Path.cwd()).replace(os.sep, "/")
+        display(Markdown(f"![{path.stem}]({link})"))
+    else:
+        print(f"[figure] {path}")
+
+
+def show(fig, name: str, dpi: int = 100) -> None:
+    """Save ``fig`` as FIG_DIR/name (fixed size: no tight bounding box) and show it."""
+    fig.savefig(FIG_DIR / name, dpi=dpi)
+    plt.close(fig)
+    show_file(FIG_DIR / name)
+
+
+def goal_label(index: int, target: int) -> str:
+    """A goal by the paper's name: goals 1, 2, 3 are the left, centre and right targets.
+    (The agent numbers its goals in the order it discovers them, ``index``; that internal
+    number is printed only where a goal is discovered.)"""
+    return analysis.PAPER_GOAL_NAMES[target]
+
+
+def bits(text: str) -> np.ndarray:
+    """A TrialRecord's context string ("010000110") as the 9 bits phi."""
+    return np.array([int(c) for c in text], dtype=np.uint8)
+
+
+def run_trials(agent: Agent, n: int, keep=lambda record: False):
+    """``agent.run_trial()`` n times: the TrialRecords, and the Attempt (the arm's path) of
+    the trials that ``keep(record)`` selects. A TrialRecord does not carry the path, so
+    ``agent.act`` is wrapped for the duration to remember the last one."""
+    act, last, records, kept = agent.act, [], [], {}
+
+    def act_and_remember(*args, **kwargs):
+        last[:] = [act(*args, **kwargs)]
+        return last[0]
+
+    agent.act = act_and_remember
+    try:
+        for _ in range(n):
+            record = agent.run_trial()
+            records.append(record)
+            if keep(record):
+                kept[record.trial] = last[0]
+    finally:
+        del agent.act                 # back to the class's method
+    return records, kept
+
+
+def phi_of(text: str) -> tuple:
+    """A TrialRecord's phi_g string ("0:1,1:0") as the context tuple ((0, 1), (1, 0))."""
+    return tuple(tuple(int(v) for v in pair.split(":")) for pair in text.split(",") if pair)
+
+
+def curve_x(trials: int) -> np.ndarray:
+    """The trials at which analysis.performance_curve reads the performance."""
+    w = analysis.window_size(trials)
+    return np.arange(1, int(np.ceil(trials / w)) + 1) * w
+
+
+def performance_panel(ax, records, title: str) -> None:
+    """The paper's performance (Fig. 3) of each goal over one run's TrialRecords."""
+    run = as_run(records)
+    for t in range(3):
+        ax.plot(curve_x(len(records)), analysis.performance_curve(run, t, len(records)),
+                color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("trial")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+
+
+def as_run(records) -> dict:
+    """TrialRecords as the arrays ``analysis`` reads from a log (experiment.load_run)."""
+    return {"trial": np.array([r.trial for r in records]),
+            "target": np.array([r.goal_target for r in records]),
+            "gm": np.array([r.gm for r in records])}
