@@ -212,6 +212,10 @@ def held_out_figure(out: str, summary: dict) -> str:
 
 
 Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
+SUCCESS_COLOUR = "tab:blue"
+# Q is an EMA of |Delta C| (at most 1); 0.6 holds every value of the reference runs, and one
+# scale for every system lets their figures be compared (a larger value is drawn clipped).
+Q_RANGE = (0.0, 0.6)
 
 
 def thousands(x: float, _pos=None) -> str:
@@ -219,13 +223,25 @@ def thousands(x: float, _pos=None) -> str:
     return f"{x / 1000:g}k" if x else "0"
 
 
+def boxes_in_words(combo: tuple) -> str:
+    """A combination of a target's own boxes as a panel says it: "no box present",
+    "left box present", "left and middle boxes present", "all three boxes present"."""
+    names = [reachability.SIDES[side] for side, bit in enumerate(combo) if bit]
+    if not names:
+        return "no box present"
+    if len(names) == len(combo):
+        return "all three boxes present"
+    return f"{' and '.join(names)} box{'es' if len(names) > 1 else ''} present"
+
+
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
     """Goal 1 (left target) in one run, as the paper's Figs. 5 and 7 draw it: one panel per
     combination of its own three boxes (bits 0-2 of the log's context), each with the
-    success of the attempts made in it (the last 50 of them), the goal selector's
-    intrinsic-motivation signal Q there (orange, right axis), the features the smart
-    detector added to goal 1's ucf (vertical lines: a context discovery splits them all)
-    and the transfers that copied a source expert into it (ticks)."""
+    success of the attempts made in it (the last 50 of them, drawn from the 50th attempt
+    on), the features the smart detector added to goal 1's ucf (vertical lines: a context
+    discovery splits them all) and the transfers that copied a source expert into it
+    (ticks); beneath each, on its own row and one scale for every system, the goal
+    selector's intrinsic-motivation signal Q there."""
     n = analysis.ATTEMPTS_WINDOW
     sel = run["target"] == 0
     trial, gm, q = run["trial"][sel], run["gm"][sel], run["motivation"][sel]
@@ -233,43 +249,42 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
                    ).reshape(-1, 3)
     copied = run["transfer_done"][sel]
     added = run["feature_added"][sel]
-    fig, axes = plt.subplots(2, 4, figsize=(13, 6.4), sharex=True, sharey=True,
-                             layout="constrained")
-    q_top = max(0.05, 1.1 * float(q.max())) if q.size else 0.05
-    q_low = min(0.0, 1.1 * float(q.min())) if q.size else 0.0
-    for i, (ax, combo) in enumerate(zip(axes.flat, reachability.combinations())):
+    fig, axes = plt.subplots(4, 4, figsize=(13, 7.6), sharex=True, layout="constrained",
+                             gridspec_kw={"height_ratios": [3, 1.1, 3, 1.1]})
+    full = analysis.moving_mean(gm, n)
+    for i, combo in enumerate(reachability.combinations()):
+        ax, signal = axes[2 * (i // 4), i % 4], axes[2 * (i // 4) + 1, i % 4]
         here = (own == combo).all(axis=1)
-        ax.plot(trial, analysis.moving_mean(gm, n), color="0.75", lw=0.8)
-        ax.plot(trial[here], analysis.moving_mean(gm[here], n), color="tab:blue", lw=1.2)
+        ax.plot(trial[n - 1:], full[n - 1:], color="0.75", lw=0.8)
+        ax.plot(trial[here][n - 1:], analysis.moving_mean(gm[here], n)[n - 1:],
+                color=SUCCESS_COLOUR, lw=1.2)
         for t, k in zip(trial[added >= 0], added[added >= 0]):
-            ax.axvline(t, color="tab:red" if k in analysis.LOCAL else "0.3", ls=":", lw=1.2)
+            ax.axvline(t, color="black" if k in analysis.LOCAL else "0.6", ls=":", lw=1.2)
         ax.plot(trial[here & copied], np.full(int((here & copied).sum()), 0.02), "|",
                 color="tab:purple", ms=9, mew=1.2)
-        signal = ax.twinx()
         signal.plot(trial[here], q[here], color=Q_COLOUR, lw=0.9)
-        signal.set_ylim(q_low, q_top)
-        signal.tick_params(labelright=i % 4 == 3, labelsize=7)
-        if i % 4 == 3:
-            signal.set_ylabel("Q (IM signal)", color=Q_COLOUR)
-        ax.set_title(f"{reachability.combination_name(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
-        ax.set_xlim(0, trials)
-        ax.xaxis.set_major_formatter(plt.FuncFormatter(thousands))   # no labels run together
+        signal.set_ylim(*Q_RANGE)
+        ax.set_title(f"{boxes_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
         ax.set_ylim(0, 1.02)
-        ax.grid(alpha=0.3)
-        ax.tick_params(labelsize=7)
-    for ax in axes[:, 0]:
-        ax.set_ylabel(f"success (last {n} here)")
-    for ax in axes[1]:
+        for a in (ax, signal):
+            a.set_xlim(0, trials)
+            a.xaxis.set_major_formatter(plt.FuncFormatter(thousands))  # no labels run together
+            a.grid(alpha=0.3)
+            a.tick_params(labelsize=7)
+        ax.set_ylabel(f"success (last {n})", fontsize=8)
+        signal.set_ylabel("Q", fontsize=8, color=Q_COLOUR)
+    for ax in axes[3]:
         ax.set_xlabel("trial")
-    legend = [plt.Line2D([], [], color="tab:blue", lw=1.2, label="success in this context"),
+    legend = [plt.Line2D([], [], color=SUCCESS_COLOUR, lw=1.2, label="success in this context"),
               plt.Line2D([], [], color="0.75", lw=0.8, label="success in all contexts"),
-              plt.Line2D([], [], color=Q_COLOUR, lw=0.9, label="Q, the goal selector's signal"),
-              plt.Line2D([], [], color="tab:red", ls=":", label="feature added: an own box"),
-              plt.Line2D([], [], color="0.3", ls=":", label="feature added: another box"),
+              plt.Line2D([], [], color=Q_COLOUR, lw=0.9,
+                         label=f"Q, the goal selector's signal ({Q_RANGE[0]:g}-{Q_RANGE[1]:g} for every system)"),
+              plt.Line2D([], [], color="black", ls=":", label="feature added: an own box"),
+              plt.Line2D([], [], color="0.6", ls=":", label="feature added: another box"),
               plt.Line2D([], [], color="tab:purple", ls="", marker="|", ms=9,
                          label=f"transfer: a source copied here ({int(copied.sum())} in all)")]
     fig.legend(handles=legend, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
-    fig.suptitle(f"{SYSTEM_TITLES.get(system, system)}, seed {seed}: goal 1 (left target) in "
+    fig.suptitle(f"{SYSTEM_TITLES.get(system, system)}, seed {seed}: goal 1 (left) in "
                  "each combination of its own three boxes", fontsize=11)
     return _save(fig, os.path.join(out, f"goal1_{system}.png"), dpi=110)
 
