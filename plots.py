@@ -89,7 +89,11 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCE
     return [camera_path, view_path]
 
 
+# One palette for the goals, another for the systems: no colour stands for two things (the
+# intrinsic-motivation signal is orange, a transfer purple, success in a context blue).
 GOAL_COLOURS = ["tab:blue", "tab:green", "tab:red"]
+SYSTEM_COLOURS = {"bandit": "tab:gray", "c_transfer": "tab:olive", "smart_c_bandit": "tab:cyan",
+                  "c_grail": "tab:brown"}
 
 
 def results_figures(out: str, exp: Experiment, summary: dict) -> list[str]:

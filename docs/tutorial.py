@@ -537,7 +537,7 @@ if far:
 else:
     axes[1].set_title("no competent hit beyond D in this run")
 competent = [r for r in records if worth_keeping(r)]
-for is_own, colour in ((True, "tab:red"), (False, "0.5")):
+for is_own, colour in ((True, "0.15"), (False, "0.65")):
     axes[2].hist([r.hit_px for r in competent if (int(r.outcome.split(":")[1]) // 3
                                                    == r.goal_target) == is_own],
                  bins=np.arange(0, 50, 1.0), color=colour, alpha=0.7,
@@ -595,7 +595,7 @@ ax.plot([r.trial for r in before], analysis.moving_mean(np.array([r.gm for r in 
 for child, group in sorted(after.items()):
     ax.plot([r.trial for r in group], analysis.moving_mean(np.array([r.gm for r in group]), 20),
             label=f"child '{child}'")
-ax.axvline(split.trial, color="tab:red", ls=":", label=f"box {k_new} added")
+ax.axvline(split.trial, color="0.3", ls=":", label=f"box {k_new} added")
 ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
 ax.set_ylim(0, 1.02)
 ax.set_xlabel("trial")
@@ -774,12 +774,13 @@ for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "h
         goals = list(summary["systems"][system]["goals"].values())
         x = np.arange(3) + (i - 1.5) * width
         if panel == 0:
-            ax.bar(x, [g["final_performance"] for g in goals], width, label=SYSTEM_TITLES[system])
+            ax.bar(x, [g["final_performance"] for g in goals], width, label=SYSTEM_TITLES[system],
+                   color=plots.SYSTEM_COLOURS[system])
         else:
             mean = np.array([g["held_out_final"]["mean"] for g in goals])
             ci = np.array([g["held_out_final"]["ci95"] for g in goals])
             ax.bar(x, mean, width, yerr=[mean - ci[:, 0], ci[:, 1] - mean], capsize=3,
-                   label=SYSTEM_TITLES[system])
+                   label=SYSTEM_TITLES[system], color=plots.SYSTEM_COLOURS[system])
     for t, ceiling in enumerate(summary["ceilings"]):
         ax.hlines(ceiling["context_blind"], t - 0.45, t + 0.45, colors="k", linestyles=":")
         ax.hlines(ceiling["context_aware"], t - 0.45, t + 0.45, colors="k", linestyles="--")
