@@ -77,8 +77,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, curve_x, goal_label, performance_panel,
-                              phi_of, plt, run_trials, show, show_file)
+from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, context_in_words, curve_x, goal_label,
+                              performance_panel, phi_of, plt, run_trials, show, show_file)
 
 import actor_critic as ac
 import analysis
@@ -453,19 +453,26 @@ for text in (practised, interesting):
     print(f"  CP windows: older mean {older:.3f}, recent mean {recent:.3f} -> Delta C = {delta_c:+.3f}")
     print(f"  Q = {rec.motivation:.4f}; replayed from the log: {q_replayed:.4f}")
 
-fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex="row")
-for row, text in zip(axes, (practised, interesting)):
+fig, axes = plt.subplots(2, 2, figsize=(12, 6.6), sharex="row")
+for row, text, which in zip(axes, (practised, interesting), ("most practised", "largest Q now")):
     here = attempts_at[text]
     n = np.arange(1, len(here) + 1)
-    row[0].plot(n, [r.posterior for r in here], label="chi after the attempt (posterior_prob)")
-    row[0].plot(n, analysis.moving_mean(np.array([r.gm for r in here]), 50), alpha=0.6,
-                label="success, last 50")
+    words = context_in_words(text, left.target)
+    row[0].plot(n, [r.posterior for r in here], color="0.2",
+                label="chi after the attempt (posterior_prob)")
+    full = n[49:]                                  # from the first full window of 50
+    row[0].plot(full, analysis.moving_mean(np.array([r.gm for r in here]), 50)[49:],
+                color=plots.SUCCESS_COLOUR, label="success, last 50 attempts")
     row[0].set_ylim(0, 1.02)
-    row[1].plot(n, [r.delta_c for r in here], lw=0.8, label="Delta C")
+    row[0].set_ylabel("chi, success")
+    row[0].set_title(f"competence, {which}: {words}", fontsize=9)
+    row[1].plot(n, [r.delta_c for r in here], lw=0.8, color="0.45", label="Delta C")
     row[1].plot(n, [r.motivation for r in here], color=plots.Q_COLOUR, label="Q (goal selector)")
     row[1].axhline(0, color="k", lw=0.5)
+    row[1].set_ylabel("Delta C, Q")
+    row[1].set_title(f"motivation, {which}: {words}", fontsize=9)
     for ax in row:
-        ax.set_xlabel(f"attempt at {goal_label(left.index, left.target)} in phi_g = {text}")
+        ax.set_xlabel(f"attempt at {goal_label(left.index, left.target)} in this context")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
 fig.tight_layout()
@@ -589,19 +596,26 @@ for child, group in sorted(after.items()):
 pooled = sorted((r for group in after.values() for r in group), key=lambda r: r.trial)[:50]
 print(f"all children, the first 50 attempts after the split: {np.mean([r.gm for r in pooled]):.0%}")
 
+def from_full_window(group, n=20):
+    """(trials, success of the last n attempts), from the n-th attempt on."""
+    return ([r.trial for r in group][n - 1:],
+            analysis.moving_mean(np.array([r.gm for r in group]), n)[n - 1:])
+
+
 fig, ax = plt.subplots(figsize=(11, 3.8))
-ax.plot([r.trial for r in before], analysis.moving_mean(np.array([r.gm for r in before]), 20),
-        color="k", label=f"parent '{split.phi_g or 'blank'}'")
-for child, group in sorted(after.items()):
-    ax.plot([r.trial for r in group], analysis.moving_mean(np.array([r.gm for r in group]), 20),
-            label=f"child '{child}'")
-ax.axvline(split.trial, color="0.3", ls=":", label=f"box {k_new} added")
+ax.plot(*from_full_window(before), color="k",
+        label=f"parent: {context_in_words(split.phi_g, split.goal_target)}")
+for (child, group), colour in zip(sorted(after.items()), ("tab:blue", "tab:cyan", "0.5", "0.7")):
+    ax.plot(*from_full_window(group), color=colour,
+            label=f"child: {context_in_words(child, split.goal_target)}")
+ax.axvline(split.trial, color="0.3", ls=":",
+           label=f"the {SIDES[k_new % 3]} box (bit {k_new}) added to ucf_g")
 ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
 ax.set_ylim(0, 1.02)
 ax.set_xlabel("trial")
 ax.set_ylabel("success (last 20 attempts there)")
 ax.set_title(f"{goal_label(split.goal, split.goal_target)} around a split")
-ax.legend(fontsize=8, loc="lower left")
+ax.legend(fontsize=8, loc="center right")
 ax.grid(alpha=0.3)
 fig.tight_layout()
 show(fig, "08_split.png")

@@ -121,3 +121,16 @@ def as_run(records) -> dict:
     return {"trial": np.array([r.trial for r in records]),
             "target": np.array([r.goal_target for r in records]),
             "gm": np.array([r.gm for r in records])}
+
+
+def context_in_words(text: str, target: int) -> str:
+    """A goal's context phi_g as the log writes it ("0:0,1:1") in words, for the goal of
+    ``target``: its own boxes by side ("left box absent, middle box present"), another
+    target's with that target's goal ("left box of goal 2 present"); "" is the blank context."""
+    from scene import SIDES
+    words = []
+    for k, bit in phi_of(text):
+        side, owner = SIDES[k % 3], k // 3
+        box = f"{side} box" if owner == target else f"{side} box of goal {owner + 1}"
+        words.append(f"{box} {'present' if bit else 'absent'}")
+    return ", ".join(words) or "the blank context (no box read yet)"
