@@ -227,17 +227,6 @@ def thousands(x: float, _pos=None) -> str:
     return f"{x / 1000:g}k" if x else "0"
 
 
-def boxes_in_words(combo: tuple) -> str:
-    """A combination of a target's own boxes as a panel says it: "no box present",
-    "left box present", "left and middle boxes present", "all three boxes present"."""
-    names = [reachability.SIDES[side] for side, bit in enumerate(combo) if bit]
-    if not names:
-        return "no box present"
-    if len(names) == len(combo):
-        return "all three boxes present"
-    return f"{' and '.join(names)} box{'es' if len(names) > 1 else ''} present"
-
-
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
     """Goal 1 (left target) in one run, as the paper's Figs. 5 and 7 draw it: one panel per
     combination of its own three boxes (bits 0-2 of the log's context), each with the
@@ -268,7 +257,7 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
                 color="tab:purple", ms=9, mew=1.2)
         signal.plot(trial[here], q[here], color=Q_COLOUR, lw=0.9)
         signal.set_ylim(*Q_RANGE)
-        ax.set_title(f"{boxes_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
+        ax.set_title(f"{reachability.boxes_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
         ax.set_ylim(0, 1.02)
         for a in (ax, signal):
             a.set_xlim(0, trials)

@@ -221,6 +221,17 @@ def combination_name(present: tuple) -> str:
     return " + ".join(names) if names else "none"
 
 
+def boxes_in_words(combo: tuple) -> str:
+    """A combination of a target's own boxes as a panel says it: "no box present",
+    "left box present", "left and middle boxes present", "all three boxes present"."""
+    names = [SIDES[side] for side, bit in enumerate(combo) if bit]
+    if not names:
+        return "no box present"
+    if len(names) == len(combo):
+        return "all three boxes present"
+    return f"{' and '.join(names)} box{'es' if len(names) > 1 else ''} present"
+
+
 def context_of(target: int, own: tuple, others: int) -> np.ndarray:
     """9 presence bits: the target's own boxes as given, every other box ``others`` (0/1)."""
     bits = np.full(N_OBSTACLES, others, np.uint8)

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import kinematics as kin
 import experiment as ex
+import kinematics as kin
+import reachability
 import run_paper
 from experiment import CheckpointError, ResultsError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
@@ -44,9 +45,13 @@ class ReplayedTrial:
     q_trajectory: np.ndarray
 
     def label(self) -> str:
-        bits = "".join(map(str, self.phi))
-        return (f"goal {self.goal_target + 1} ({TARGET_NAMES[self.goal_target]}), context "
-                f"{bits}, {kin.ARMS[self.arm]} arm: {self.outcome}")
+        """The trial in words: its goal, that goal's own boxes present, how many others are."""
+        t = self.goal_target
+        own = tuple(int(b) for b in self.phi[3 * t:3 * t + 3])
+        others = int(self.phi.sum()) - sum(own)
+        return (f"goal {t + 1} ({TARGET_NAMES[t]}), {reachability.boxes_in_words(own)}, "
+                f"{others} other box{'' if others == 1 else 'es'}; {kin.ARMS[self.arm]} arm: "
+                f"{self.outcome}")
 
 
 def replay_trials(agent, rng: np.random.Generator, trials_per_goal: int) -> list[ReplayedTrial]:
