@@ -36,7 +36,7 @@ The noise starts at 0 in every trial; weights start at 0 (``expert.Expert``), so
 untrained actor outputs 0.5 everywhere: rest. :func:`run_steps` is the whole time-step loop
 of one trial, these equations in the paper's order; ``expert._run_steps`` is the same loop
 compiled, tested equal to it (tests/test_actor_critic.py: steps and contacts exactly,
-weights to 1e-12).
+weights to 1e-9 after six learning trials).
 """
 from __future__ import annotations
 

@@ -261,17 +261,36 @@ def projection(measured: dict, real_steps: dict, startup: dict, outputs: dict, c
                                                            + m["progress_s"] / PROGRESS_EVERY)}
         run_parts[s] = parts
         durations[s] = sum(parts.values())
-    order = sorted(((s, k) for s in SYSTEMS for k in range(pr["seeds"])),
-                   key=lambda run: (LONGEST_FIRST.index(run[0]), run[1]))
-    first = startup["main_s"] + startup["worker_cold_s" if cold else "worker_warm_s"]
-    tasks = [durations[s] + (first if i < cores else 0.0) for i, (s, _) in enumerate(order)]
+    order = sweep_order(SYSTEMS, pr["seeds"])
+    spawn = worker_start(startup, cold)
+    tasks = [durations[s] + (spawn if i < cores else 0.0) for i, (s, _) in enumerate(order)]
     sweep = schedule(tasks, cores)
     busy = sum(tasks)
     parts = {name: sum(run_parts[s][name] for s, _ in order) / cores for name in run_parts[SYSTEMS[0]]}
-    parts["start-up and compilation"] = startup["main_s"] + first * min(cores, len(order)) / cores
+    parts["start-up and compilation"] = startup["main_s"] + spawn * min(cores, len(order)) / cores
     parts["analysis and figures"] = outputs["fixed_s"] + outputs["row_s"] * len(order) * pr["trials"]
     parts["cores idle at the end"] = (cores * sweep - busy) / cores
     return {"parts": parts, "wall_s": sum(parts.values()), "per_run_s": durations}
+
+
+def sweep_order(systems, seeds: int) -> list[tuple[str, int]]:
+    """The runs in the order run_paper's sweep hands them out: the longest systems first."""
+    return sorted(((s, k) for s in systems for k in range(seeds)),
+                  key=lambda run: (LONGEST_FIRST.index(run[0]), run[1]))
+
+
+def worker_start(startup: dict, cold: bool) -> float:
+    """What a worker's first run pays before its first trial: the imports, and the kernels
+    loaded from numba's cache or, in a fresh clone (``cold``), compiled."""
+    return startup["main_s"] + startup["worker_cold_s" if cold else "worker_warm_s"]
+
+
+def read_timings(folder: str) -> tuple[dict, list[dict], int]:
+    """A finished folder's timing.json, its runs' timing.json files, and its workers."""
+    top = ex.read_json(ex.timing_path(folder))
+    runs = [ex.read_json(p) for p in sorted(glob.glob(os.path.join(folder, "runs", "*", "timing.json")))]
+    cores = top["workers"] if (top.get("workers") or -1) > 0 else top["cores"]
+    return top, runs, cores
 
 
 def sample_projection(folder: str, seeds: int, startup: dict, outputs: dict,
@@ -279,20 +298,18 @@ def sample_projection(folder: str, seeds: int, startup: dict, outputs: dict,
     """The protocol of ``seeds`` seeds projected from a sample: a finished folder of the
     same settings with fewer seeds per system (:func:`run_sample`), whose timing.json
     files say what each run cost, phase by phase. Each run of the protocol costs the mean
-    of its system's sample runs; the runs are scheduled on the sample's cores in the sweep's order;
-    the first run of each worker pays the start of a worker and a fresh clone's
-    compilation (``startup``); the figures cost ``outputs``'s fixed part plus the sample's
-    cost per log row (``per_step``: seconds per step of the compiled loop, by system)."""
-    top = ex.read_json(ex.timing_path(folder))
-    cores = top["workers"] if (top.get("workers") or -1) > 0 else top["cores"]
+    of its system's sample runs, split into the compiled loop and per-trial Python with
+    ``per_step`` (us per step of the loop, by system); the runs are scheduled on the
+    sample's cores in the sweep's order; the first run of each worker pays the start of a
+    worker and a fresh clone's compilation (``startup``); the figures cost ``outputs``'s
+    fixed part plus the sample's cost per log row."""
+    top, records, cores = read_timings(folder)
     sample: dict = {}
-    for p in sorted(glob.glob(os.path.join(folder, "runs", "*", "timing.json"))):
-        r = ex.read_json(p)
+    for r in records:
         sample.setdefault(r["system"], []).append(r)
     runs = {s: mean_run(rs) for s, rs in sample.items()}
-    order = sorted(((s, k) for s in runs for k in range(seeds)),
-                   key=lambda run: (LONGEST_FIRST.index(run[0]), run[1]))
-    spawn = startup["main_s"] + startup["worker_cold_s" if cold else "worker_warm_s"]
+    order = sweep_order(runs, seeds)
+    spawn = worker_start(startup, cold)
     totals: dict = {}
     tasks = []
     for i, (s, _) in enumerate(order):
@@ -347,9 +364,7 @@ def account(folder: str, loop_us_per_step: dict | None = None) -> dict:
     run_paper.py wrote (seconds of wall time, as :func:`projection` gives them). The
     training trials are split into the compiled loop and per-trial Python with the loop's
     cost per step measured by this benchmark, when given."""
-    top = ex.read_json(ex.timing_path(folder))
-    runs = [ex.read_json(p) for p in sorted(glob.glob(os.path.join(folder, "runs", "*", "timing.json")))]
-    cores = top["workers"] if (top.get("workers") or -1) > 0 else top["cores"]
+    top, runs, cores = read_timings(folder)
     sweep = top["sweep_ended"] - top["sweep_started"]
     total = lambda phase: sum(r["seconds"].get(phase, 0.0) for r in runs) / cores  # noqa: E731
     loop = (sum(r["steps"] * loop_us_per_step[r["system"]] * 1e-6 for r in runs) / cores
@@ -367,17 +382,15 @@ def account(folder: str, loop_us_per_step: dict | None = None) -> dict:
     spawn = sum(min(r["started"] for r in rs) - top["sweep_started"] for rs in workers.values())
     tail = sum(top["sweep_ended"] - max(r["ended"] for r in rs) for rs in workers.values())
     tail += (cores - len(workers)) * sweep                          # a worker never used
-    in_tasks = sum(r["ended"] - r["started"] for r in runs) / cores
-    named = sum(v for k, v in parts.items() if v is not None and k != "start-up and compilation")
     parts["start-up and compilation"] += spawn / cores
     parts["cores idle at the end"] = tail / cores
     parts["analysis and figures"] = top["outputs_ended"] - top["sweep_ended"]
-    parts["the rest (between tasks, the log in memory)"] = (
-        sweep - in_tasks - (spawn + tail) / cores) + (in_tasks - named - total("first trial")
-                                                      - total("state"))
-    return {"parts": {k: v for k, v in parts.items() if v is not None},
-            "wall_s": top["outputs_ended"] - top["process_started"], "cores": cores,
-            "runs": len(runs)}
+    parts = {k: v for k, v in parts.items() if v is not None}
+    wall = top["outputs_ended"] - top["process_started"]
+    # What no phase names: between a worker's tasks, and inside a task around its phases
+    # (the log's rows kept in memory).
+    parts["the rest (between tasks, the log in memory)"] = wall - sum(parts.values())
+    return {"parts": parts, "wall_s": wall, "cores": cores, "runs": len(runs)}
 
 
 def print_parts(title: str, result: dict) -> None:

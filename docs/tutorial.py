@@ -201,7 +201,7 @@ while record.new_goal < 0:
 attempt, phi, arm = kept[record.trial], bits(record.context), kin.ARMS.index(record.arm)
 touched = attempt.touched
 print(f"trial {record.trial}: the {record.arm} arm touched the {TARGET_NAMES[touched]} target "
-      f"after {record.steps} steps -> new goal: {goal_label(record.new_goal, touched)} "
+      f"after {record.steps} steps -> new goal: {goal_label(touched)} "
       f"(the agent's goal index {record.new_goal}, in the order of discovery)")
 
 on = np.arange(3) == touched
@@ -417,7 +417,7 @@ seconds = time.perf_counter() - t0
 print(f"C-GRAIL, seed {SEED}: {TRIALS:,} trials in {seconds:.1f} s "
       f"({1000 * seconds / TRIALS:.2f} ms per trial)")
 for g in agent.known_goals:
-    print(f"{goal_label(g.index, g.target)}: ucf_g = {g.ucf}, "
+    print(f"{goal_label(g.target)}: ucf_g = {g.ucf}, "
           f"{len(g.contexts)} contexts")
 
 # %% [markdown]
@@ -447,7 +447,7 @@ for text in (practised, interesting):
     q_replayed = 0.0
     for r in attempts_at[text]:    # L35 on the logged Delta C, attempt by attempt
         q_replayed += cfg.goal_value_smoothing * (abs(r.delta_c) - q_replayed)
-    print(f"{goal_label(left.index, left.target)}, phi_g = {text} ({len(attempts_at[text])} attempts)")
+    print(f"{goal_label(left.target)}, phi_g = {text} ({len(attempts_at[text])} attempts)")
     print(f"  last PT outcomes (GM): {''.join(map(str, rec.outcomes))}")
     print(f"  chi = {sum(rec.outcomes)}/{PT} = {cgrail.chi(rec.outcomes, PT):.2f} (stored {rec.chi:.2f})")
     print(f"  CP windows: older mean {older:.3f}, recent mean {recent:.3f} -> Delta C = {delta_c:+.3f}")
@@ -472,7 +472,7 @@ for row, text, which in zip(axes, (practised, interesting), ("most practised", "
     row[1].set_ylabel("Delta C, Q")
     row[1].set_title(f"motivation, {which}: {words}", fontsize=9)
     for ax in row:
-        ax.set_xlabel(f"attempt at {goal_label(left.index, left.target)} in this context")
+        ax.set_xlabel(f"attempt at {goal_label(left.target)} in this context")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
 fig.tight_layout()
@@ -511,7 +511,7 @@ far = [r for r in records if worth_keeping(r) and r.hit_px > D]
 print(f"D = {D} px; features added in this run: {len(fired)}; "
       f"competent box hits: {sum(map(worth_keeping, records))}, of which beyond D: {len(far)}")
 for r in fired:
-    print(f"  trial {r.trial:>4}: {goal_label(r.goal, r.goal_target)}, box {r.feature_added} "
+    print(f"  trial {r.trial:>4}: {goal_label(r.goal_target)}, box {r.feature_added} "
           f"({TARGET_NAMES[r.feature_added // 3]} target's {SIDES[r.feature_added % 3]}), "
           f"prior {r.prior:.2f}, hit at {r.hit_px:.2f} px")
 own = sum(r.feature_added // 3 == r.goal_target for r in fired)
@@ -532,7 +532,7 @@ def hit_picture(ax, r):
     ax.plot(goal.centroid[1], goal.centroid[0], "wX", ms=11, mec="k", label="goal centroid")
     ax.add_patch(plt.Circle((goal.centroid[1], goal.centroid[0]), D, fill=False, color="w", ls="--"))
     verdict = f"box {r.feature_added} added" if r.feature_added >= 0 else "not added"
-    ax.set_title(f"trial {r.trial}, {goal_label(r.goal, r.goal_target)}: {r.hit_px:.1f} px, "
+    ax.set_title(f"trial {r.trial}, {goal_label(r.goal_target)}: {r.hit_px:.1f} px, "
                  f"{verdict}", fontsize=10)
     ax.legend(fontsize=7, loc="lower right")
 
@@ -586,7 +586,7 @@ for r in attempts:
     if r.trial > split.trial:
         child = cgrail.phi_to_str(tuple((k, b) for k, b in phi_of(r.phi_g) if k in known))
         after.setdefault(child, []).append(r)
-print(f"trial {split.trial}: box {k_new} added to the ucf of {goal_label(split.goal, split.goal_target)}; parent context '{split.phi_g or 'blank'}'")
+print(f"trial {split.trial}: box {k_new} added to the ucf of {goal_label(split.goal_target)}; parent context '{split.phi_g or 'blank'}'")
 print(f"parent: {len(before)} attempts before the split, the last 50: "
       f"{np.mean([r.gm for r in before[-50:]]):.0%}")
 for child, group in sorted(after.items()):
@@ -614,7 +614,7 @@ ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
 ax.set_ylim(0, 1.02)
 ax.set_xlabel("trial")
 ax.set_ylabel("success (last 20 attempts there)")
-ax.set_title(f"{goal_label(split.goal, split.goal_target)} around a split")
+ax.set_title(f"{goal_label(split.goal_target)} around a split")
 ax.legend(fontsize=8, loc="center right")
 ax.grid(alpha=0.3)
 fig.tight_layout()
@@ -669,7 +669,7 @@ print(f"transfer trials: {len(tried)}; copies made: {len(done)}")
 shown = (done or tried)[0]
 goal = agent.known_goals[shown.goal]
 tests = goal.contexts[phi_of(shown.phi_g)].source_tests
-print(f"trial {shown.trial}: {goal_label(shown.goal, shown.goal_target)}, "
+print(f"trial {shown.trial}: {goal_label(shown.goal_target)}, "
       f"phi_g = {shown.phi_g}, source phi_k = {shown.transfer_from}, copied: {shown.transfer_done}")
 print("test outcomes in phi_g, per source tried:", {k: v for k, v in tests.items()})
 here = [r for r in records if r.goal == shown.goal and r.phi_g == shown.phi_g]
@@ -693,7 +693,7 @@ ax.axvline(shown.trial, color="tab:purple", ls=":",
            label="copied" if shown.transfer_done else "last test")
 ax.set_ylim(-0.05, 1.05)
 ax.set_xlabel("trial")
-ax.set_title(f"{goal_label(shown.goal, shown.goal_target)} in phi_g = {shown.phi_g}: transfer from {shown.transfer_from}")
+ax.set_title(f"{goal_label(shown.goal_target)} in phi_g = {shown.phi_g}: transfer from {shown.transfer_from}")
 ax.legend(fontsize=8, loc="center right")
 ax.grid(alpha=0.3)
 fig.tight_layout()

@@ -59,10 +59,10 @@ def show(fig, name: str, dpi: int = 100) -> None:
     show_file(FIG_DIR / name)
 
 
-def goal_label(index: int, target: int) -> str:
-    """A goal by the paper's name: goals 1, 2, 3 are the left, centre and right targets.
-    (The agent numbers its goals in the order it discovers them, ``index``; that internal
-    number is printed only where a goal is discovered.)"""
+def goal_label(target: int) -> str:
+    """A goal by the paper's name, from its target: goals 1, 2, 3 are the left, centre and
+    right targets. (The agent numbers its goals in the order it discovers them; that
+    internal index is printed only where a goal is discovered.)"""
     return analysis.PAPER_GOAL_NAMES[target]
 
 
