@@ -356,8 +356,22 @@ def run_sweep(out: str, exp: Experiment, parallel, context, progress: bool = Tru
     reset_progress(out, pending)
     main = MainProcess.this()
     with context, progress_bar(out, exp, progress):
-        for _ in parallel(delayed(advance_run)(out, s, k, exp, main) for s, k in pending):
-            pass
+        try:
+            for _ in parallel(delayed(advance_run)(out, s, k, exp, main) for s, k in pending):
+                pass
+        except Stopped:
+            wait_for_queue_feeders()
+            raise
+
+
+def wait_for_queue_feeders(timeout: float = 5.0) -> None:
+    """Wait for the queue feeder threads that loky leaves behind a stopped sweep. One that
+    ended during the interpreter's exit would unlink its queue's semaphore but be frozen
+    before it told loky's resource tracker, which would then warn of a leak on stderr (one
+    stop in twenty did): a stop prints one line."""
+    for thread in threading.enumerate():
+        if thread.name == "QueueFeederThread" and thread is not threading.current_thread():
+            thread.join(timeout)
 
 
 def trials_done(out: str, exp: Experiment) -> int:
