@@ -1,0 +1,192 @@
+"""Issue 24's layout screening (docs/experiments.md, section 8): the numbers of its tables.
+
+    python docs/layout_screen.py caps                  # table 8a: where each arm enters a midline target
+    python docs/layout_screen.py stack -15,25,65       # 8b: three midline targets, reachability
+    python docs/layout_screen.py capacity -15,25,65    # 8b: their single experts (about 1 min)
+    python docs/layout_screen.py nobox 0,25,60 0       # 8b: what a no-box expert of a target touches
+    python docs/layout_screen.py shared                # 8c: shared parts of a target, off the midline (2-8 min)
+    python docs/layout_screen.py usual -0.22,-0.14,0.22  # 8d: where each arm's no-box expert touches
+
+Screening only: it builds candidate ``SceneConfig`` objects and runs the project's own tools
+on them (``reachability.analyse``, ``diagnosis.tested_capacity``, the agent's step loop).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import diagnosis  # noqa: E402
+import kinematics as kin  # noqa: E402
+import reachability  # noqa: E402
+from cgrail import Agent, Config  # noqa: E402
+from expert import Expert  # noqa: E402
+from scene import SEALED_CENTRE_BOXES, Scene, SceneConfig, mirrored_boxes  # noqa: E402
+
+SHOULDERS_MID = np.array([-0.011, 0.0, 0.175])   # midway between the shoulder joints (home)
+RADIUS = 0.04
+BANDS = ((-0.05, -0.02), (-0.02, 0.02), (0.02, 0.05))   # the centre target's y-bands
+PROVEN_CENTRE = 25                                      # the sealed scene's centre, degrees down
+
+
+def grid_points(arm: str) -> np.ndarray:
+    return reachability.joint_grid(arm)[2]
+
+
+def midline_centre(elevation: float, distance: float = 0.36) -> np.ndarray:
+    """A point of the midline plane ``distance`` from the shoulders' midpoint, ``elevation``
+    degrees below the horizontal (the sealed centre target: 25 degrees, 0.36 m)."""
+    a = np.radians(elevation)
+    return SHOULDERS_MID + distance * np.array([-np.cos(a), 0.0, -np.sin(a)])
+
+
+def shell(arm: str, centre, depth: float = 0.01) -> np.ndarray:
+    """The arm's grid scoop points in the outer ``depth`` of the sphere, relative to its centre."""
+    p = grid_points(arm) - centre
+    d = np.linalg.norm(p, axis=1)
+    return p[(d < RADIUS) & (d > RADIUS - depth)]
+
+
+def recipe_boxes(centre, grow: float = 0.01) -> tuple:
+    """Three y-bands (as the centre target's) over the bounding box of both arms' reachable
+    part of the sphere, grown by ``grow``."""
+    cap = np.concatenate([shell(arm, centre, RADIUS) for arm in kin.ARMS])
+    lo, hi = cap.min(0) - grow, cap.max(0) + grow
+    return tuple(((float(centre[0] + lo[0]), float(centre[1] + y0), float(centre[2] + lo[2])),
+                  (float(centre[0] + hi[0]), float(centre[1] + y1), float(centre[2] + hi[2])))
+                 for y0, y1 in BANDS)
+
+
+def stacked_scene(elevations) -> SceneConfig:
+    """Three midline targets at these elevations; the proven centre keeps its own boxes."""
+    centres = [midline_centre(e) for e in elevations]
+    boxes = []
+    for e, c in zip(elevations, centres):
+        boxes += list(SEALED_CENTRE_BOXES if e == PROVEN_CENTRE else recipe_boxes(c))
+    return SceneConfig(target_centres=tuple(tuple(map(float, c)) for c in centres),
+                       boxes=tuple(boxes))
+
+
+def caps() -> None:
+    for e in range(-30, 85, 5):
+        c = midline_centre(e)
+        parts = []
+        for arm in kin.ARMS:
+            s = shell(arm, c)
+            parts.append(f"{arm} -" if not len(s) else
+                         f"{arm} {len(s):5d} points, y {s[:, 1].min() * 100:+.1f}..{s[:, 1].max() * 100:+.1f} cm")
+        print(f"elevation {e:+3d}  centre ({c[0]:+.3f}, 0, {c[2]:+.3f})  " + "  ".join(parts))
+
+
+def stack(elevations) -> None:
+    scene = Scene(stacked_scene(elevations))
+    for a in reachability.analyse(scene):
+        touches = " ".join("".join(map(str, own)) + ":" + "/".join(
+            str(a.floods[(own, 1)][arm].touches[a.target]) for arm in kin.ARMS)
+            for own in reachability.combinations())
+        print(f"target {a.target + 1} {np.round(scene.target_centres[a.target], 3)}: blind "
+              f"{a.ceiling_blind:.3f}, aware {a.ceiling_aware:.4f}, blocked by others "
+              f"{a.blocked_by_others}; touches left/right arm: {touches}")
+
+
+def capacity(elevations, targets=(0, 2), seeds: int = 3) -> None:
+    scene = Scene(stacked_scene(elevations))
+    for t in targets:
+        results = [diagnosis.tested_capacity(scene, t, seed, 1000, 1500) for seed in range(seeds)]
+        print(f"## target {t + 1}")
+        print("\n".join(diagnosis.tested_capacity_table(results, 1000)))
+
+
+def nobox(elevations, target: int, attempts: int = 1500) -> None:
+    scene = Scene(stacked_scene(elevations))
+    empty = reachability.context_of(target, (0, 0, 0), 0)
+    for seed in range(2):
+        agent = Agent(Config(), np.random.default_rng([seed, 17, target]), scene)
+        for arm in (0, 1):
+            o = diagnosis.train_in_context(agent, Expert(arm, -1), target, empty, attempts).outcomes
+            for lo in range(0, attempts, 300):
+                w = o[lo:lo + 300]
+                print(f"seed {seed} {kin.ARMS[arm]} arm, attempts {lo + 1}-{lo + 300}: the target "
+                      f"{np.mean(w == 1):.2f}, another target {np.mean(w == 2):.2f}, a box "
+                      f"{np.mean(w == -1):.2f}, time-out {np.mean(w == 0):.2f}")
+
+
+def direction_bins(arm_points, centre) -> set:
+    """15-degree bins of the sphere's surface directions the arm's scoop enters."""
+    d = arm_points - centre
+    n = np.sqrt((d * d).sum(1))
+    u = d[(n < RADIUS) & (n > RADIUS - 0.01)]
+    u = u / np.linalg.norm(u, axis=1)[:, None]
+    theta = np.degrees(np.arccos(np.clip(u[:, 2], -1, 1))) // 15
+    phi = np.degrees(np.arctan2(u[:, 1], u[:, 0])) // 15
+    return set(zip(theta.astype(int), phi.astype(int)))
+
+
+def shared() -> None:
+    lo, hi = np.array([-0.34, -0.24, 0.04]), np.array([-0.12, -0.04, 0.40])
+    pts = {}
+    for arm in kin.ARMS:
+        p = grid_points(arm)
+        pts[arm] = p[np.all((p > lo - 0.05) & (p < hi + 0.05), axis=1)]
+    sealed_side = np.array([-0.22, -0.14, 0.22])
+    b = [direction_bins(pts[arm], sealed_side) for arm in kin.ARMS]
+    print(f"sealed side target: left {len(b[0])}, right {len(b[1])}, both {len(b[0] & b[1])} of 288 bins")
+    rows = []
+    for x in np.arange(lo[0], hi[0], 0.02):
+        for y in np.arange(lo[1], hi[1], 0.02):
+            for z in np.arange(lo[2], hi[2], 0.02):
+                c = np.array([x, y, z])
+                bl, br = (direction_bins(pts[arm], c) for arm in kin.ARMS)
+                rows.append((len(bl & br), len(bl - br), len(br - bl), len(bl | br), x, y, z))
+    edge = [r for r in rows if 0 < r[3] <= 130]
+    print(f"{len(rows)} positions; at the edge of the workspaces (<= 130 bins reachable): "
+          f"{len(edge)}, of which both arms share >= 15 bins: {sum(r[0] >= 15 for r in edge)}")
+    for r in sorted(rows, key=lambda r: -min(r[:3]))[:5]:
+        print("both %3d, left only %3d, right only %3d (of %3d) at (%.2f, %.2f, %.2f)" % r)
+
+
+def usual(centre) -> None:
+    far = (((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41)),) * 3      # the side boxes out of the way
+    config = SceneConfig(target_centres=(tuple(centre), (-0.3373, 0.0, 0.0229),
+                                         (centre[0], -centre[1], centre[2])),
+                         boxes=mirrored_boxes(far, SEALED_CENTRE_BOXES))
+    scene = Scene(config)
+    empty = reachability.context_of(0, (0, 0, 0), 0)
+    for seed in range(2):
+        agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+        for arm in (0, 1):
+            expert, touches, outcomes = Expert(arm, -1), [], []
+            for i in range(800):
+                attempt = agent.act(expert, empty, learn=True)
+                gm = int(attempt.touched == 0)
+                agent.learn_last_step(expert, attempt, gm, learn=True)
+                outcomes.append(gm)
+                if gm and i >= 600:
+                    touches.append(kin.scoop_point(kin.ARMS[arm], attempt.q_trajectory[-1]) - centre)
+            t = np.array(touches) * 100
+            print(f"seed {seed} {kin.ARMS[arm]} arm: success in the last 200 {np.mean(outcomes[-200:]):.2f}; "
+                  f"touches (cm from the centre) mean {np.round(t.mean(0), 1)}, sd {np.round(t.std(0), 1)}")
+
+
+def numbers(text: str) -> list[float]:
+    return [float(v) for v in text.split(",")]
+
+
+if __name__ == "__main__":
+    command, *rest = sys.argv[1:] or ["caps"]
+    if command == "caps":
+        caps()
+    elif command == "stack":
+        stack(numbers(rest[0]))
+    elif command == "capacity":
+        capacity(numbers(rest[0]))
+    elif command == "nobox":
+        nobox(numbers(rest[0]), int(rest[1]))
+    elif command == "shared":
+        shared()
+    elif command == "usual":
+        usual(np.array(numbers(rest[0])))
+    else:
+        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual)")
