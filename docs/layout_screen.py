@@ -143,7 +143,9 @@ def shared() -> None:
     edge = [r for r in rows if 0 < r[3] <= 130]
     print(f"{len(rows)} positions; at the edge of the workspaces (<= 130 bins reachable): "
           f"{len(edge)}, of which both arms share >= 15 bins: {sum(r[0] >= 15 for r in edge)}")
-    for r in sorted(rows, key=lambda r: -min(r[:3]))[:5]:
+    inside = np.array([-0.26, -0.10, 0.16])         # the example of section 8c
+    example = [r for r in rows if np.allclose(r[4:], inside)]
+    for r in sorted(rows, key=lambda r: -min(r[:3]))[:5] + example:
         print("both %3d, left only %3d, right only %3d (of %3d) at (%.2f, %.2f, %.2f)" % r)
 
 
