@@ -41,6 +41,14 @@ def whole(name: str, value, low: int = 1) -> int:
     return value
 
 
+def index(name: str, value, count: int, meaning: str, note: str = "") -> int:
+    """An integer (not a bool) in 0..count-1: ``meaning`` (an arm index, ...)."""
+    if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)) \
+            or not 0 <= value < count:
+        raise ValueError(f"{name} must be {meaning} 0..{count - 1}{note}, got {value!r}")
+    return int(value)
+
+
 def number(name: str, value, low: float = -math.inf, high: float = math.inf,
            low_open: bool = False, infinite: str = "") -> float:
     """A real number in [low, high] ((low, high] with ``low_open``), finite unless

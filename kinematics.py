@@ -50,6 +50,7 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = compiled_cache_dir()
 
 ARMS = ("left", "right")
+ARM_INDEX = ("an arm index", " (0 left, 1 right)")     # an arm's number in messages
 JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow")
 N_JOINTS = len(JOINTS)
 # SRDF half_sitting arm angles (shoulder pitch, roll, yaw, elbow): a valid home posture
@@ -295,9 +296,7 @@ def scoop_point(arm: str, q) -> np.ndarray:
 def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
     """(5, 3) FK points of each arm (for the camera): ``acting_arm`` (0 left, 1 right) at q,
     the other at home."""
-    if not isinstance(acting_arm, (int, np.integer)) or isinstance(acting_arm, bool) \
-            or acting_arm not in range(len(ARMS)):
-        raise ValueError(f"acting_arm must be an arm index 0..{len(ARMS) - 1}, got {acting_arm!r}")
+    check.index("acting_arm", acting_arm, len(ARMS), *ARM_INDEX)
     out = []
     for index, arm in enumerate(ARMS):
         if index != acting_arm:

@@ -2,8 +2,10 @@
 
 What is modelled (paper, section V-A "Environment and task"): three spherical targets in
 front of the iCub, left / centre / right (goal 1 of the paper is the left one), and up to
-nine box obstacles, three per target: on its left, on its right and in the middle (between
-the robot and the target). All objects are anchored. A touched target "switches on"
+nine box obstacles, three per target, named left, middle and right as the robot sees them
+(where each one is depends on the scene: in the sealed one, the parts of the target that the
+arms reach, the left box the leftmost; in the open one, beside the target, the middle one
+between it and the robot). All objects are anchored. A touched target "switches on"
 (turns green). A fixed camera sees the whole scene (section IV-B.2 and Appendix): here a
 top-down orthographic rasteriser producing an 80x60 RGB image, the arms drawn in blue.
 
@@ -273,12 +275,11 @@ class Scene:
         rendered frames, tested).
         """
         context = check_context(context)
-        if not isinstance(touched, (int, np.integer)) or not 0 <= touched < N_TARGETS:
-            raise ValueError(f"touched must be a target id 0..{N_TARGETS - 1}, got {touched!r}")
+        touched = check.index("touched", touched, N_TARGETS, "a target id")
         out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
         xs, ys = self._pixel_xy
         _touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
-                      self.target_centres, self.target_radius ** 2, int(touched),
+                      self.target_centres, self.target_radius ** 2, touched,
                       check_arm_points("arms_before", arms_before),
                       check_arm_points("arms_after", arms_after), out)
         return out
@@ -290,15 +291,13 @@ class Scene:
         the compiled kernel (the same map as ``touch_event`` given
         ``kinematics.both_arms_points`` of each posture, tested)."""
         context = check_context(context)
-        if not isinstance(touched, (int, np.integer)) or not 0 <= touched < N_TARGETS:
-            raise ValueError(f"touched must be a target id 0..{N_TARGETS - 1}, got {touched!r}")
-        if arm not in (0, 1) or isinstance(arm, bool):
-            raise ValueError(f"arm must be an arm index 0 (left) or 1 (right), got {arm!r}")
+        touched = check.index("touched", touched, N_TARGETS, "a target id")
+        arm = check.index("arm", arm, len(kin.ARMS), *kin.ARM_INDEX)
         out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
         xs, ys = self._pixel_xy
         _arm_touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
-                          self.target_centres, self.target_radius ** 2, int(touched),
-                          kin.arm_chain(kin.ARMS[arm]).arrays(), int(arm),
+                          self.target_centres, self.target_radius ** 2, touched,
+                          kin.arm_chain(kin.ARMS[arm]).arrays(), arm,
                           kin.home_points(kin.ARMS[1 - arm]), kin.check_q(q_before, "q_before"),
                           kin.check_q(q_after, "q_after"), out)
         return out
