@@ -65,26 +65,29 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCE
 
     fig = plt.figure(figsize=(7, 5.5))
     ax = fig.add_subplot(projection="3d")
+    ax.computed_zorder = False        # drawn in the order given: the labels last, never hidden
     u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
     for t in range(N_TARGETS):
         c, r = scene.target_centres[t], scene.target_radius
         ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
                         c[2] + r * np.cos(v), color="tab:red", alpha=0.8, linewidth=0)
-        ax.text(c[0] - 0.05, c[1], c[2] + 0.07, TARGET_NAMES[t], fontsize=8)
+        ax.text(c[0], c[1], c[2] + r + 0.03, f"goal {t + 1} ({TARGET_NAMES[t]})", fontsize=8,
+                ha="center", zorder=10, bbox=dict(facecolor="white", alpha=0.8, lw=0, pad=1))
     for k in range(N_OBSTACLES):
         ax.add_collection3d(Poly3DCollection(_box_faces(scene.box_lo[k], scene.box_hi[k]),
                                              facecolor="peru", edgecolor="saddlebrown",
-                                             alpha=0.45))
+                                             alpha=0.3))
     for points in arms:
-        ax.plot(points[:, 0], points[:, 1], points[:, 2], "-o", color="blue", ms=3, lw=3)
+        ax.plot(points[:, 0], points[:, 1], points[:, 2], "-o", color="blue", ms=3, lw=3, zorder=5)
     ax.set_xlabel("x (m, robot faces -x)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.set_xlim(-0.46, 0.02)
     ax.set_ylim(-0.3, 0.3)
     ax.set_zlim(-0.2, 0.3)
-    ax.view_init(elev=25, azim=-150)
-    ax.set_title(f"{name} scene: targets, the 9 obstacles and both arms at home", fontsize=9)
+    ax.view_init(elev=30, azim=20)    # from behind the robot: its left on the left, as the camera
+    ax.set_title(f"{name} scene from behind the robot: targets, the 9 obstacles, both arms at "
+                 "home", fontsize=9)
     view_path = _save(fig, os.path.join(out_dir, f"{prefix}_3d.png"), dpi=110)
     return [camera_path, view_path]
 
