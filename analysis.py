@@ -30,16 +30,19 @@ def window_size(trials: int) -> int:
 ATTEMPTS_WINDOW = 50       # attempts in the moving window of "performance"
 
 
-def performance_curve(run: dict, target: int, trials: int, mask=None) -> np.ndarray:
+def performance_curve(run: dict, target: int, trials: int, mask=None,
+                      full_windows_only: bool = False) -> np.ndarray:
     """Success rate of the last 50 attempts at ``target``, read at the end of each window of
-    trials (fewer attempts so far: their mean; none: 0)."""
+    trials (fewer attempts so far: their mean; none: 0). ``full_windows_only``: NaN until
+    there are 50 (a figure's left edge, where a single success would read 100%)."""
     w = window_size(trials)
     ends = np.arange(1, int(np.ceil(trials / w)) + 1) * w
     sel = run["target"] == target if mask is None else (run["target"] == target) & mask
     cs = np.concatenate([[0.0], np.cumsum(run["gm"][sel])])
     k = np.searchsorted(run["trial"][sel], ends, side="right")
     n = np.minimum(k, ATTEMPTS_WINDOW)
-    return np.divide(cs[k] - cs[k - n], n, out=np.zeros(ends.size), where=n > 0)
+    curve = np.divide(cs[k] - cs[k - n], n, out=np.zeros(ends.size), where=n > 0)
+    return np.where(n < ATTEMPTS_WINDOW, np.nan, curve) if full_windows_only else curve
 
 
 def moving_mean(values: np.ndarray, n: int) -> np.ndarray:

@@ -105,10 +105,12 @@ def curve_x(trials: int) -> np.ndarray:
 
 
 def performance_panel(ax, records, title: str) -> None:
-    """The paper's performance (Fig. 3) of each goal over one run's TrialRecords."""
+    """The paper's performance (Fig. 3) of each goal over one run's TrialRecords, drawn from
+    its 50th attempt on."""
     run = as_run(records)
     for t in range(3):
-        ax.plot(curve_x(len(records)), analysis.performance_curve(run, t, len(records)),
+        ax.plot(curve_x(len(records)),
+                analysis.performance_curve(run, t, len(records), full_windows_only=True),
                 color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("trial")

@@ -21,6 +21,21 @@ def test_split_effect_compares_the_attempts_before_and_after_each_split():
     assert analysis.split_effect(runs, 1)["splits"] == 0
 
 
+def test_a_performance_curve_read_from_its_first_full_window_has_no_early_100_percent():
+    w = analysis.ATTEMPTS_WINDOW
+    gm = [1] * 10 + [0] * (w - 10) + [1] * w         # 10 early successes, then 50 of 50
+    run = fake_run(0, gm, [-1] * len(gm))
+    trials = len(gm)
+    every = analysis.performance_curve(run, 0, trials)
+    full = analysis.performance_curve(run, 0, trials, full_windows_only=True)
+    ends = np.arange(1, every.size + 1) * analysis.window_size(trials)
+    early = ends < w
+    assert early.any() and every[0] == 1.0         # 10 of 10 so far: it read 100%
+    assert np.isnan(full[early]).all()
+    np.testing.assert_array_equal(full[~early], every[~early])
+    assert full[-1] == 1.0
+
+
 def test_held_out_final_averages_seeds_and_pools_contexts():
     def final(rate, counts):
         return {"final_evaluation": {"trials_per_goal": 10, "targets": [2, 0],
