@@ -6,6 +6,8 @@
     python docs/layout_screen.py nobox 0,25,60 0       # 8b: what a no-box expert of a target touches
     python docs/layout_screen.py shared                # 8c: shared parts of a target, off the midline (2-8 min)
     python docs/layout_screen.py usual -0.22,-0.14,0.22  # 8d: where each arm's no-box expert touches
+    python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
+    python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
 
 Screening only: it builds candidate ``SceneConfig`` objects and runs the project's own tools
 on them (``reachability.analyse``, ``diagnosis.tested_capacity``, the agent's step loop).
@@ -172,6 +174,35 @@ def usual(centre) -> None:
                   f"touches (cm from the centre) mean {np.round(t.mean(0), 1)}, sd {np.round(t.std(0), 1)}")
 
 
+def enclosed_scene(centre, half: float = 0.05, split: float = 0.02) -> SceneConfig:
+    """Side targets each inside three boxes, y-slabs of its centre target's widths (the
+    outer ones to ``half`` from the centre, the middle / right split at ``split``), from ``half`` before to ``half`` behind it and
+    from ``half`` below it up to its top (a tie the camera's
+    painter's order breaks for the target: the whole disc stays in view); the sealed
+    centre target kept."""
+    c = np.asarray(centre, float)
+    top = float(c[2] + RADIUS)
+    bands = ((-half, BANDS[0][1]), (BANDS[1][0], split), (split, half))
+    side = tuple(((float(c[0] - half), float(c[1] + y0), float(c[2] - half)),
+                  (float(c[0] + half), float(c[1] + y1), top)) for y0, y1 in bands)
+    return SceneConfig(target_centres=(tuple(map(float, c)), (-0.3373, 0.0, 0.0229),
+                                       (float(c[0]), float(-c[1]), float(c[2]))),
+                       boxes=mirrored_boxes(side, SEALED_CENTRE_BOXES))
+
+
+def enclosed(centre, half: float = 0.05, split: float = 0.02, seeds: int = 3) -> None:
+    scene = Scene(enclosed_scene(centre, half, split))
+    a = reachability.analyse(scene)[0]
+    touches = " ".join("".join(map(str, own)) + ":" + "/".join(
+        str(a.floods[(own, 1)][arm].touches[0]) for arm in kin.ARMS)
+        for own in reachability.combinations())
+    print(f"target 1: blind {a.ceiling_blind:.3f}, aware {a.ceiling_aware:.4f}, blocked by "
+          f"others {a.blocked_by_others}; touches left/right arm: {touches}")
+    if a.ceiling_aware > 0.99 and a.ceiling_blind < 0.9:
+        results = [diagnosis.tested_capacity(scene, 0, seed, 1000, 1500) for seed in range(seeds)]
+        print("\n".join(diagnosis.tested_capacity_table(results, 1000)))
+
+
 def numbers(text: str) -> list[float]:
     return [float(v) for v in text.split(",")]
 
@@ -190,5 +221,7 @@ if __name__ == "__main__":
         shared()
     elif command == "usual":
         usual(np.array(numbers(rest[0])))
+    elif command == "enclosed":
+        enclosed(numbers(rest[0]), *map(float, rest[1:]))
     else:
-        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual)")
+        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed)")
