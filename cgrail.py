@@ -10,7 +10,7 @@ learns one actor-critic expert per (goal, context, arm) and speeds that up by tr
 paper's terms and each statement is tagged ``# Alg.1 L<n>``. The four compared systems
 (section V-B) are presets of one :class:`Config`: ``bandit``, ``c_transfer``,
 ``smart_c_bandit`` and ``c_grail``. The compiled time-step loop lives in ``expert.py``;
-the experiment's files (logs, checkpoints, held-out trials) in ``experiment.py``.
+the experiment's files (logs, checkpoints, held-out trials) in ``harness/experiment.py``.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import checks as check
+from harness import checks as check
 import kinematics as kin
 from actor_critic import Transition, noise_scale
 from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, draw_index, mean,

@@ -27,7 +27,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import WrapperSpec
 from gymnasium.utils import seeding
 
-import checks as check
+from harness import checks as check
 import kinematics as kin
 from cgrail import Config, trial_reward
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene, SceneConfig,

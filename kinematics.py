@@ -28,13 +28,14 @@ import numba
 import numpy as np
 from numba import njit
 
-import checks as check
+from harness import checks as check
 
 # numba keys a cached kernel by its own file only, so a kernel that inlines another module's
 # (the step loop inlines this module's and the scene's) would outlive a change there and run
 # stale code. The cache lives instead in a folder named by the hash of every compiled module
 # (docs/performance.md); a NUMBA_CACHE_DIR that the caller sets is left as it is.
-COMPILED_MODULES = ("kinematics.py", "scene.py", "expert.py", "reachability.py", "actor_critic.py")
+COMPILED_MODULES = ("kinematics.py", "scene.py", "expert.py", os.path.join("harness", "reachability.py"),
+                    "actor_critic.py")
 
 
 def compiled_cache_dir(here: str = os.path.dirname(os.path.abspath(__file__))) -> str:

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import experiment as ex
+from harness import experiment as ex
 import kinematics as kin
-import reachability
+from harness import reachability
 import run_paper
-from experiment import CheckpointError, ResultsError, held_out_trials, load_agent
+from harness.experiment import CheckpointError, ResultsError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
 FPS = int(round(1 / kin.DT))

@@ -9,9 +9,9 @@ Each run (system, seed) is one task that keeps its state in memory; every
 ``--checkpoint-every`` trials its whole state (agent with its Generator, the log so far, the
 held-out evaluations) is written atomically. Running the same command again resumes every
 unfinished run and ends with results identical to an uninterrupted run. The folder's layout
-and every file in it belong to ``experiment.py``; this file is the command line, the
+and every file in it belong to ``harness/experiment.py``; this file is the command line, the
 scheduling and the run loop. The algorithm is ``cgrail.py``; the numbers and figures are
-``analysis.py`` and ``plots.py``.
+``harness/analysis.py`` and ``harness/plots.py``.
 """
 from __future__ import annotations
 
@@ -29,11 +29,11 @@ import tempfile
 import threading
 import time
 
-import analysis
-import experiment as ex
-import plots
+from harness import analysis
+from harness import experiment as ex
+from harness import plots
 from cgrail import SYSTEMS, Config
-from experiment import CheckpointError, Experiment, ResultsError
+from harness.experiment import CheckpointError, Experiment, ResultsError
 from scene import MAIN_SCENE, SCENES, SceneConfig
 
 PROGRESS_EVERY = 100        # trials between updates of a run's progress file
@@ -139,7 +139,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
         main.check_alive()
         save(*args)
 
-    watch = ex.Stopwatch()                         # where the time goes: bench.py --account
+    watch = ex.Stopwatch()                         # where the time goes: python -m harness.bench --account
     ex.make_run_dir(out, system, seed)
     with ex.RunLock(out, system, seed):
         ex.remove_temporary_files(ex.run_dir(out, system, seed))    # a killed writer's
@@ -423,7 +423,7 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
             raise
         sweep_ended = time.time()
         paths = plots.write_outputs(out, exp)   # summary, comparison, figures
-        ex.write_json(ex.timing_path(out), {     # for bench.py --account
+        ex.write_json(ex.timing_path(out), {     # for python -m harness.bench --account
             "process_started": process_started(), "sweep_started": sweep_started,
             "sweep_ended": sweep_ended, "outputs_ended": time.time(),
             "workers": getattr(parallel, "n_jobs", None), "cores": os.cpu_count()})

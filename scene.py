@@ -14,7 +14,7 @@ main one (``SceneConfig()``), where every target is reachable by both arms, seal
 three boxes together and open with any one of them absent, so no context-blind policy
 succeeds everywhere; ``open``, small boxes beside each target, where one path reaches a
 target in every context; and ``pie``, where the side targets are sealed but reachable by
-one arm only (``reachability.py`` computes these facts).
+one arm only (``harness/reachability.py`` computes these facts).
 
 Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
 
@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-import checks as check
+from harness import checks as check
 import kinematics as kin
 from kinematics import _arm_points, _integrate
 

@@ -81,12 +81,12 @@ from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, context_in_words, cur
                               performance_panel, phi_of, plt, run_trials, show, show_file)
 
 import actor_critic as ac
-import analysis
+from harness import analysis
 import cgrail
-import experiment as ex
+from harness import experiment as ex
 import expert as ek
 import kinematics as kin
-import plots
+from harness import plots
 from cgrail import (CM, GM, SYSTEM_TITLES, SYSTEMS, Agent, Config, image_centroid,
                     is_new_goal, normalised_event, softmax)
 from scene import N_OBSTACLES, SIDES, TARGET_NAMES, Scene, SceneConfig, change_map

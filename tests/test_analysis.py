@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-import analysis
+from harness import analysis
 
 
 def fake_run(target, gm, feature_added, final=None):

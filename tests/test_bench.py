@@ -1,5 +1,5 @@
 """The benchmark's building blocks run and report consistent numbers (no timing asserted)."""
-import bench
+from harness import bench
 
 
 def test_preset_run_times_every_trial_of_the_compiled_loop_and_puts_it_back():

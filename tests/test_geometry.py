@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import kinematics as kin
-import planning
+from harness import planning
 from scene import N_OBSTACLES, N_TARGETS, Scene, SceneConfig
 
 SCENE = Scene(SceneConfig.preset("open"))

@@ -4,20 +4,26 @@ import ast
 import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MODULES = sorted(name[:-3] for name in os.listdir(ROOT) if name.endswith(".py"))
+# The project's modules by import name: the top level's and the harness package's.
+MODULES = {name[:-3]: os.path.join(ROOT, name) for name in os.listdir(ROOT) if name.endswith(".py")}
+MODULES |= {("harness" if name == "__init__.py" else f"harness.{name[:-3]}"):
+            os.path.join(ROOT, "harness", name)
+            for name in os.listdir(os.path.join(ROOT, "harness")) if name.endswith(".py")}
 
 
 def project_imports(name: str, top_level_only: bool) -> set[str]:
-    """The project modules that ``name`` imports (anywhere, or at module level only)."""
-    with open(os.path.join(ROOT, f"{name}.py"), encoding="utf-8") as f:
+    """The project modules that ``name`` imports (anywhere, or at module level only);
+    ``from harness import x`` imports ``harness.x``."""
+    with open(MODULES[name], encoding="utf-8") as f:
         tree = ast.parse(f.read())
     nodes = tree.body if top_level_only else ast.walk(tree)
     found = set()
     for node in nodes:
         if isinstance(node, ast.Import):
-            found |= {alias.name.split(".")[0] for alias in node.names}
+            found |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module.split(".")[0])
+            found |= {f"{node.module}.{alias.name}" if f"{node.module}.{alias.name}" in MODULES
+                      else node.module for alias in node.names}
     return found & set(MODULES)
 
 
@@ -47,7 +53,8 @@ def find_cycle(graph: dict) -> list | None:
 
 def test_the_import_graph_has_no_cycle():
     graph = {name: project_imports(name, top_level_only=False) - {name} for name in MODULES}
-    assert {"cgrail", "experiment", "run_paper", "analysis", "plots"} <= set(graph)
+    assert {"cgrail", "harness.experiment", "run_paper", "harness.analysis", "harness.plots"} <= set(graph)
+    assert "harness.checks" in graph["scene"] and "harness.experiment" in graph["run_paper"]
     assert find_cycle(graph) is None, f"import cycle: {' -> '.join(find_cycle(graph))}"
 
 
@@ -55,7 +62,7 @@ def test_project_modules_are_imported_at_module_level():
     """A project module imported inside a function is a cycle being dodged."""
     for name in MODULES:
         hidden = project_imports(name, False) - project_imports(name, True) - {name}
-        assert not hidden, f"{name}.py imports {sorted(hidden)} inside a function"
+        assert not hidden, f"{name} imports {sorted(hidden)} inside a function"
 
 
 def test_the_cycle_finder_finds_one():

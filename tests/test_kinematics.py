@@ -162,6 +162,7 @@ def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
         assert numba.config.CACHE_DIR == kin.compiled_cache_dir()
     root = os.path.dirname(os.path.abspath(kin.__file__))
     for name in kin.COMPILED_MODULES:
+        os.makedirs(os.path.dirname(tmp_path / name), exist_ok=True)
         shutil.copy(os.path.join(root, name), tmp_path / name)
     before = kin.compiled_cache_dir(str(tmp_path))
     assert before.startswith(str(tmp_path / "__pycache__" / "numba-"))

@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 
-import analysis
-import experiment
+from harness import analysis
+from harness import experiment
 import kinematics as kin
-import planning
-import reachability as R
+from harness import planning
+from harness import reachability as R
 from scene import N_OBSTACLES, SCENES, Scene, SceneConfig
 
 OPEN, PIE = Scene(SceneConfig.preset("open")), Scene(SceneConfig.preset("pie"))
@@ -97,10 +97,10 @@ def test_the_flood_fill_agrees_with_the_planner_on_the_pie():
 
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_the_store_holds_every_named_scene_as_its_preset_makes_it(name):
-    """A named scene whose settings changed without ``reachability.py --scene NAME`` would
+    """A named scene whose settings changed without ``python -m harness.reachability --scene NAME`` would
     be recomputed by every run: this test says so first."""
     assert R.known_ceilings(SceneConfig.preset(name)) is not None, \
-        f"run python reachability.py --scene {name} to store its ceilings"
+        f"run python -m harness.reachability --scene {name} to store its ceilings"
 
 
 def test_a_run_reuses_the_stored_ceilings_and_computes_those_of_an_unanalysed_scene(

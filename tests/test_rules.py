@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import actor_critic as ac
-import experiment
+from harness import experiment
 import kinematics as kin
-import planning
+from harness import planning
 from actor_critic import Transition
 from cgrail import Agent, Attempt, Config, ContextRecord, Goal, trial_reward
 from expert import N_FEATURES

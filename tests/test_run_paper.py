@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-import experiment
+from harness import experiment
 import run_paper
 from cgrail import Agent, Config
 
@@ -407,7 +407,7 @@ def test_a_log_row_is_the_record_as_a_tuple():
 
 def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     import shutil
-    here = os.path.dirname(os.path.abspath(experiment.__file__))
+    here = experiment.ROOT
     for name in experiment.CODE_FILES:
         shutil.copy(os.path.join(here, name), tmp_path / name)
     original = experiment.code_hash(str(tmp_path))

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import kinematics as kin
-import planning
+from harness import planning
 from scene import (ARM_BLUE, OPEN_TARGETS, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH,
                    N_OBSTACLES, N_TARGETS, NO_CONTACT, OBSTACLE_COLOUR, SCENES, Scene, SceneConfig,
                    boxes_beside, change_map, check_context, _first_contact, is_blue)

@@ -18,9 +18,22 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def project_modules() -> list[str]:
-    """Every top-level module of the checkout: what the wheel must hold."""
+def top_level_modules() -> list[str]:
+    """Every top-level module of the checkout."""
     return sorted(name[:-3] for name in os.listdir(ROOT) if name.endswith(".py"))
+
+
+def project_modules() -> list[str]:
+    """Every module of the checkout, the harness package's included: what the wheel holds."""
+    harness = sorted(f"harness.{name[:-3]}" for name in os.listdir(os.path.join(ROOT, "harness"))
+                     if name.endswith(".py") and name != "__init__.py")
+    return top_level_modules() + ["harness"] + harness
+
+
+def module_file(name: str) -> str:
+    """A module's file relative to the checkout (or to site-packages)."""
+    return os.path.join("harness", "__init__.py") if name == "harness" else \
+        name.replace(".", os.sep) + ".py"
 
 
 def run(*args, cwd, timeout=300):
@@ -39,7 +52,8 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
     source = tmp / "source"           # a copy: the build writes build/ and *.egg-info there
     source.mkdir()
-    for name in ["pyproject.toml", "README.md"] + [f"{m}.py" for m in project_modules()]:
+    (source / "harness").mkdir()
+    for name in ["pyproject.toml", "README.md"] + [module_file(m) for m in project_modules()]:
         shutil.copy(os.path.join(ROOT, name), source / name)
     run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
         "-w", str(tmp / "dist"), str(source), cwd=tmp)
@@ -61,8 +75,9 @@ def installed(tmp_path_factory):
 
 def test_the_wheel_lists_every_module_of_the_checkout():
     with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
-        listed = tomllib.load(f)["tool"]["setuptools"]["py-modules"]
-    assert sorted(listed) == project_modules()
+        listed = tomllib.load(f)["tool"]["setuptools"]
+    assert sorted(listed["py-modules"]) == top_level_modules()
+    assert listed["packages"] == ["harness"]
 
 
 def test_every_module_imports_from_the_installed_wheel(installed):
@@ -71,9 +86,9 @@ def test_every_module_imports_from_the_installed_wheel(installed):
             f"for name in {project_modules()!r}:\n"
             "    print(name, importlib.import_module(name).__file__)\n")
     files = dict(line.split(" ", 1) for line in run(python, "-c", code, cwd=elsewhere).splitlines())
-    assert sorted(files) == project_modules()
+    assert sorted(files) == sorted(project_modules())
     for name, path in files.items():
-        assert path == os.path.join(site_packages, f"{name}.py"), f"{name} came from {path}"
+        assert path == os.path.join(site_packages, module_file(name)), f"{name} came from {path}"
 
 
 def test_the_installed_run_paper_helps_and_runs_from_another_folder(installed):

@@ -9,10 +9,10 @@ layout of a results folder,
         .lock                        held by the task that computes the run
         checkpoint.pkl               the run's whole state (agent, Generator, log so far, held-out)
         progress.txt                 trials done, for the progress bar
-        timing.json                  where the task's time went (bench.py --account reads it)
+        timing.json                  where the task's time went (python -m harness.bench --account reads it)
         log.csv.gz                   one line per trial (cgrail.TrialRecord)
         final.json                   held-out evaluations and the goals' summaries
-    <out>/summary.json, comparison.md, reachability.json, *.png   (analysis.py, plots.py)
+    <out>/summary.json, comparison.md, reachability.json, *.png   (harness/analysis.py, harness/plots.py)
     <out>/timing.json                the invocation's phases: start-up, sweep, figures
 
 how each file is written (atomically: write, then rename) and read back, and the held-out
@@ -41,6 +41,7 @@ from typing import Iterator
 import numpy as np
 
 from cgrail import GM, Agent, Attempt, Config, Goal, TrialRecord
+from harness import ROOT
 from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
 FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
@@ -126,7 +127,7 @@ def code_hash(here: str | None = None) -> str:
     Docstrings, comments and blank lines are left out (:func:`code_text`), so that editing
     them does not make the committed results look like another experiment's.
     """
-    here = here or os.path.dirname(os.path.abspath(__file__))
+    here = here or ROOT
     h = hashlib.sha256()
     for name in CODE_FILES:
         with open(os.path.join(here, name), encoding="utf-8") as f:

@@ -1,7 +1,7 @@
 """Joint-space tools that check the scene's geometry: IK, straight reaches and a planner.
 
 Not part of the agent (it learns by trial and error); used by the tests of the scene's
-required properties (tests/test_geometry.py; reachability.py floods the joint space):
+required properties (tests/test_geometry.py; harness/reachability.py floods the joint space):
 
 1. reachability: :func:`plan_reach`, an RRT in one arm's joint space whose edges are checked
    with the same swept contact test as the step loop, finds a path of the scoop point from

@@ -1,4 +1,4 @@
-"""Speed of the project, measured (never asserted): ``python bench.py`` (``--quick`` for less).
+"""Speed of the project, measured (never asserted): ``python -m harness.bench`` (``--quick`` for less).
 
 Prints, as medians over repeats with their spread (min, max):
 - the compiled time-step loop (``expert._run_steps``) in us per step, and the very same source
@@ -39,13 +39,14 @@ import numpy as np
 
 import cgrail
 from cgrail import SYSTEMS, Agent, Config
-import experiment as ex
-from experiment import PAPER_PROTOCOL
+from harness import ROOT
+from harness import experiment as ex
+from harness.experiment import PAPER_PROTOCOL
 from run_paper import LONGEST_FIRST, PROGRESS_EVERY
 from expert import Expert
 from scene import N_TARGETS, Scene, SceneConfig
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+HERE = ROOT                          # the repository: its results folders
 REFERENCE_SUMMARY = os.path.join(HERE, "results", "sealed", "summary.json")
 
 
@@ -401,7 +402,7 @@ def print_parts(title: str, result: dict) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m harness.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer repeats and trials")
     p.add_argument("--repeats", type=int, default=None, help="repeats per measurement")
     p.add_argument("--account", metavar="FOLDER", help="also break down the protocol measured "

@@ -11,10 +11,10 @@ import os
 
 import numpy as np
 
-import experiment as ex
-import reachability
+from harness import experiment as ex
+from harness import reachability
 from cgrail import SYSTEM_TITLES
-from experiment import Experiment, load_run
+from harness.experiment import Experiment, load_run
 from scene import MAIN_SCENE, N_TARGETS, TARGET_NAMES
 
 PAPER_GOAL_NAMES = [f"goal {t + 1} ({TARGET_NAMES[t]})" for t in range(N_TARGETS)]
@@ -436,7 +436,7 @@ def comparison_markdown(summary: dict) -> str:
                 "drawn at the scene's presence probability, learning off: mean over seeds [95% "
                 "bootstrap interval]. " if held else "evaluation: not run. ")
              + "Contexts = those met through the final ucf_g. Ceilings from the scene's reachability "
-             "analysis (`reachability.py`).", "",
+             "analysis (`harness/reachability.py`).", "",
              "## The four systems", ""] + systems_table(summary)
     if held:
         for t in range(N_TARGETS):

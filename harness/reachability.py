@@ -22,11 +22,11 @@ problem is a property of its geometry, computed here before any learning:
   reachable at all. Both are computed with the other targets' boxes present, which is exact
   when, as the analysis also checks, those never block the target.
 
-``python reachability.py --scene pie`` prints the tables and writes them to
+``python -m harness.reachability --scene pie`` prints the tables and writes them to
 ``docs/reachability-<scene>.md``, and stores the scene's ceilings in ``results/ceilings.json``,
 keyed by the scene's settings and the grid step, where every later run of that scene reads
 them (:func:`scene_ceilings`; a scene nobody has analysed is computed then). :func:`check_against_planner` compares the flood fill's
-verdicts with the RRT of ``planning.py`` (an independent search in continuous joint space).
+verdicts with the RRT of ``harness/planning.py`` (an independent search in continuous joint space).
 """
 from __future__ import annotations
 
@@ -43,14 +43,15 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from harness import ROOT
 import kinematics as kin
-import planning
+from harness import planning
 from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_OBSTACLES, N_TARGETS, NO_CONTACT, SCENES, SIDES,
                    TARGET_NAMES, Scene, SceneConfig, _first_contact)
 
 GRID_STEP = 0.05        # rad, the flood fill's joint-space resolution (the agent's full-speed step)
 # The ceilings of every analysed scene, committed: a run of a named scene reads them there.
-KNOWN_CEILINGS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "ceilings.json")
+KNOWN_CEILINGS = os.path.join(ROOT, "results", "ceilings.json")
 
 
 # --------------------------------------------------------------------------- the flood fill
@@ -344,7 +345,7 @@ def scene_ceilings(config: SceneConfig, path: str = KNOWN_CEILINGS) -> list[dict
 
 def remember_ceilings(name: str, config: SceneConfig, found: list[dict],
                       path: str = KNOWN_CEILINGS) -> None:
-    """Store (or replace) the ceilings of the named scene: ``reachability.py`` does it."""
+    """Store (or replace) the ceilings of the named scene: ``harness/reachability.py`` does it."""
     store = read_known_ceilings(path)
     store[name] = {"scene": scene_key(config), "grid_step": GRID_STEP, "ceilings": found}
     with open(path, "w", encoding="utf-8") as f:
@@ -392,7 +393,7 @@ def report(scene_name: str, scene: Scene, analysis: list[TargetAnalysis],
              "grid steps; `-` = unreachable. Ceilings at the scene's presence probability "
              f"p = {p}: the best single context-blind path (one expert per goal, as the "
              "Bandit) and a context-aware policy (a path in every context that has one). "
-             "Written by `python reachability.py --scene " + scene_name + "`.", ""]
+             "Written by `python -m harness.reachability --scene " + scene_name + "`.", ""]
     for a in analysis:
         own = own_boxes(a.target)
         lines += [f"## Target {a.target + 1} ({TARGET_NAMES[a.target]}), boxes "
@@ -431,13 +432,13 @@ def report(scene_name: str, scene: Scene, analysis: list[TargetAnalysis],
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m harness.reachability", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scene", default=MAIN_SCENE, help=f"one of {', '.join(SCENES)}")
     parser.add_argument("--out", default="docs", help="folder for reachability-<scene>.md")
     parser.add_argument("--no-planner", action="store_true", help="skip the RRT check")
     args = parser.parse_args(argv)
     if args.scene not in SCENES:
-        print(f"reachability.py: error: --scene must be one of {', '.join(SCENES)}, "
+        print(f"harness.reachability: error: --scene must be one of {', '.join(SCENES)}, "
               f"got {args.scene!r}", file=sys.stderr)
         return 2
     scene = Scene(SceneConfig.preset(args.scene))

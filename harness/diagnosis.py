@@ -15,8 +15,8 @@ Four mechanisms are measured for each combination of a target's own three boxes:
 - **transfer**: the transfer attempts made in that context, their success, the copies, and
   how many drew a superseded source (a context seen through an older, shorter ucf_g).
 
-``python diagnosis.py capacity --scene pie`` trains the single experts;
-``python diagnosis.py runs RESULTS_DIR`` reads a results folder's C-GRAIL logs; both print
+``python -m harness.diagnosis capacity --scene pie`` trains the single experts;
+``python -m harness.diagnosis runs RESULTS_DIR`` reads a results folder's C-GRAIL logs; both print
 markdown tables (``--out FILE`` writes them). Harness code: nothing here is part of the
 agent.
 """
@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import analysis
+from harness import analysis
 import kinematics as kin
 from cgrail import Agent, Config, ContextRecord
-from experiment import Experiment, load_run
+from harness.experiment import Experiment, load_run
 from expert import Expert
-from reachability import combination_name, combinations, context_of, flood_fill
+from harness.reachability import combination_name, combinations, context_of, flood_fill
 from scene import FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene, SceneConfig
 
 COMBOS = combinations()              # the 8 own-box combinations, fewest boxes first
@@ -365,7 +365,7 @@ def contexts_figure(folders: dict, path: str, system: str = "c_grail") -> str:
 
 # --------------------------------------------------------------------------- command line
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m harness.diagnosis", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     cap = sub.add_parser("capacity", help="train single experts in fixed contexts")
     cap.add_argument("--scene", default=MAIN_SCENE, choices=tuple(SCENES))

@@ -1,5 +1,5 @@
-"""Figures: the scene (``python plots.py scene --out docs``) and the experiment's results
-(``python plots.py results RESULTS_DIR`` rewrites them, with summary.json and comparison.md).
+"""Figures: the scene (``python -m harness.plots scene --out docs``) and the experiment's results
+(``python -m harness.plots results RESULTS_DIR`` rewrites them, with summary.json and comparison.md).
 
 The result figures follow the paper's: Fig. 3 (the four systems' performance on the three
 goals, mean over seeds with a bootstrap 95% band), Figs. 5 and 7 for one seed per system
@@ -20,12 +20,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-import analysis  # noqa: E402
-import experiment as ex  # noqa: E402
+from harness import analysis  # noqa: E402
+from harness import experiment as ex  # noqa: E402
 import kinematics as kin  # noqa: E402
-import reachability  # noqa: E402
+from harness import reachability  # noqa: E402
 from cgrail import SYSTEM_TITLES  # noqa: E402
-from experiment import Experiment, load_run  # noqa: E402
+from harness.experiment import Experiment, load_run  # noqa: E402
 from scene import MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig  # noqa: E402
 
 
@@ -286,10 +286,10 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
 
 
 def main(argv=None) -> int:
-    """``plots.py scene [--scene NAME] [--out DIR]``: the scene pictures;
-    ``plots.py results DIR``: rewrite summary.json, comparison.md and the figures of a
+    """``python -m harness.plots scene [--scene NAME] [--out DIR]``: the scene pictures;
+    ``python -m harness.plots results DIR``: rewrite summary.json, comparison.md and the figures of a
     finished results folder."""
-    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m harness.plots", description=main.__doc__)
     parser.add_argument("what", choices=["scene", "results"])
     parser.add_argument("folder", nargs="?", help="with 'results': a folder of run_paper.py")
     parser.add_argument("--scene", default=MAIN_SCENE, choices=sorted(SCENES))
@@ -300,7 +300,7 @@ def main(argv=None) -> int:
     else:
         problem = results_problem(args.folder)
         if problem:
-            print(f"plots.py: error: {problem}", file=sys.stderr)
+            print(f"harness.plots: error: {problem}", file=sys.stderr)
             return 2
         paths = write_outputs(args.folder, Experiment.load(args.folder))
     for path in paths:

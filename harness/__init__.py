@@ -1,0 +1,17 @@
+"""The experiment's harness: what runs the paper's experiment, checks it and reads it, kept
+apart from the algorithm (``cgrail.py``, ``actor_critic.py``, ``expert.py``) and the world
+(``kinematics.py``, ``scene.py``) so that a reader can skip it.
+
+- ``experiment``: a results folder (fingerprint, logs, checkpoints, timing, held-out trials);
+- ``analysis``, ``plots``: ``summary.json``, ``comparison.md`` and the figures;
+- ``reachability``, ``planning``, ``diagnosis``: the scenes' geometry (ceilings, IK and RRT
+  checks) and the per-context diagnosis of a run;
+- ``bench``: the speed benchmark and the protocol's accounting;
+- ``checks``: the input checks every module uses.
+
+Each runs as ``python -m harness.NAME --help``; ``run_paper.py`` (the main job) and
+``replay.py`` stay at the top level.
+"""
+import os
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # the repository
