@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from harness import checks as check
 import kinematics as kin
 from actor_critic import Transition, noise_scale
-from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, draw_index, mean,
-                    rbf_grid, td_update, _run_steps)
+from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, _run_steps,
+                    draw_index, mean, rbf_grid, td_update)
+from harness import checks as check
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")

@@ -27,11 +27,11 @@ from gymnasium import spaces
 from gymnasium.envs.registration import WrapperSpec
 from gymnasium.utils import seeding
 
-from harness import checks as check
 import kinematics as kin
 from cgrail import Config, trial_reward
+from harness import checks as check
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene, SceneConfig,
-                   check_context, _move_arm)
+                   _move_arm, check_context)
 
 ENV_ID = "CGrail/ICubReach-v0"
 WORKSPACE = 1.0       # m, bound of the goal spaces (the scene fits in a 0.5 m cube)

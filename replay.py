@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness import experiment as ex
 import kinematics as kin
-from harness import reachability
 import run_paper
+from harness import experiment as ex
+from harness import reachability
 from harness.experiment import CheckpointError, ResultsError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
@@ -91,6 +91,7 @@ def _robot(viewer):
 def _stage(viewer, scene: Scene) -> None:
     """A camera in front of the robot, looking at the targets; no grid, no axes."""
     import meshcat.transformations as tf
+
     # Frame the targets and both arms at home: the centre of their points.
     arms = np.vstack(kin.both_arms_points(0, kin.HOME_ANGLES))
     look_at = np.vstack([scene.target_centres, arms]).mean(axis=0)
@@ -205,6 +206,7 @@ def replay_html(trials: list[ReplayedTrial], scene: Scene) -> str:
     """One self-contained HTML page (meshcat viewer inlined) playing the trials; the same
     trials give the same bytes."""
     import html
+
     import meshcat
     from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
     window = RecordingWindow()

@@ -29,10 +29,10 @@ import tempfile
 import threading
 import time
 
+from cgrail import SYSTEMS, Config
 from harness import analysis
 from harness import experiment as ex
 from harness import plots
-from cgrail import SYSTEMS, Config
 from harness.experiment import CheckpointError, Experiment, ResultsError
 from scene import MAIN_SCENE, SCENES, SceneConfig
 
@@ -350,6 +350,7 @@ def run_sweep(out: str, exp: Experiment, parallel, context, progress: bool = Tru
     before the exception goes on; a thread redraws the progress bar meanwhile.
     """
     from joblib import delayed
+
     # Longest runs first, so that no core idles through a long run at the end.
     pending = sorted((run for run in exp.runs() if not ex.run_finished(out, *run)),
                      key=lambda run: LONGEST_FIRST.index(run[0]))

@@ -45,8 +45,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from harness import checks as check
 import kinematics as kin
+from harness import checks as check
 from kinematics import _arm_points, _integrate
 
 N_TARGETS = 3

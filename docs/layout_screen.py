@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from harness import diagnosis  # noqa: E402
 import kinematics as kin  # noqa: E402
-from harness import reachability  # noqa: E402
 from cgrail import Agent, Config  # noqa: E402
 from expert import Expert  # noqa: E402
+from harness import diagnosis  # noqa: E402
+from harness import reachability  # noqa: E402
 from scene import SEALED_CENTRE_BOXES, Scene, SceneConfig, mirrored_boxes  # noqa: E402
 
 SHOULDERS_MID = np.array([-0.011, 0.0, 0.175])   # midway between the shoulder joints (home)

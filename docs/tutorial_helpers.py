@@ -22,10 +22,10 @@ matplotlib.use("Agg")            # figures are files first; the notebook shows t
 import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)
 import numpy as np  # noqa: E402
 
-from harness import analysis  # noqa: E402  (after the path: the repository's own modules)
-from harness import plots  # noqa: E402
 import cgrail  # noqa: E402
 from cgrail import Agent  # noqa: E402
+from harness import analysis  # noqa: E402  (after the path: the repository's own modules)
+from harness import plots  # noqa: E402
 
 assert Path(cgrail.__file__).resolve().parent == ROOT, cgrail.__file__
 FIG_DIR = Path(os.environ.get("TUTORIAL_FIGURES", ROOT / "docs" / "tutorial_files"))

@@ -11,9 +11,9 @@ import os
 
 import numpy as np
 
+from cgrail import SYSTEM_TITLES
 from harness import experiment as ex
 from harness import reachability
-from cgrail import SYSTEM_TITLES
 from harness.experiment import Experiment, load_run
 from scene import MAIN_SCENE, N_TARGETS, TARGET_NAMES
 

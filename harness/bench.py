@@ -39,11 +39,11 @@ import numpy as np
 
 import cgrail
 from cgrail import SYSTEMS, Agent, Config
+from expert import Expert
 from harness import ROOT
 from harness import experiment as ex
 from harness.experiment import PAPER_PROTOCOL
 from run_paper import LONGEST_FIRST, PROGRESS_EVERY
-from expert import Expert
 from scene import N_TARGETS, Scene, SceneConfig
 
 HERE = ROOT                          # the repository: its results folders

@@ -28,13 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness import analysis
 import kinematics as kin
 from cgrail import Agent, Config, ContextRecord
-from harness.experiment import Experiment, load_run
 from expert import Expert
+from harness import analysis
+from harness.experiment import Experiment, load_run
 from harness.reachability import combination_name, combinations, context_of, flood_fill
-from scene import FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene, SceneConfig
+from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene,
+                   SceneConfig)
 
 COMBOS = combinations()              # the 8 own-box combinations, fewest boxes first
 
@@ -335,6 +336,7 @@ def contexts_figure(folders: dict, path: str, system: str = "c_grail") -> str:
     """Held-out success of ``system`` per goal and own-box combination, one bar per results
     folder ({label: folder}, read from their summary.json), pooled over seeds."""
     import json
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

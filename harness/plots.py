@@ -20,13 +20,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-from harness import analysis  # noqa: E402
-from harness import experiment as ex  # noqa: E402
 import kinematics as kin  # noqa: E402
-from harness import reachability  # noqa: E402
 from cgrail import SYSTEM_TITLES  # noqa: E402
+from harness import analysis  # noqa: E402
+from harness import reachability  # noqa: E402
+from harness import experiment as ex  # noqa: E402
 from harness.experiment import Experiment, load_run  # noqa: E402
-from scene import MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig  # noqa: E402
+from scene import (MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene,  # noqa: E402
+                   SceneConfig)
 
 
 def _save(fig, path: str, dpi: int) -> str:

@@ -43,9 +43,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from harness import ROOT
 import kinematics as kin
-from harness import planning
+from harness import ROOT, planning
 from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_OBSTACLES, N_TARGETS, NO_CONTACT, SCENES, SIDES,
                    TARGET_NAMES, Scene, SceneConfig, _first_contact)
 

@@ -12,8 +12,8 @@ import pytest
 
 import kinematics as kin
 from actor_critic import Transition
-from cgrail import (CM, Agent, Config, ContextRecord, Goal, TrialRecord, Attempt,
-                    image_centroid, parent_context)
+from cgrail import (CM, Agent, Attempt, Config, ContextRecord, Goal, TrialRecord, image_centroid,
+                    parent_context)
 from scene import FIRST_OBSTACLE_ID, N_TARGETS, NO_CONTACT, Scene, SceneConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -3,13 +3,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
+import expert
 import kinematics as kin
 from actor_critic import Transition, td_update
-from cgrail import CM, GM, Agent, Config, chi, competence_improvement, is_new_goal, \
-    normalised_event, softmax
-import expert
+from cgrail import (CM, GM, Agent, Config, chi, competence_improvement, is_new_goal,
+                    normalised_event, softmax)
 from expert import N_FEATURES, Expert, draw_index, mean, rbf_features, rbf_grid
 
 

@@ -6,7 +6,8 @@ import os
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kinematics as kin
 
@@ -157,6 +158,7 @@ def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
     another module must move the whole cache (kinematics.compiled_cache_dir)."""
     import os
     import shutil
+
     import numba
     if not os.environ.get("NUMBA_CACHE_DIR"):
         assert numba.config.CACHE_DIR == kin.compiled_cache_dir()

@@ -8,10 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from harness import analysis
-from harness import experiment
 import kinematics as kin
-from harness import planning
+from harness import analysis, experiment, planning
 from harness import reachability as R
 from scene import N_OBSTACLES, SCENES, Scene, SceneConfig
 

@@ -137,6 +137,7 @@ def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(repla
     """Comments or refactors change the code hash, not the numbers: the log's sha256 decides.
     Settings that differ make another experiment, refused before anything runs."""
     import json
+
     import run_paper
     folder = tmp_path / "other-code"
     shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns(

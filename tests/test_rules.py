@@ -9,17 +9,15 @@ one test.
 """
 import numpy as np
 import pytest
+from test_agent import goal_seen_at, hit_attempt
 
 import actor_critic as ac
-from harness import experiment
 import kinematics as kin
-from harness import planning
 from actor_critic import Transition
 from cgrail import Agent, Attempt, Config, ContextRecord, Goal, trial_reward
 from expert import N_FEATURES
-from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig, change_map,
-                   is_blue)
-from test_agent import goal_seen_at, hit_attempt
+from harness import experiment, planning
+from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig, change_map, is_blue
 
 NONE = np.zeros(N_OBSTACLES, np.uint8)
 NO_STEP = Transition(np.zeros(N_FEATURES), 0.0, np.zeros(4), np.zeros(4))   # not learnt from

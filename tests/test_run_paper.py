@@ -15,9 +15,9 @@ import time
 import numpy as np
 import pytest
 
-from harness import experiment
 import run_paper
 from cgrail import Agent, Config
+from harness import experiment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--systems", "c_grail,bandit", "--seeds", "1", "--trials", "120",

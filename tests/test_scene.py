@@ -1,13 +1,14 @@
 """Scene: contexts, swept contact, the camera and its events."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kinematics as kin
 from harness import planning
-from scene import (ARM_BLUE, OPEN_TARGETS, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH,
-                   N_OBSTACLES, N_TARGETS, NO_CONTACT, OBSTACLE_COLOUR, SCENES, Scene, SceneConfig,
-                   boxes_beside, change_map, check_context, _first_contact, is_blue)
+from scene import (ARM_BLUE, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES, N_TARGETS,
+                   NO_CONTACT, OBSTACLE_COLOUR, OPEN_TARGETS, SCENES, Scene, SceneConfig,
+                   _first_contact, boxes_beside, change_map, check_context, is_blue)
 
 SCENE = Scene(SceneConfig.preset("open"))   # the facts below are the open scene's geometry
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)

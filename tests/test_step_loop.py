@@ -9,9 +9,9 @@ import subprocess
 import sys
 
 import numpy as np
+from step_loop_probe import probe
 
 import expert
-from step_loop_probe import probe
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
