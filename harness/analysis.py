@@ -375,8 +375,9 @@ def findings(summary: dict, out: str) -> list[str]:
     """What a finished run found, for the terminal: each system's held-out and training
     success per goal, the paper's claims with their verdicts, and the files to open first."""
     lines = [f"{summary['trials']:,} trials x {len(summary['seeds'])} seeds, scene "
-             f"{summary.get('scene', MAIN_SCENE)!r}; per goal (left / centre / right), held-out "
-             "success of the final agents and training performance (the paper's, final 10%):"]
+             f"{summary.get('scene', MAIN_SCENE)!r}; per goal ({' / '.join(PAPER_GOAL_NAMES)}), "
+             "held-out success of the final agents and training performance (the paper's, final "
+             "10%):"]
     for system, result in summary["systems"].items():
         goals = list(result["goals"].values())
         held = " / ".join(f"{g['held_out_final']['mean']:.0%}" if g["held_out_final"] else "-"
