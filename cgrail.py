@@ -260,8 +260,10 @@ class Goal:
 class TrialRecord:
     """One line of the per-trial log."""
     trial: int
-    goal: int                 # selected goal, -1 in an exploration trial
-    goal_target: int          # the sphere of that goal (for reports; the agent never reads it)
+    goal: int                 # selected goal, by the agent's discovery order (0 = the first
+                              # discovered); -1 in an exploration trial
+    goal_target: int          # the sphere of that goal: 0, 1, 2 = the paper's goal 1 (left),
+                              # 2 (centre), 3 (right) (for reports; the agent never reads it)
     context: str              # phi, the 9 contextual features (presence bits), e.g. "010000110"
     phi_g: str                # the selected goal's context phi_g, e.g. "1:1,4:0" ("" = blank)
     arm: str
