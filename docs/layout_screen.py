@@ -6,6 +6,7 @@
     python docs/layout_screen.py nobox 0,25,60 0       # 8b: what a no-box expert of a target touches
     python docs/layout_screen.py shared                # 8c: shared parts of a target, off the midline (2-8 min)
     python docs/layout_screen.py usual -0.22,-0.14,0.22  # 8d: where each arm's no-box expert touches
+    python docs/layout_screen.py usual centre          # 8f: the same on the sealed centre target
     python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
     python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
 
@@ -152,26 +153,33 @@ def shared() -> None:
 
 
 def usual(centre) -> None:
-    far = (((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41)),) * 3      # the side boxes out of the way
-    config = SceneConfig(target_centres=(tuple(centre), (-0.3373, 0.0, 0.0229),
-                                         (centre[0], -centre[1], centre[2])),
-                         boxes=mirrored_boxes(far, SEALED_CENTRE_BOXES))
-    scene = Scene(config)
-    empty = reachability.context_of(0, (0, 0, 0), 0)
+    """Per arm, a no-box expert trained from scratch on a side target at ``centre`` (its own
+    boxes out of the way; the sealed centre target kept), or on the sealed scene's centre
+    target itself (``centre`` None): its success and where it touches."""
+    if centre is None:
+        scene, target, centre = Scene(), 1, np.array(SceneConfig().target_centres[1])
+    else:
+        far = (((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41)),) * 3      # the side boxes away
+        scene, target = Scene(SceneConfig(
+            target_centres=(tuple(centre), (-0.3373, 0.0, 0.0229), (centre[0], -centre[1], centre[2])),
+            boxes=mirrored_boxes(far, SEALED_CENTRE_BOXES))), 0
+    empty = reachability.context_of(target, (0, 0, 0), 0)
     for seed in range(2):
         agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
         for arm in (0, 1):
             expert, touches, outcomes = Expert(arm, -1), [], []
             for i in range(800):
                 attempt = agent.act(expert, empty, learn=True)
-                gm = int(attempt.touched == 0)
+                gm = int(attempt.touched == target)
                 agent.learn_last_step(expert, attempt, gm, learn=True)
                 outcomes.append(gm)
                 if gm and i >= 600:
                     touches.append(kin.scoop_point(kin.ARMS[arm], attempt.q_trajectory[-1]) - centre)
             t = np.array(touches) * 100
-            print(f"seed {seed} {kin.ARMS[arm]} arm: success in the last 200 {np.mean(outcomes[-200:]):.2f}; "
-                  f"touches (cm from the centre) mean {np.round(t.mean(0), 1)}, sd {np.round(t.std(0), 1)}")
+            first = outcomes.index(1) + 1 if 1 in outcomes else None
+            print(f"seed {seed} {kin.ARMS[arm]} arm: first success at attempt {first}, success in "
+                  f"the last 200 {np.mean(outcomes[-200:]):.2f}; touches (cm from the centre) "
+                  f"mean {np.round(t.mean(0), 1)}, sd {np.round(t.std(0), 1)}")
 
 
 def enclosed_scene(centre, half: float = 0.05, split: float = 0.02) -> SceneConfig:
@@ -220,7 +228,7 @@ if __name__ == "__main__":
     elif command == "shared":
         shared()
     elif command == "usual":
-        usual(np.array(numbers(rest[0])))
+        usual(None if rest[0] == "centre" else np.array(numbers(rest[0])))
     elif command == "enclosed":
         enclosed(numbers(rest[0]), *map(float, rest[1:]))
     else:
