@@ -7,6 +7,8 @@
     python docs/layout_screen.py shared                # 8c: shared parts of a target, off the midline (2-8 min)
     python docs/layout_screen.py usual -0.22,-0.14,0.22  # 8d: where each arm's no-box expert touches
     python docs/layout_screen.py usual centre          # 8f: the same on the sealed centre target
+    python docs/layout_screen.py crossing -0.22,-0.14,0.22 -0.3373,0,0.0229  # 8g: what the far arm touches
+    python docs/layout_screen.py raised -15            # 8g: the layout with the centre target raised
     python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
     python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
 
@@ -84,7 +86,10 @@ def caps() -> None:
 
 
 def stack(elevations) -> None:
-    scene = Scene(stacked_scene(elevations))
+    stack_report(Scene(stacked_scene(elevations)))
+
+
+def stack_report(scene: Scene) -> None:
     for a in reachability.analyse(scene):
         touches = " ".join("".join(map(str, own)) + ":" + "/".join(
             str(a.floods[(own, 1)][arm].touches[a.target]) for arm in kin.ARMS)
@@ -211,6 +216,52 @@ def enclosed(centre, half: float = 0.05, split: float = 0.02, seeds: int = 3) ->
         print("\n".join(diagnosis.tested_capacity_table(results, 1000)))
 
 
+def crossing(side, centre, seeds: int = 2) -> None:
+    """What each arm's no-box expert touches, trained from scratch on a side target at
+    ``side`` with the centre target at ``centre`` (the side boxes out of the way; the centre
+    target's boxes moved with it): counts over the last 200 of 800 attempts."""
+    shift = np.asarray(centre, float) - np.array([-0.3373, 0.0, 0.0229])
+    centre_boxes = tuple((tuple(map(float, np.add(lo, shift))), tuple(map(float, np.add(hi, shift))))
+                         for lo, hi in SEALED_CENTRE_BOXES)
+    far = (((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41)),) * 3
+    scene = Scene(SceneConfig(target_centres=(tuple(side), tuple(map(float, centre)),
+                                              (side[0], -side[1], side[2])),
+                              boxes=mirrored_boxes(far, centre_boxes)))
+    empty = reachability.context_of(0, (0, 0, 0), 0)
+    for arm in (0, 1):
+        for seed in range(seeds):
+            agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+            expert, touched = Expert(arm, -1), []
+            for _ in range(800):
+                attempt = agent.act(expert, empty, learn=True)
+                agent.learn_last_step(expert, attempt, int(attempt.touched == 0), learn=True)
+                touched.append(attempt.touched)
+            last = np.array(touched[-200:])
+            print(f"seed {seed} {kin.ARMS[arm]} arm, last 200: the side target {np.sum(last == 0)}, "
+                  f"the centre target {np.sum(last == 1)}, the other side target "
+                  f"{np.sum(last == 2)}, a box {np.sum(last > 2)}, time-out {np.sum(last < 0)}")
+
+
+def raised_scene(elevation: float) -> SceneConfig:
+    """The sealed scene with its centre target moved to ``elevation`` on the midline circle
+    (negative: above the horizontal), its boxes by 8b's recipe."""
+    from scene import SEALED_LEFT_BOXES, SEALED_TARGETS
+    centre = midline_centre(elevation)
+    return SceneConfig(target_centres=(SEALED_TARGETS[0], tuple(map(float, centre)), SEALED_TARGETS[2]),
+                       boxes=mirrored_boxes(SEALED_LEFT_BOXES, recipe_boxes(centre)))
+
+
+def raised(elevation: float) -> None:
+    """Reachability of :func:`raised_scene`, and the --set options that run the agent on it."""
+    config = raised_scene(elevation)
+    stack_report(Scene(config))
+    targets = repr(config.target_centres).replace(" ", "")
+    boxes = repr(config.boxes).replace(" ", "")
+    print("python run_paper.py --systems c_grail,bandit --seeds 5 --trials 20000 --eval-every 0 "
+          f"--final-eval-trials 500 --out OUT --set 'scene.target_centres={targets}' "
+          f"--set 'scene.boxes={boxes}'")
+
+
 def numbers(text: str) -> list[float]:
     return [float(v) for v in text.split(",")]
 
@@ -229,7 +280,11 @@ if __name__ == "__main__":
         shared()
     elif command == "usual":
         usual(None if rest[0] == "centre" else np.array(numbers(rest[0])))
+    elif command == "crossing":
+        crossing(numbers(rest[0]), numbers(rest[1]))
+    elif command == "raised":
+        raised(float(rest[0]))
     elif command == "enclosed":
         enclosed(numbers(rest[0]), *map(float, rest[1:]))
     else:
-        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed)")
+        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed, crossing, raised)")
