@@ -7,7 +7,8 @@
     python docs/layout_screen.py shared                # 8c: shared parts of a target, off the midline (2-8 min)
     python docs/layout_screen.py usual -0.22,-0.14,0.22  # 8d: where each arm's no-box expert touches
     python docs/layout_screen.py usual centre          # 8f: the same on the sealed centre target
-    python docs/layout_screen.py crossing -0.22,-0.14,0.22 -0.3373,0,0.0229  # 8g: what the far arm touches
+    python docs/layout_screen.py crossing -0.22,-0.14,0.22 -0.3373,0,0.0229  # 8g: what each arm touches
+    python docs/layout_screen.py crossing -0.22,-0.14,0.22 -15   # 8g: ... the centre target 15 degrees up
     python docs/layout_screen.py raised -15            # 8g: the layout with the centre target raised
     python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
     python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
@@ -28,12 +29,14 @@ from cgrail import Agent, Config  # noqa: E402
 from expert import Expert  # noqa: E402
 from harness import diagnosis  # noqa: E402
 from harness import reachability  # noqa: E402
-from scene import SEALED_CENTRE_BOXES, Scene, SceneConfig, mirrored_boxes  # noqa: E402
+from scene import (SEALED_CENTRE_BOXES, SEALED_LEFT_BOXES, SEALED_TARGETS, Scene,  # noqa: E402
+                   SceneConfig, mirrored_boxes)
 
 SHOULDERS_MID = np.array([-0.011, 0.0, 0.175])   # midway between the shoulder joints (home)
 RADIUS = 0.04
 BANDS = ((-0.05, -0.02), (-0.02, 0.02), (0.02, 0.05))   # the centre target's y-bands
 PROVEN_CENTRE = 25                                      # the sealed scene's centre, degrees down
+AWAY = ((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41))      # a box out of every arm's way
 
 
 def grid_points(arm: str) -> np.ndarray:
@@ -89,14 +92,18 @@ def stack(elevations) -> None:
     stack_report(Scene(stacked_scene(elevations)))
 
 
-def stack_report(scene: Scene) -> None:
-    for a in reachability.analyse(scene):
+def stack_report(scene: Scene) -> list:
+    """Per target, the ceilings and each arm's touches per own-box combination (the other
+    boxes present); returns reachability's analyses."""
+    analyses = reachability.analyse(scene)
+    for a in analyses:
         touches = " ".join("".join(map(str, own)) + ":" + "/".join(
             str(a.floods[(own, 1)][arm].touches[a.target]) for arm in kin.ARMS)
             for own in reachability.combinations())
         print(f"target {a.target + 1} {np.round(scene.target_centres[a.target], 3)}: blind "
               f"{a.ceiling_blind:.3f}, aware {a.ceiling_aware:.4f}, blocked by others "
               f"{a.blocked_by_others}; touches left/right arm: {touches}")
+    return analyses
 
 
 def capacity(elevations, targets=(0, 2), seeds: int = 3) -> None:
@@ -157,95 +164,89 @@ def shared() -> None:
         print("both %3d, left only %3d, right only %3d (of %3d) at (%.2f, %.2f, %.2f)" % r)
 
 
+def side_scene(side, centre=SEALED_TARGETS[1]) -> SceneConfig:
+    """A side target at ``side``, its mirror image, and the centre target at ``centre``, every
+    box out of the way (the from-scratch measurements below run with every box absent)."""
+    return SceneConfig(target_centres=(tuple(map(float, side)), tuple(map(float, centre)),
+                                       (float(side[0]), float(-side[1]), float(side[2]))),
+                       boxes=(AWAY,) * 9)
+
+
+def from_scratch(agent: Agent, arm: int, target: int, attempts: int = 800) -> list:
+    """A new expert of ``arm`` trained on ``target`` with every box absent, by the agent's own
+    rule: the attempts, each with its goal match."""
+    expert, empty, out = Expert(arm, -1), np.zeros(9, np.uint8), []
+    for _ in range(attempts):
+        attempt = agent.act(expert, empty, learn=True)
+        gm = int(attempt.touched == target)
+        agent.learn_last_step(expert, attempt, gm, learn=True)
+        out.append((attempt, gm))
+    return out
+
+
 def usual(centre) -> None:
-    """Per arm, a no-box expert trained from scratch on a side target at ``centre`` (its own
-    boxes out of the way; the sealed centre target kept), or on the sealed scene's centre
-    target itself (``centre`` None): its success and where it touches."""
+    """Per arm, a no-box expert trained from scratch on a side target at ``centre`` (the
+    sealed centre target kept), or on the sealed scene's centre target itself (``centre``
+    None): its first success, its success in the last 200 attempts, where it touches."""
     if centre is None:
-        scene, target, centre = Scene(), 1, np.array(SceneConfig().target_centres[1])
+        scene, target, centre = Scene(), 1, np.array(SEALED_TARGETS[1])
     else:
-        far = (((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41)),) * 3      # the side boxes away
-        scene, target = Scene(SceneConfig(
-            target_centres=(tuple(centre), (-0.3373, 0.0, 0.0229), (centre[0], -centre[1], centre[2])),
-            boxes=mirrored_boxes(far, SEALED_CENTRE_BOXES))), 0
-    empty = reachability.context_of(target, (0, 0, 0), 0)
+        scene, target = Scene(side_scene(centre)), 0
     for seed in range(2):
         agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
         for arm in (0, 1):
-            expert, touches, outcomes = Expert(arm, -1), [], []
-            for i in range(800):
-                attempt = agent.act(expert, empty, learn=True)
-                gm = int(attempt.touched == target)
-                agent.learn_last_step(expert, attempt, gm, learn=True)
-                outcomes.append(gm)
-                if gm and i >= 600:
-                    touches.append(kin.scoop_point(kin.ARMS[arm], attempt.q_trajectory[-1]) - centre)
-            t = np.array(touches) * 100
-            first = outcomes.index(1) + 1 if 1 in outcomes else None
+            attempts = from_scratch(agent, arm, target)
+            gms = [gm for _, gm in attempts]
+            t = 100 * np.array([kin.scoop_point(kin.ARMS[arm], a.q_trajectory[-1]) - centre
+                                for a, gm in attempts[600:] if gm])
+            first = gms.index(1) + 1 if 1 in gms else None
             print(f"seed {seed} {kin.ARMS[arm]} arm: first success at attempt {first}, success in "
-                  f"the last 200 {np.mean(outcomes[-200:]):.2f}; touches (cm from the centre) "
+                  f"the last 200 {np.mean(gms[-200:]):.2f}; touches (cm from the centre) "
                   f"mean {np.round(t.mean(0), 1)}, sd {np.round(t.std(0), 1)}")
 
 
 def enclosed_scene(centre, half: float = 0.05, split: float = 0.02) -> SceneConfig:
-    """Side targets each inside three boxes, y-slabs of its centre target's widths (the
-    outer ones to ``half`` from the centre, the middle / right split at ``split``), from ``half`` before to ``half`` behind it and
-    from ``half`` below it up to its top (a tie the camera's
-    painter's order breaks for the target: the whole disc stays in view); the sealed
-    centre target kept."""
+    """Side targets each inside three boxes: y-slabs of the centre target's widths (the
+    outer ones to ``half`` from the target's centre, the middle / right split at ``split``),
+    from ``half`` before to ``half`` behind it and from ``half`` below it up to its top (a tie
+    the camera's painter's order breaks for the target: the whole disc stays in view); the
+    sealed centre target kept."""
     c = np.asarray(centre, float)
     top = float(c[2] + RADIUS)
     bands = ((-half, BANDS[0][1]), (BANDS[1][0], split), (split, half))
     side = tuple(((float(c[0] - half), float(c[1] + y0), float(c[2] - half)),
                   (float(c[0] + half), float(c[1] + y1), top)) for y0, y1 in bands)
-    return SceneConfig(target_centres=(tuple(map(float, c)), (-0.3373, 0.0, 0.0229),
+    return SceneConfig(target_centres=(tuple(map(float, c)), SEALED_TARGETS[1],
                                        (float(c[0]), float(-c[1]), float(c[2]))),
                        boxes=mirrored_boxes(side, SEALED_CENTRE_BOXES))
 
 
 def enclosed(centre, half: float = 0.05, split: float = 0.02, seeds: int = 3) -> None:
     scene = Scene(enclosed_scene(centre, half, split))
-    a = reachability.analyse(scene)[0]
-    touches = " ".join("".join(map(str, own)) + ":" + "/".join(
-        str(a.floods[(own, 1)][arm].touches[0]) for arm in kin.ARMS)
-        for own in reachability.combinations())
-    print(f"target 1: blind {a.ceiling_blind:.3f}, aware {a.ceiling_aware:.4f}, blocked by "
-          f"others {a.blocked_by_others}; touches left/right arm: {touches}")
+    a = stack_report(scene)[0]
     if a.ceiling_aware > 0.99 and a.ceiling_blind < 0.9:
         results = [diagnosis.tested_capacity(scene, 0, seed, 1000, 1500) for seed in range(seeds)]
         print("\n".join(diagnosis.tested_capacity_table(results, 1000)))
 
 
 def crossing(side, centre, seeds: int = 2) -> None:
-    """What each arm's no-box expert touches, trained from scratch on a side target at
-    ``side`` with the centre target at ``centre`` (the side boxes out of the way; the centre
-    target's boxes moved with it): counts over the last 200 of 800 attempts."""
-    shift = np.asarray(centre, float) - np.array([-0.3373, 0.0, 0.0229])
-    centre_boxes = tuple((tuple(map(float, np.add(lo, shift))), tuple(map(float, np.add(hi, shift))))
-                         for lo, hi in SEALED_CENTRE_BOXES)
-    far = (((-0.47, -0.35, 0.40), (-0.46, -0.34, 0.41)),) * 3
-    scene = Scene(SceneConfig(target_centres=(tuple(side), tuple(map(float, centre)),
-                                              (side[0], -side[1], side[2])),
-                              boxes=mirrored_boxes(far, centre_boxes)))
-    empty = reachability.context_of(0, (0, 0, 0), 0)
-    for arm in (0, 1):
-        for seed in range(seeds):
-            agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
-            expert, touched = Expert(arm, -1), []
-            for _ in range(800):
-                attempt = agent.act(expert, empty, learn=True)
-                agent.learn_last_step(expert, attempt, int(attempt.touched == 0), learn=True)
-                touched.append(attempt.touched)
-            last = np.array(touched[-200:])
-            print(f"seed {seed} {kin.ARMS[arm]} arm, last 200: the side target {np.sum(last == 0)}, "
-                  f"the centre target {np.sum(last == 1)}, the other side target "
-                  f"{np.sum(last == 2)}, a box {np.sum(last > 2)}, time-out {np.sum(last < 0)}")
+    """What each arm's no-box expert touches, trained from scratch (a fresh agent per arm and
+    seed) on a side target at ``side`` with the centre target at ``centre``, and the centre
+    target's own arms trained on it: counts over the last 200 of 800 attempts."""
+    scene = Scene(side_scene(side, centre))
+    for target, name in ((0, "the side target"), (1, "the centre target")):
+        for arm in (0, 1):
+            for seed in range(seeds):
+                agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+                last = np.array([a.touched for a, _ in from_scratch(agent, arm, target)[-200:]])
+                print(f"{name}, seed {seed}, {kin.ARMS[arm]} arm, last 200: the side target "
+                      f"{np.sum(last == 0)}, the centre target {np.sum(last == 1)}, the other "
+                      f"side target {np.sum(last == 2)}, time-out {np.sum(last < 0)}")
 
 
 def raised_scene(elevation: float) -> SceneConfig:
     """The sealed scene with its centre target moved to ``elevation`` on the midline circle
     (negative: above the horizontal), its boxes by 8b's recipe."""
-    from scene import SEALED_LEFT_BOXES, SEALED_TARGETS
     centre = midline_centre(elevation)
     return SceneConfig(target_centres=(SEALED_TARGETS[0], tuple(map(float, centre)), SEALED_TARGETS[2]),
                        boxes=mirrored_boxes(SEALED_LEFT_BOXES, recipe_boxes(centre)))
@@ -281,7 +282,8 @@ if __name__ == "__main__":
     elif command == "usual":
         usual(None if rest[0] == "centre" else np.array(numbers(rest[0])))
     elif command == "crossing":
-        crossing(numbers(rest[0]), numbers(rest[1]))
+        centre = numbers(rest[1])          # a position, or an elevation on the midline circle
+        crossing(numbers(rest[0]), centre if len(centre) == 3 else midline_centre(centre[0]))
     elif command == "raised":
         raised(float(rest[0]))
     elif command == "enclosed":

@@ -77,7 +77,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, context_in_words, curve_x, goal_label,
+from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, context_in_words, goal_label,
                               performance_panel, phi_of, plt, run_trials, show, show_file)
 
 import actor_critic as ac

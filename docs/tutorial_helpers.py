@@ -98,18 +98,12 @@ def phi_of(text: str) -> tuple:
     return tuple(tuple(int(v) for v in pair.split(":")) for pair in text.split(",") if pair)
 
 
-def curve_x(trials: int) -> np.ndarray:
-    """The trials at which analysis.performance_curve reads the performance."""
-    w = analysis.window_size(trials)
-    return np.arange(1, int(np.ceil(trials / w)) + 1) * w
-
-
 def performance_panel(ax, records, title: str) -> None:
     """The paper's performance (Fig. 3) of each goal over one run's TrialRecords, drawn from
     its 50th attempt on."""
     run = as_run(records)
     for t in range(3):
-        ax.plot(curve_x(len(records)),
+        ax.plot(analysis.reading_trials(len(records)),
                 analysis.performance_curve(run, t, len(records), full_windows_only=True),
                 color=plots.GOAL_COLOURS[t], label=analysis.PAPER_GOAL_NAMES[t])
     ax.set_title(title, fontsize=10)

@@ -27,6 +27,13 @@ def window_size(trials: int) -> int:
     return max(10, trials // 100)
 
 
+def reading_trials(trials: int) -> np.ndarray:
+    """The trials at which :func:`performance_curve` reads the performance: the end of each
+    window of :func:`window_size` trials."""
+    w = window_size(trials)
+    return np.arange(1, int(np.ceil(trials / w)) + 1) * w
+
+
 ATTEMPTS_WINDOW = 50       # attempts in the moving window of "performance"
 
 
@@ -35,8 +42,7 @@ def performance_curve(run: dict, target: int, trials: int, mask=None,
     """Success rate of the last 50 attempts at ``target``, read at the end of each window of
     trials (fewer attempts so far: their mean; none: 0). ``full_windows_only``: NaN until
     there are 50 (a figure's left edge, where a single success would read 100%)."""
-    w = window_size(trials)
-    ends = np.arange(1, int(np.ceil(trials / w)) + 1) * w
+    ends = reading_trials(trials)
     sel = run["target"] == target if mask is None else (run["target"] == target) & mask
     cs = np.concatenate([[0.0], np.cumsum(run["gm"][sel])])
     k = np.searchsorted(run["trial"][sel], ends, side="right")

@@ -46,8 +46,7 @@ from harness.experiment import PAPER_PROTOCOL
 from run_paper import LONGEST_FIRST, PROGRESS_EVERY
 from scene import N_TARGETS, Scene, SceneConfig
 
-HERE = ROOT                          # the repository: its results folders
-REFERENCE_SUMMARY = os.path.join(HERE, "results", "sealed", "summary.json")
+REFERENCE_SUMMARY = os.path.join(ROOT, "results", "sealed", "summary.json")
 
 
 def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
@@ -142,7 +141,7 @@ def all_experts_peak_mb() -> dict:
 
 
 def _subprocess(code: str, env=None) -> dict:
-    out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          env=dict(os.environ, **(env or {})), check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -155,7 +154,7 @@ def _call_together(exprs: list[str]) -> list[dict]:
     """Each expression in its own process, all at once (the cores loaded as in a sweep)."""
     procs = [subprocess.Popen([sys.executable, "-c",
                                f"import bench, json; print(json.dumps(bench.{e}))"],
-                              cwd=HERE, stdout=subprocess.PIPE, text=True) for e in exprs]
+                              cwd=ROOT, stdout=subprocess.PIPE, text=True) for e in exprs]
     outs = [p.communicate()[0] for p in procs]
     if any(p.returncode for p in procs):
         raise RuntimeError(f"a benchmark process failed: {exprs}")
@@ -184,7 +183,7 @@ def startup_costs() -> dict:
     afresh (a fresh clone's first run: every worker compiles at once)."""
     def timed(code, env=None):
         t = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], cwd=HERE, check=True,
+        subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
                        env=dict(os.environ, **(env or {})), capture_output=True)
         return time.perf_counter() - t
     first = ("import numpy as np; from cgrail import Agent, Config; "
@@ -204,10 +203,10 @@ def outputs_costs(rows: tuple = (800, 12_000)) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for n in rows:
             out = os.path.join(tmp, str(n))
-            subprocess.run([sys.executable, os.path.join(HERE, "run_paper.py"), "--seeds", "1",
+            subprocess.run([sys.executable, os.path.join(ROOT, "run_paper.py"), "--seeds", "1",
                             "--trials", str(n // len(SYSTEMS)), "--eval-every",
                             str(n // len(SYSTEMS) // 2), "--final-eval-trials", "5",
-                            "--no-progress", "--out", out], cwd=HERE, check=True,
+                            "--no-progress", "--out", out], cwd=ROOT, check=True,
                            capture_output=True)
             t = ex.read_json(ex.timing_path(out))
             seconds.append(t["outputs_ended"] - t["sweep_ended"])
@@ -355,8 +354,8 @@ def mean_run(records: list[dict]) -> dict:
 def run_sample(out: str, seeds: int = 2, trials: int = PAPER_PROTOCOL["trials"]) -> None:
     """The protocol's settings with ``seeds`` seeds per system, into ``out`` (two seeds: a
     minute and a half on two cores)."""
-    subprocess.run([sys.executable, os.path.join(HERE, "run_paper.py"), "--seeds", str(seeds),
-                    "--trials", str(trials), "--no-progress", "--out", out], cwd=HERE,
+    subprocess.run([sys.executable, os.path.join(ROOT, "run_paper.py"), "--seeds", str(seeds),
+                    "--trials", str(trials), "--no-progress", "--out", out], cwd=ROOT,
                    check=True, capture_output=True)
 
 
@@ -446,7 +445,7 @@ def main(argv=None) -> int:
 
     real = real_mean_steps()
     if real is None:
-        print(f"\n(no {os.path.relpath(REFERENCE_SUMMARY, HERE)}: using the trial lengths measured "
+        print(f"\n(no {os.path.relpath(REFERENCE_SUMMARY, ROOT)}: using the trial lengths measured "
               "above, which are those of early, long trials)")
         real = {s: measured[s]["steps_per_trial"] for s in SYSTEMS}
     print("\n== the later stretch's costs at the mean trial length of whole 50,000-trial runs "

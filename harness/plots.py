@@ -116,20 +116,33 @@ def write_outputs(out: str, exp: Experiment) -> list[str]:
     return paths + results_figures(out, exp, summary)
 
 
-def _x(summary):
-    """Trial numbers of the performance readings (one per window)."""
-    w = summary["window"]
-    return np.arange(1, int(np.ceil(summary["trials"] / w)) + 1) * w
-
-
-def performance_figure(out: str, summary: dict) -> str:
-    """Fig. 3: performance of each system on the 3 goals (mean over seeds, 95% band)."""
+def _system_panels(summary):
+    """One panel per system, two columns: (figure, its panels, the systems in order)."""
     systems = list(summary["systems"])
     cols = 2 if len(systems) > 1 else 1
     rows = int(np.ceil(len(systems) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.6 * rows), squeeze=False,
                              sharey=True)
-    x = _x(summary)
+    return fig, axes, systems
+
+
+def _finish_panels(axes, systems, ylabel: str) -> None:
+    """Each system's panel titled and labelled, the spare panels blank, the legend in the first."""
+    for ax, system in zip(axes.flat, systems):
+        ax.set_title(SYSTEM_TITLES.get(system, system))
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("trial")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(systems):]:
+        ax.axis("off")
+    axes.flat[0].legend(loc="lower right", fontsize=8)
+
+
+def performance_figure(out: str, summary: dict) -> str:
+    """Fig. 3: performance of each system on the 3 goals (mean over seeds, 95% band)."""
+    fig, axes, systems = _system_panels(summary)
+    x = analysis.reading_trials(summary["trials"])
     for ax, system in zip(axes.flat, systems):
         for t, name in enumerate(analysis.PAPER_GOAL_NAMES):
             g = summary["systems"][system]["goals"][name]
@@ -138,14 +151,7 @@ def performance_figure(out: str, summary: dict) -> str:
             blind = (summary.get("ceilings") or [{}] * N_TARGETS)[t].get("context_blind", 1.0)
             if blind < 1.0:            # what one context-blind path can achieve at most
                 ax.axhline(blind, color=GOAL_COLOURS[t], ls=":", lw=1)
-        ax.set_title(SYSTEM_TITLES.get(system, system))
-        ax.set_ylim(0, 1.02)
-        ax.set_xlabel("trial")
-        ax.set_ylabel("performance")
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(systems):]:
-        ax.axis("off")
-    axes.flat[0].legend(loc="lower right", fontsize=8)
+    _finish_panels(axes, systems, "performance")
     dotted = any(c["context_blind"] < 1.0 for c in summary.get("ceilings") or [])
     fig.suptitle(f"Performance on the 3 goals (mean of {len(summary['seeds'])} seeds, 95% bootstrap band)"
                  + ("\ndotted: the context-blind ceiling of the scene (one path for every context)"
@@ -182,12 +188,8 @@ def contexts_figure(out: str, summary: dict) -> str:
 def held_out_figure(out: str, summary: dict) -> str:
     """Held-out evaluation (learning off, random contexts) beside training performance; the
     final agents' evaluation as a point with its 95% interval at the end."""
-    systems = list(summary["systems"])
-    cols = 2 if len(systems) > 1 else 1
-    rows = int(np.ceil(len(systems) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.6 * rows), squeeze=False,
-                             sharey=True)
-    x = _x(summary)
+    fig, axes, systems = _system_panels(summary)
+    x = analysis.reading_trials(summary["trials"])
     for ax, system in zip(axes.flat, systems):
         held = summary["systems"][system]["held_out"]
         for t, name in enumerate(analysis.PAPER_GOAL_NAMES):
@@ -203,14 +205,7 @@ def held_out_figure(out: str, summary: dict) -> str:
                                                           [final["ci95"][1] - final["mean"]]],
                             fmt="s", ms=5, color=GOAL_COLOURS[t], capsize=3,
                             label=None if held else name)
-        ax.set_title(SYSTEM_TITLES.get(system, system))
-        ax.set_ylim(0, 1.02)
-        ax.set_xlabel("trial")
-        ax.set_ylabel("success")
-        ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(systems):]:
-        ax.axis("off")
-    axes.flat[0].legend(fontsize=8, loc="lower right")
+    _finish_panels(axes, systems, "success")
     ev = summary.get("evaluation", {})
     fig.suptitle(f"Held-out evaluation (dashed: {ev.get('attempts_per_goal', '?')} attempts per goal "
                  f"every {ev.get('every', 0):,} trials; square: the final agent, "

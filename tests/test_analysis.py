@@ -28,7 +28,7 @@ def test_a_performance_curve_read_from_its_first_full_window_has_no_early_100_pe
     trials = len(gm)
     every = analysis.performance_curve(run, 0, trials)
     full = analysis.performance_curve(run, 0, trials, full_windows_only=True)
-    ends = np.arange(1, every.size + 1) * analysis.window_size(trials)
+    ends = analysis.reading_trials(trials)
     early = ends < w
     assert early.any() and every[0] == 1.0         # 10 of 10 so far: it read 100%
     assert np.isnan(full[early]).all()
