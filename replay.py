@@ -32,6 +32,7 @@ from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 FPS = int(round(1 / kin.DT))
 PAUSE_FRAMES = 10          # still frames after each trial
 STRIDE = 2                 # key every second step (the viewer interpolates between keys)
+CAMERA_OFFSET = (0.32, 0.0, 0.62)   # from the targets' centre, m: behind the head, above it
 COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46}
 
 
@@ -89,15 +90,17 @@ def _robot(viewer):
 
 
 def _stage(viewer, scene: Scene) -> None:
-    """A camera in front of the robot, looking at the targets; no grid, no axes."""
+    """A camera behind and above the robot's head, looking at the targets: the robot's own
+    view (goal 1, the left target, on the left, as in the camera image), with the reaching
+    arm, the target and its boxes in front of it (the paper's Fig. 2 shows the setup so);
+    no grid, no axes."""
     import meshcat.transformations as tf
 
-    # Frame the targets and both arms at home: the centre of their points.
-    arms = np.vstack(kin.both_arms_points(0, kin.HOME_ANGLES))
-    look_at = np.vstack([scene.target_centres, arms]).mean(axis=0)
-    viewer["/Cameras/default"].set_transform(tf.translation_matrix(look_at))
-    # The camera's own frame is y-up: (x, z, -y) of the world offset (front-left, above).
-    viewer["/Cameras/default/rotated/<object>"].set_property("position", [-0.55, 0.45, 0.1])
+    viewer["/Cameras/default"].set_transform(
+        tf.translation_matrix(np.mean(scene.target_centres, axis=0)))
+    # The camera's own frame is y-up: (x, z, -y) of the world offset CAMERA_OFFSET.
+    x, y, z = CAMERA_OFFSET
+    viewer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
     viewer["/Grid"].set_property("visible", False)
     viewer["/Axes"].set_property("visible", False)
 

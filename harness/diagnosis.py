@@ -23,17 +23,20 @@ agent.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import dataclass
 
 import numpy as np
 
 import kinematics as kin
-from cgrail import Agent, Config, ContextRecord
+from cgrail import SYSTEM_TITLES, Agent, Config, ContextRecord
 from expert import Expert
 from harness import analysis
 from harness.experiment import Experiment, load_run
-from harness.reachability import combination_name, combinations, context_of, flood_fill
+from harness.plots import SYSTEM_COLOURS
+from harness.reachability import (boxes_in_words, combination_name, combinations, context_of,
+                                  flood_fill)
 from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene,
                    SceneConfig)
 
@@ -332,33 +335,38 @@ def runs_table(out: str, system: str, seeds, target: int) -> list[str]:
     return lines
 
 
-def contexts_figure(folders: dict, path: str, system: str = "c_grail") -> str:
-    """Held-out success of ``system`` per goal and own-box combination, one bar per results
-    folder ({label: folder}, read from their summary.json), pooled over seeds."""
+def contexts_figure(folder: str, path: str) -> str:
+    """Held-out success per goal and own-box combination, one bar per system of a results
+    folder (read from its summary.json), pooled over seeds; the reachability analysis's
+    closed combinations hatched grey."""
     import json
 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    names = [combination_name(own) for own in COMBOS]
+
+    with open(f"{folder}/summary.json") as f:
+        systems = json.load(f)["systems"]
     keys = ["".join(map(str, own)) for own in COMBOS]
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    width = 0.8 / len(folders)
-    for k, (label, folder) in enumerate(folders.items()):
-        with open(f"{folder}/summary.json") as f:
-            goals = json.load(f)["systems"][system]["goals"]
-        for t, (ax, goal) in enumerate(zip(axes, goals.values())):
+    width = 0.8 / len(systems)
+    for k, (system, summary) in enumerate(systems.items()):
+        for t, (ax, goal) in enumerate(zip(axes, summary["goals"].values())):
             by = goal["held_out_final"]["by_own_boxes"]
             values = [by[key]["success"] if key in by else np.nan for key in keys]
-            ax.bar(np.arange(len(keys)) + (k - (len(folders) - 1) / 2) * width, values, width,
-                   label=label)
-            ax.set_ylabel(f"goal {t + 1} ({TARGET_NAMES[t]})")
+            ax.bar(np.arange(len(keys)) + (k - (len(systems) - 1) / 2) * width, values, width,
+                   label=SYSTEM_TITLES[system], color=SYSTEM_COLOURS[system])
+            ax.set_title(f"goal {t + 1} ({TARGET_NAMES[t]})", fontsize=9)
+            ax.set_ylabel("held-out success")
             ax.set_ylim(0, 1.05)
             ax.axhline(0.9, color="grey", lw=0.6, ls="--")
-    axes[0].legend(fontsize=8, loc="lower left")
-    axes[0].set_title(f"Held-out success of {system} by the goal's own boxes present "
-                      "(pooled over seeds; dashed: 90%)")
-    axes[-1].set_xticks(np.arange(len(keys)), names, rotation=20)
+    axes[0].legend(fontsize=8, loc="lower left", ncol=len(systems))
+    scene = os.path.basename(os.path.normpath(folder))
+    fig.suptitle(f"Held-out success by the goal's own boxes present, {scene} scene (final "
+                 "agents, pooled over seeds; dashed: 90%)", fontsize=10)
+    axes[-1].set_xticks(np.arange(len(keys)), [boxes_in_words(own) for own in COMBOS],
+                        rotation=20, fontsize=8)
+    axes[-1].set_xlabel("the goal's own boxes")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -385,8 +393,8 @@ def main(argv=None) -> int:
     paths.add_argument("--target", type=int, default=0)
     paths.add_argument("--seed", type=int, default=0)
     paths.add_argument("--out", required=True)
-    figure = sub.add_parser("figure", help="per-context held-out bars of several folders")
-    figure.add_argument("folders", nargs="+", metavar="LABEL=FOLDER")
+    figure = sub.add_parser("figure", help="per-context held-out bars of a folder's systems")
+    figure.add_argument("folder")
     figure.add_argument("--out", required=True)
     runs = sub.add_parser("runs", help="read a results folder's logs")
     runs.add_argument("folder")
@@ -395,7 +403,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     lines: list[str] = []
     if args.command == "figure":
-        print(contexts_figure(dict(item.split("=", 1) for item in args.folders), args.out))
+        print(contexts_figure(args.folder, args.out))
         return 0
     if args.command == "paths":
         print(paths_figure(Scene(SceneConfig.preset(args.scene)), args.target, args.seed, args.out))

@@ -215,16 +215,21 @@ def combinations() -> list[tuple]:
     return sorted(combos, key=lambda c: (sum(c), [-b for b in c]))
 
 
+def present_sides(combo: tuple) -> list[str]:
+    """The sides ("left", "middle", "right") of a target's own boxes present in ``combo``."""
+    return [SIDES[side] for side, bit in enumerate(combo) if bit]
+
+
 def combination_name(present: tuple) -> str:
-    """A combination of a target's own boxes in words: "none", "left", "left + middle", ..."""
-    names = [SIDES[side] for side, bit in enumerate(present) if bit]
-    return " + ".join(names) if names else "none"
+    """A combination of a target's own boxes as a table's column says it: "none", "left",
+    "left + middle", ..."""
+    return " + ".join(present_sides(present)) or "none"
 
 
 def boxes_in_words(combo: tuple) -> str:
-    """A combination of a target's own boxes as a panel says it: "no box present",
-    "left box present", "left and middle boxes present", "all three boxes present"."""
-    names = [SIDES[side] for side, bit in enumerate(combo) if bit]
+    """The same combination as a panel or the replay says it: "no box present", "left box
+    present", "left and middle boxes present", "all three boxes present"."""
+    names = present_sides(combo)
     if not names:
         return "no box present"
     if len(names) == len(combo):

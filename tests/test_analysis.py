@@ -50,3 +50,16 @@ def test_held_out_final_averages_seeds_and_pools_contexts():
                                     "010": {"attempts": 3, "success": 0.0},
                                     "111": {"attempts": 2, "success": 0.0}}
     assert analysis.held_out_final(runs, 1)["mean"] == 0.0        # never discovered
+
+
+def test_the_per_context_figure_draws_each_system_of_a_committed_folder(tmp_path):
+    """docs/diagnosis_contexts.png's command: one bar per system and own-box combination."""
+    import matplotlib.image as mpimg
+
+    from harness import ROOT, diagnosis
+    path = diagnosis.contexts_figure(f"{ROOT}/results/sealed", str(tmp_path / "c.png"))
+    image = mpimg.imread(path)[..., :3]
+    # SYSTEM_COLOURS' brown (C-GRAIL) and cyan (Smart C-Bandit) bars are there
+    brown = np.all(np.abs(image - np.array([140, 86, 75]) / 255) < 0.02, axis=-1)
+    cyan = np.all(np.abs(image - np.array([23, 190, 207]) / 255) < 0.02, axis=-1)
+    assert brown.sum() > 2000 and cyan.sum() > 2000

@@ -82,6 +82,10 @@ def test_chromium_draws_the_robot_and_the_objects(replay_file):
     red = (centre[..., 0] > 180) & (centre[..., 1] < 90) & (centre[..., 2] < 90)
     assert drawn.mean() > 0.05          # the robot and the objects are drawn
     assert red.sum() > 100               # the target spheres are visible
+    # The opening view is from behind and above the head, as the robot's camera sees: the
+    # targets in front of it, in the upper part of the picture (the legend covers the lower)
+    rows = np.nonzero((image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90))[0]
+    assert rows.mean() < 0.4 * image.shape[0]
 
 
 def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
