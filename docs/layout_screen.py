@@ -12,6 +12,7 @@
     python docs/layout_screen.py raised -15            # 8g: the layout with the centre target raised
     python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
     python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
+    python docs/layout_screen.py home -1.0,0.4,0.6,1.0   # 8h: each arm from scratch, another start posture
 
 Screening only: it builds candidate ``SceneConfig`` objects and runs the project's own tools
 on them (``reachability.analyse``, ``diagnosis.tested_capacity``, the agent's step loop).
@@ -263,6 +264,32 @@ def raised(elevation: float) -> None:
           f"--set 'scene.boxes={boxes}'")
 
 
+def home(angles) -> None:
+    """Per arm and target of the sealed scene (boxes absent), a no-box expert trained from
+    scratch with both arms starting at ``angles`` (shoulder pitch, roll, yaw, elbow) instead
+    of ``kinematics.HOME_ANGLES``: success in the last 200 of 800 attempts, first success,
+    and what the last 200 touched. Screening only: the start posture is patched in place
+    (the scene's other arm rests there too), before anything reads it."""
+    if kin.home_points.cache_info().currsize:
+        sys.exit("layout_screen.py home: the home posture was read before it was patched")
+    kin.HOME_ANGLES[:] = kin.check_q(angles, "home")
+    scene = Scene()
+    print("scoop at home:", {a: np.round(kin.scoop_point(a, kin.HOME_ANGLES), 3).tolist() for a in kin.ARMS})
+    for target in (0, 1):
+        for arm in (0, 1):
+            cells = []
+            for seed in range(2):
+                agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+                attempts = from_scratch(agent, arm, target)
+                gms = [gm for _, gm in attempts]
+                last = np.array([a.touched for a, _ in attempts[-200:]])
+                first = gms.index(1) + 1 if 1 in gms else None
+                others = int(np.sum((last >= 0) & (last < 3) & (last != target)))
+                cells.append(f"{np.mean(gms[-200:]):.0%} (first at {first}; another target "
+                             f"{others}, time-out {int(np.sum(last < 0))})")
+            print(f"target {target + 1}, {kin.ARMS[arm]} arm: " + "; ".join(cells))
+
+
 def numbers(text: str) -> list[float]:
     return [float(v) for v in text.split(",")]
 
@@ -288,5 +315,7 @@ if __name__ == "__main__":
         raised(float(rest[0]))
     elif command == "enclosed":
         enclosed(numbers(rest[0]), *map(float, rest[1:]))
+    elif command == "home":
+        home(numbers(rest[0]))
     else:
-        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed, crossing, raised)")
+        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed, crossing, raised, home)")
