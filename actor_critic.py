@@ -14,13 +14,13 @@ Each expert is one actor-critic of one arm. Per time step of a trial (Algorithm 
 
     y      = features(q)                           5^4 Gaussian RBFs of the 4 joint angles
     V      = u . y + b_V                           the critic
-    o      = logistic(W y + b)                     the actor: 4 joint-velocity commands in [0, 1]
+    o      = logistic(u^a y + b)                   the actor: 4 joint-velocity commands in [0, 1]
     n     <- n + 0.08 (S N(0, 1) - n)              the exploration noise, an EMA of Gaussian draws,
     S      = sd (1 - d)                              whose scale shrinks as the success EMA d grows
     o^n    = clip(o + n, 0, 1)                     the command sent (Alg.1 L22)
     delta  = r_t + gamma V_t - V_{t-1}             TD(0), V_t = 0 at the trial's last step
     u     += eta_c delta y                         (Alg.1 L26; biases at the same rates)
-    W_j   += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y
+    u^a_j += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y
 
 Why a module of its own: ``expert.py`` runs these equations compiled, with the TD update and
 the next step's five 625-term sums fused into one pass over the features, those sums
@@ -28,9 +28,10 @@ reassociated into vector lanes and each multiply-add fused into one instruction
 (docs/performance.md), which is what makes the protocol fast
 and the equations hard to see. Here each is a few lines in the paper's symbols, and
 ``tests/test_actor_critic.py`` checks the compiled kernels against them on random inputs:
-the updated weights to one rounding, values and outputs to 1e-12. The agent itself runs two of
-them, once per trial: the noise scale S, and the TD update of the trial's last transition,
-which waits for goal matching to give its reward.
+the updated weights to one rounding, values and outputs to 1e-12. The agent itself calls one
+of them, once per trial: the noise scale S. The TD update of a trial's last transition, which
+waits for goal matching to give its reward, runs compiled (``expert.td_update``, tested equal
+to :func:`td_update`).
 
 The noise starts at 0 in every trial; weights start at 0 (``expert.Expert``), so an
 untrained actor outputs 0.5 everywhere: rest. :func:`run_steps` is the whole time-step loop
@@ -65,7 +66,7 @@ def critic_value(y, critic_w, critic_b) -> float:
 
 
 def actor_output(y, actor_w, actor_b) -> np.ndarray:
-    """o = logistic(W y + b), one output per joint."""
+    """o = logistic(u^a y + b), one output per joint."""
     return 1.0 / (1.0 + np.exp(-(actor_w @ y + actor_b)))
 
 

@@ -503,7 +503,7 @@ class Agent:
         draws whatever the trial's length.
         """
         b = self._buffers
-        q = kin.HOME_ANGLES.copy()                                    # Alg.1 L7: arms at home
+        q = self.scene.home.copy()                                    # Alg.1 L7: arms at home
         constants = self.step_constants(expert, learn)
         weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
                                expert.critic_w, expert.critic_b)

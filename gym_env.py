@@ -87,7 +87,7 @@ class ICubReachEnv(gym.Env):
         self.context = context.copy()
         self.goal, self.arm = int(goal), arm
         self.chain = kin.arm_chain(arm).arrays()      # as the compiled world step takes it
-        self.q = kin.HOME_ANGLES.copy()
+        self.q = self.scene.home.copy()
         kin._arm_points(self.chain.rotations, self.chain.translations, self.chain.axes,
                         self.chain.tip, self.q, self._points)
         self._p_prev[:] = self._points[4]
@@ -153,7 +153,8 @@ class ICubReachEnv(gym.Env):
         if 0 <= self.touched < N_TARGETS:
             on[self.touched] = True
         return self.scene.render(self.context, on,
-                                 kin.both_arms_points(kin.ARMS.index(self.arm), self.q))
+                                 kin.both_arms_points(kin.ARMS.index(self.arm), self.q,
+                                                      self.scene.home))
 
     # -- helpers --------------------------------------------------------------------------
     def _observation(self):

@@ -57,6 +57,7 @@ N_JOINTS = len(JOINTS)
 # SRDF half_sitting arm angles (shoulder pitch, roll, yaw, elbow): a valid home posture
 # (all-zeros violates the elbow's lower limit of 0.096 rad).
 HOME_ANGLES = np.array([0.0, 0.35, 0.5, 0.5])
+HOME = tuple(HOME_ANGLES.tolist())     # the same, as a scene setting holds it (scene.SceneConfig)
 # Joints locked away from half_sitting: the torso faces straight ahead, so that the scene
 # can be left/right symmetric (half_sitting turns it by -0.052 rad).
 LOCKED_OVERRIDES = {"torso_yaw": 0.0}
@@ -294,14 +295,14 @@ def scoop_point(arm: str, q) -> np.ndarray:
     return out[4].copy()
 
 
-def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
+def both_arms_points(acting_arm: int, q, home=HOME) -> list[np.ndarray]:
     """(5, 3) FK points of each arm (for the camera): ``acting_arm`` (0 left, 1 right) at q,
-    the other at home."""
+    the other at rest in ``home`` (the scene's start posture)."""
     check.index("acting_arm", acting_arm, len(ARMS), *ARM_INDEX)
     out = []
     for index, arm in enumerate(ARMS):
         if index != acting_arm:
-            out.append(home_points(arm))
+            out.append(home_points(arm, home))
             continue
         c = arm_chain(arm)
         points = np.empty((5, 3))
@@ -310,12 +311,17 @@ def both_arms_points(acting_arm: int, q) -> list[np.ndarray]:
     return out
 
 
+def home_points(arm: str, home=HOME) -> np.ndarray:
+    """(5, 3) FK points of ``arm`` at rest in the posture ``home`` (read-only, shared by
+    every caller)."""
+    return _rest_points(arm, tuple(float(a) for a in check_q(home, "home")))
+
+
 @lru_cache(maxsize=None)
-def home_points(arm: str) -> np.ndarray:
-    """(5, 3) FK points of ``arm`` at home (read-only, shared by every caller)."""
+def _rest_points(arm: str, home: tuple) -> np.ndarray:
     c = arm_chain(arm)
     points = np.empty((5, 3))
-    _arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(HOME_ANGLES, float), points)
+    _arm_points(c.rotations, c.translations, c.axes, c.tip, np.array(home), points)
     points.setflags(write=False)                # shared by every caller
     return points
 

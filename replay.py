@@ -159,6 +159,7 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
     total = frame
 
     anim = Animation(default_framerate=FPS)
+    at_rest = {arm: scene.home for arm in kin.ARMS}     # the arm that does not act rests there
     for i, trial in enumerate(trials):
         group = viewer["trials"][f"trial_{i}"]
         end = starts[i] + len(trial.q_trajectory) + PAUSE_FRAMES
@@ -173,8 +174,8 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
         qs = list(trial.q_trajectory) + [trial.q_trajectory[-1]] * PAUSE_FRAMES
         for j in list(range(0, len(qs), STRIDE)) + [len(qs) - 1]:
             with anim.at_frame(viewer, starts[i] + j) as fr:
-                _pose_arms(viz, fr, {kin.ARMS[trial.arm]: qs[j]})
-    viz.display(kin.full_configuration({}))
+                _pose_arms(viz, fr, {**at_rest, kin.ARMS[trial.arm]: qs[j]})
+    viz.display(kin.full_configuration(at_rest))
     viewer.set_animation(anim, play=True, repetitions=0)
     return total
 

@@ -27,7 +27,8 @@ Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
   ``[-MAX_JOINT_SPEED, +MAX_JOINT_SPEED]`` and integrated over ``DT`` (``kinematics.py``).
 - **Reward.** Not part of the scene: the agent's goal matching turns the event into
   +1 (selected goal achieved); an obstacle hit gives -1, a time-out -0.5, anything else 0.
-- **Start.** Both arms at the home posture, every target off; the context is drawn at the
+- **Start.** Both arms at the scene's start posture (``home_angles``; the paper gives none),
+  every target off; the context is drawn at the
   start of each trial: each obstacle present independently with ``obstacle_prob`` (0.15 in
   the sealed and pie scenes, 0.25 in the open one; docs/deviations.md says why).
 - **Episode end.** As soon as the scoop point touches any object (a target or a present
@@ -151,6 +152,10 @@ class SceneConfig:
     # Camera: top-down orthographic view of this rectangle (x rows, y columns).
     camera_x_range: tuple = (-0.48, 0.02)
     camera_y_range: tuple = (-0.36, 0.36)
+    # Both arms' start posture, each trial (shoulder pitch, roll, yaw, elbow; rad): the
+    # arms hanging by the sides (kinematics.HOME_ANGLES) unless a scene says otherwise; the
+    # arm that does not act rests there (docs/experiments.md, 8h: it sets the far arm's path).
+    home_angles: tuple = kin.HOME
 
     def __post_init__(self):
         """Every field checked where it is made: a ValueError names the field, the value and
@@ -162,6 +167,13 @@ class SceneConfig:
         if not np.all(corners[:, 1] > corners[:, 0]):
             raise ValueError("boxes: every hi corner must exceed its lo corner in x, y and z")
         check.number("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
+        home = check.array("home_angles", self.home_angles, (kin.N_JOINTS,),
+                           "4 joint angles (shoulder pitch, roll, yaw, elbow) in rad")
+        chain = kin.arm_chain(kin.ARMS[0])          # both arms have the same limits
+        if np.any(home < chain.lower) or np.any(home > chain.upper):
+            raise ValueError(f"home_angles {self.home_angles!r} must lie within the joint "
+                             f"limits {np.round(chain.lower, 3).tolist()} .. "
+                             f"{np.round(chain.upper, 3).tolist()}")
         for name in ("camera_x_range", "camera_y_range"):
             low, high = check.array(name, getattr(self, name), (2,), "low, high in metres")
             if not low < high:
@@ -204,6 +216,8 @@ class Scene:
         c = self.config
         self.target_centres = np.array(c.target_centres, dtype=float)
         self.target_radius = float(c.target_radius)
+        self.home = np.array(c.home_angles, dtype=float)      # each trial's start posture
+        self.home.setflags(write=False)
         boxes = np.array(c.boxes, dtype=float)
         self.box_lo = boxes[:, 0].copy()
         self.box_hi = boxes[:, 1].copy()
@@ -287,7 +301,7 @@ class Scene:
     def arm_touch_event(self, context, touched: int, arm: int, q_before, q_after) -> np.ndarray:
         """:meth:`touch_event` of the step in which ``arm`` (0 left, 1 right), moving from
         the joint angles ``q_before`` to ``q_after``, touched target ``touched``, the other
-        arm at home: the agent's call, once per touch, with both arms' points computed in
+        arm at rest in the scene's start posture: the agent's call, once per touch, with both arms' points computed in
         the compiled kernel (the same map as ``touch_event`` given
         ``kinematics.both_arms_points`` of each posture, tested)."""
         context = check_context(context)
@@ -298,7 +312,8 @@ class Scene:
         _arm_touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
                           self.target_centres, self.target_radius ** 2, touched,
                           kin.arm_chain(kin.ARMS[arm]).arrays(), arm,
-                          kin.home_points(kin.ARMS[1 - arm]), kin.check_q(q_before, "q_before"),
+                          kin.home_points(kin.ARMS[1 - arm], self.home),
+                          kin.check_q(q_before, "q_before"),
                           kin.check_q(q_after, "q_after"), out)
         return out
 

@@ -266,15 +266,11 @@ def raised(elevation: float) -> None:
 
 def home(angles) -> None:
     """Per arm and target of the sealed scene (boxes absent), a no-box expert trained from
-    scratch with both arms starting at ``angles`` (shoulder pitch, roll, yaw, elbow) instead
-    of ``kinematics.HOME_ANGLES``: success in the last 200 of 800 attempts, first success,
-    and what the last 200 touched. Screening only: the start posture is patched in place
-    (the scene's other arm rests there too), before anything reads it."""
-    if kin.home_points.cache_info().currsize:
-        sys.exit("layout_screen.py home: the home posture was read before it was patched")
-    kin.HOME_ANGLES[:] = kin.check_q(angles, "home")
-    scene = Scene()
-    print("scoop at home:", {a: np.round(kin.scoop_point(a, kin.HOME_ANGLES), 3).tolist() for a in kin.ARMS})
+    scratch with both arms starting at ``angles`` (shoulder pitch, roll, yaw, elbow; the
+    scene's ``home_angles``): success in the last 200 of 800 attempts, first success, and
+    what the last 200 touched."""
+    scene = Scene(SceneConfig(home_angles=tuple(angles)))
+    print("scoop at the start:", {a: np.round(kin.scoop_point(a, scene.home), 3).tolist() for a in kin.ARMS})
     for target in (0, 1):
         for arm in (0, 1):
             cells = []

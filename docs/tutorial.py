@@ -274,9 +274,9 @@ show(fig, "05_one_expert.png")
 # ### The update, in a dozen lines of numpy
 #
 # The paper's equations (Appendix) for one transition from posture q (command o^n sent)
-# to q': RBF features y, critic V = u.y + b_V, actor o = logistic(W y + b), TD error
+# to q': RBF features y, critic V = u.y + b_V, actor o = logistic(u^a y + b), TD error
 # delta = r + gamma V(q') - V(q) (V(q') = 0 at a trial's last step), then
-# u += eta_c delta y and W_j += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y.
+# u += eta_c delta y and u^a_j += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y.
 # This is a deliberate copy, to compare with the library's two versions:
 # `actor_critic.td_update` (the plain reference) and the compiled kernel of the step loop,
 # `expert._td_update_and_act` (which also computes the next step's V and o).

@@ -22,7 +22,8 @@ EDGE_STEP = 0.02   # rad, resolution at which joint-space edges are checked
 
 
 def solve_ik(arm: str, point, q_start=None, iters: int = 300, damping: float = 0.02):
-    """Damped least squares IK of the scoop point, from ``q_start`` (home by default).
+    """Damped least squares IK of the scoop point, from ``q_start`` (the default start
+    posture, kinematics.HOME_ANGLES, by default).
 
     Returns (q, residual distance in m); q stays within the joint limits.
     """
@@ -63,9 +64,10 @@ def first_edge_contact(scene: Scene, arm: str, q_from, q_to, context) -> tuple[i
 
 
 def straight_reach(scene: Scene, arm: str, target: int, context):
-    """The straight joint-space reach of ``target`` from home: (IK goal q, first contact id)."""
-    q_goal, _ = solve_ik(arm, scene.target_centres[target])
-    hit, _ = first_edge_contact(scene, arm, kin.HOME_ANGLES, q_goal, context)
+    """The straight joint-space reach of ``target`` from the scene's start posture: (IK goal
+    q, first contact id)."""
+    q_goal, _ = solve_ik(arm, scene.target_centres[target], scene.home)
+    hit, _ = first_edge_contact(scene, arm, scene.home, q_goal, context)
     return q_goal, hit
 
 
@@ -77,7 +79,7 @@ def plan_reach(scene: Scene, arm: str, target: int, context, rng: np.random.Gene
     Goal samples are IK solutions of random points on the target's surface.
     """
     chain = kin.arm_chain(arm)
-    nodes = [kin.HOME_ANGLES.copy()]
+    nodes = [scene.home.copy()]
     parents = [-1]
     centre, radius = scene.target_centres[target], scene.target_radius
     while len(nodes) < max_nodes:

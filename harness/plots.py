@@ -54,7 +54,7 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCE
     prefix = f"scene_{name}"
     os.makedirs(out_dir, exist_ok=True)
     context = np.ones(N_OBSTACLES, dtype=np.uint8)
-    arms = kin.both_arms_points(0, kin.HOME_ANGLES)
+    arms = kin.both_arms_points(0, scene.home, scene.home)
 
     frame = scene.render(context, np.array([True, False, False]), arms)
     fig, ax = plt.subplots(figsize=(4.8, 3.9))

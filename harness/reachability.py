@@ -55,16 +55,17 @@ KNOWN_CEILINGS = os.path.join(ROOT, "results", "ceilings.json")
 
 # --------------------------------------------------------------------------- the flood fill
 @lru_cache(maxsize=4)
-def joint_grid(arm: str, step: float = GRID_STEP) -> tuple:
-    """The grid's values per joint (home + k step within the limits), the home node's
-    index, and every node's scoop point, shape (n0 * n1 * n2 * n3, 3) in C order."""
+def joint_grid(arm: str, step: float = GRID_STEP, home: tuple = kin.HOME) -> tuple:
+    """The grid's values per joint (home + k step within the limits; ``home`` the scene's
+    start posture), the home node's index, and every node's scoop point, shape (n0 * n1 *
+    n2 * n3, 3) in C order."""
     chain = kin.arm_chain(arm)
     values = []
-    for home, lo, hi in zip(kin.HOME_ANGLES, chain.lower, chain.upper):
-        below = np.arange(home, lo - 1e-12, -step)[::-1]
-        above = np.arange(home + step, hi + 1e-12, step)
+    for start, lo, hi in zip(home, chain.lower, chain.upper):
+        below = np.arange(start, lo - 1e-12, -step)[::-1]
+        above = np.arange(start + step, hi + 1e-12, step)
         values.append(np.concatenate([below, above]))
-    home_index = tuple(int(np.argmin(np.abs(v - h))) for v, h in zip(values, kin.HOME_ANGLES))
+    home_index = tuple(int(np.argmin(np.abs(v - h))) for v, h in zip(values, home))
     points = _grid_points(*values, chain.rotations, chain.translations, chain.axes, chain.tip)
     points.setflags(write=False)
     return tuple(values), home_index, points
@@ -190,11 +191,12 @@ class Flood:
 
 def flood_fill(scene: Scene, arm: str, context, step: float = GRID_STEP,
                stop_at: int = -1) -> Flood:
-    """Flood the free joint space of ``arm`` from home in ``context`` (9 presence bits).
+    """Flood the free joint space of ``arm`` from the scene's start posture in ``context``
+    (9 presence bits).
 
     ``stop_at``: a target whose first touch ends the search (enough to know that it is
     reachable; touches and depths then describe the part flooded so far)."""
-    values, home, points = joint_grid(arm, step)
+    values, home, points = joint_grid(arm, step, tuple(scene.home.tolist()))
     dims = np.array([v.size for v in values])
     start = int(np.ravel_multi_index(home, dims))
     touches = np.zeros(N_TARGETS, np.int64)

@@ -19,6 +19,10 @@ SIDE_TARGETS = ((0, "left"), (2, "right"))
 
 
 def test_the_grid_is_home_aligned_and_its_points_are_the_forward_kinematics():
+    raised = (-1.0, 0.4, 0.6, 1.0)        # another scene's start posture: its grid is its own
+    values, home = R.joint_grid("left", R.GRID_STEP, raised)[:2]
+    np.testing.assert_allclose([v[i] for v, i in zip(values, home)], raised, atol=1e-12)
+    assert R.known_ceilings(SceneConfig(home_angles=raised)) is None   # nobody analysed it
     values, home, points = R.joint_grid("right")
     dims = [v.size for v in values]
     np.testing.assert_allclose([v[i] for v, i in zip(values, home)], kin.HOME_ANGLES, atol=1e-12)

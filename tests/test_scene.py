@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kinematics as kin
+from expert import Expert
 from harness import planning
 from scene import (ARM_BLUE, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES, N_TARGETS,
                    NO_CONTACT, OBSTACLE_COLOUR, OPEN_TARGETS, SCENES, Scene, SceneConfig,
@@ -242,7 +243,8 @@ def test_the_agents_touch_event_is_touch_event_of_both_arms_points():
     """Scene.arm_touch_event (the agent's call: the arms' points computed in the kernel)
     gives the map of touch_event given kinematics.both_arms_points, arms over the discs."""
     rng = np.random.default_rng(3)
-    for scene in (SCENE, Scene()):
+    raised = Scene(SceneConfig(home_angles=RAISED))     # the idle arm in view, in front
+    for scene in (SCENE, Scene(), raised):
         for _ in range(300):
             a, touched = int(rng.integers(2)), int(rng.integers(3))
             chain = kin.arm_chain(kin.ARMS[a])
@@ -250,12 +252,33 @@ def test_the_agents_touch_event_is_touch_event_of_both_arms_points():
             context = (rng.random(N_OBSTACLES) < 0.5).astype(np.uint8)
             np.testing.assert_array_equal(
                 scene.arm_touch_event(context, touched, a, before, after),
-                scene.touch_event(context, touched, kin.both_arms_points(a, before),
-                                  kin.both_arms_points(a, after)))
+                scene.touch_event(context, touched, kin.both_arms_points(a, before, scene.home),
+                                  kin.both_arms_points(a, after, scene.home)))
     with pytest.raises(ValueError, match="arm must be an arm index"):
         SCENE.arm_touch_event(ALL, 0, 2, before, after)
     with pytest.raises(ValueError, match="q_after must have shape"):
         SCENE.arm_touch_event(ALL, 0, 1, before, after[:3])
+
+
+RAISED = (-1.0, 0.4, 0.6, 1.0)     # docs/experiments.md, 8h: forearms raised in front
+
+
+def test_the_start_posture_is_the_scenes_and_is_checked():
+    """Each trial starts, and the idle arm rests, at SceneConfig.home_angles (the default:
+    kinematics.HOME_ANGLES); a posture outside the joint limits is refused by name."""
+    from cgrail import Agent, Config
+    scene = Scene(SceneConfig(home_angles=RAISED))
+    attempt = Agent(Config(max_steps=3), np.random.default_rng(0), scene).act(
+        Expert(1, -1), np.zeros(N_OBSTACLES, np.uint8), learn=False)
+    np.testing.assert_array_equal(attempt.q_trajectory[0], RAISED)
+    np.testing.assert_array_equal(Scene().home, kin.HOME_ANGLES)
+    left_at_rest = kin.both_arms_points(1, kin.HOME_ANGLES, scene.home)[0]
+    np.testing.assert_allclose(left_at_rest[4], kin.scoop_point("left", RAISED), atol=1e-12)
+    assert not np.allclose(left_at_rest, kin.home_points("left"))
+    with pytest.raises(ValueError, match="home_angles .* within the joint limits"):
+        SceneConfig(home_angles=(0.0, 0.0, 0.0, 0.0))        # the elbow's lower limit is 0.096
+    with pytest.raises(ValueError, match="home_angles must have shape"):
+        SceneConfig(home_angles=(0.0, 0.35, 0.5))
 
 
 def test_moving_arm_without_contact_makes_no_event():
