@@ -6,11 +6,13 @@
 A saved run's final agent (its checkpoint) replays a few trials per goal in random contexts,
 learning off, each with the expert the selector values most. The iCub is Pinocchio's
 ``MeshcatVisualizer`` with the example-robot-data model (its light collision meshes, so that
-the file stays small); targets and obstacles are meshcat spheres and boxes. The trials are
-played one after the other; each trial's objects (its present obstacles, the targets, the
-touched target in green from the touch on) form one group whose visibility track switches
-it on for the trial's time; a legend lists the trials (goal, context, arm, outcome). The
-HTML inlines meshcat's viewer JavaScript and every command: no server, no network.
+the file stays small), with the acting arm's kinematic chain (shoulder, elbow, scoop) drawn
+over it; targets and obstacles are meshcat spheres and boxes; the camera looks from behind
+and above the head. The trials are played one after the other; each trial's objects (its
+present obstacles, the targets, the touched target in green from the touch on) form one
+group whose visibility track switches it on for the trial's time; a legend lists the trials
+(goal, each goal's boxes in words, arm, outcome). The HTML inlines meshcat's viewer
+JavaScript and every command: no server, no network.
 """
 from __future__ import annotations
 
@@ -33,7 +35,9 @@ FPS = int(round(1 / kin.DT))
 PAUSE_FRAMES = 10          # still frames after each trial
 STRIDE = 2                 # key every second step (the viewer interpolates between keys)
 CAMERA_OFFSET = (0.32, 0.0, 0.62)   # from the targets' centre, m: behind the head, above it
-COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46}
+COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46, "chain": 0x202020,
+           "scoop": 0xF0C814}
+LINK_RADIUS = 0.007        # m: the reaching arm's chain, drawn over the robot's meshes
 
 
 @dataclass
@@ -46,13 +50,14 @@ class ReplayedTrial:
     q_trajectory: np.ndarray
 
     def label(self) -> str:
-        """The trial in words: its goal, that goal's own boxes present, how many others are."""
+        """The trial in words: its goal and that goal's own boxes present, then each other
+        goal's boxes present, the arm and the outcome."""
         t = self.goal_target
-        own = tuple(int(b) for b in self.phi[3 * t:3 * t + 3])
-        others = int(self.phi.sum()) - sum(own)
-        return (f"goal {t + 1} ({TARGET_NAMES[t]}), {reachability.boxes_in_words(own)}, "
-                f"{others} other box{'' if others == 1 else 'es'}; {kin.ARMS[self.arm]} arm: "
-                f"{self.outcome}")
+        boxes = [tuple(int(b) for b in self.phi[3 * g:3 * g + 3]) for g in range(N_TARGETS)]
+        others = [f"goal {g + 1}: {reachability.boxes_in_words(boxes[g])}"
+                  for g in range(N_TARGETS) if g != t and any(boxes[g])]
+        return (f"goal {t + 1} ({TARGET_NAMES[t]}), {reachability.boxes_in_words(boxes[t])}; "
+                f"{'; '.join(others) or 'no other box'}; {kin.ARMS[self.arm]} arm: {self.outcome}")
 
 
 def replay_trials(agent, rng: np.random.Generator, trials_per_goal: int) -> list[ReplayedTrial]:
@@ -129,6 +134,30 @@ def _pose_arms(viz, frame, arm_q: dict) -> None:
         frame[name].set_transform(placement.homogeneous)
 
 
+# The chain drawn: shoulder -> elbow -> scoop, kinematics' points 2, 3 and 4 (0-2 coincide,
+# the three shoulder joints); rigid links, so each is one cylinder of fixed length.
+CHAIN = (2, 3, 4)
+
+
+def _link_transform(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The rigid transform that lays meshcat's cylinder (along y, centred) from a to b (its
+    length |b - a|: animation tracks carry no scale)."""
+    y = (b - a) / np.linalg.norm(b - a)
+    x = np.cross(y, [0.0, 0.0, 1.0]) if abs(y[2]) < 0.99 else np.cross(y, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    t = np.eye(4)
+    t[:3, 0], t[:3, 1], t[:3, 2], t[:3, 3] = x, y, np.cross(x, y), 0.5 * (a + b)
+    return t
+
+
+def _pose_chain(frame, points: np.ndarray) -> None:
+    """Key the reaching arm's chain and scoop point for one frame."""
+    import meshcat.transformations as tf
+    for k, (a, b) in enumerate(zip(CHAIN, CHAIN[1:])):
+        frame["chain"][f"link_{k}"].set_transform(_link_transform(points[a], points[b]))
+    frame["chain"]["scoop"].set_transform(tf.translation_matrix(points[CHAIN[-1]]))
+
+
 def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
     """The robot, then per trial a group with its targets and present obstacles, animated."""
     import meshcat.geometry as g
@@ -138,6 +167,13 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
     viz = _robot(viewer)
     _stage(viewer, scene)
     material = {k: g.MeshLambertMaterial(color=c) for k, c in COLOURS.items()}
+    # The acting arm's kinematic chain and its scoop point (what touches), plain to follow
+    # where the collision meshes leave gaps at the joints
+    rest = kin.home_points(kin.ARMS[0], scene.home)
+    for k, (a, b) in enumerate(zip(CHAIN, CHAIN[1:])):
+        length = float(np.linalg.norm(rest[b] - rest[a]))
+        viewer["chain"][f"link_{k}"].set_object(g.Cylinder(length, LINK_RADIUS), material["chain"])
+    viewer["chain"]["scoop"].set_object(g.Sphere(0.012), material["scoop"])
     starts, frame = [], 0
     for i, trial in enumerate(trials):
         group = viewer["trials"][f"trial_{i}"]
@@ -175,6 +211,7 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
         for j in list(range(0, len(qs), STRIDE)) + [len(qs) - 1]:
             with anim.at_frame(viewer, starts[i] + j) as fr:
                 _pose_arms(viz, fr, {**at_rest, kin.ARMS[trial.arm]: qs[j]})
+                _pose_chain(fr, kin.both_arms_points(trial.arm, qs[j], scene.home)[trial.arm])
     viz.display(kin.full_configuration(at_rest))
     viewer.set_animation(anim, play=True, repetitions=0)
     return total

@@ -5,7 +5,10 @@ front of the iCub, left / centre / right (goal 1 of the paper is the left one), 
 nine box obstacles, three per target, named left, middle and right as the robot sees them
 (where each one is depends on the scene: in the sealed one, the parts of the target that the
 arms reach, the left box the leftmost; in the open one, beside the target, the middle one
-between it and the robot). All objects are anchored. A touched target "switches on"
+between it and the robot; in the pie, the left target's left box covers the outer third of
+its cap, its middle and right boxes the inner part, low and high; the right target's right
+box its outer third, its left and middle boxes the inner part, high and low; the centre
+target's boxes as in the open scene). All objects are anchored. A touched target "switches on"
 (turns green). A fixed camera sees the whole scene (section IV-B.2 and Appendix): here a
 top-down orthographic rasteriser producing an 80x60 RGB image, the arms drawn in blue.
 
@@ -230,6 +233,14 @@ class Scene:
                  for t in range(N_TARGETS)]
         self._painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
                                         for _, kind, k in sorted(tops)])   # object ids
+
+    def __setstate__(self, state):
+        """A scene pickled before the start posture was a setting (a checkpoint of earlier
+        code) starts at its config's, the default one."""
+        self.__dict__.update(state)
+        if "home" not in state:
+            self.home = np.array(self.config.home_angles, dtype=float)
+            self.home.setflags(write=False)
 
     # -- contexts -------------------------------------------------------------------------
     def sample_context(self, rng: np.random.Generator) -> np.ndarray:

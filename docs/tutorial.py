@@ -11,7 +11,6 @@
 #     name: python3
 # ---
 
-
 # %% [markdown]
 # # C-GRAIL in pictures: a tutorial
 #
@@ -167,13 +166,16 @@ path_px = np.array([scene.image_position(p) for p in path])
 fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
 axes[0].imshow(scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_trajectory[0])))
 axes[0].set_title("camera, step 0")
+for ax in axes[:2]:
+    ax.set_xlabel("image column (px)")
+    ax.set_ylabel("image row (px)")
 axes[1].imshow(scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_trajectory[-1])))
 axes[1].plot(path_px[:, 1], path_px[:, 0], "y-", lw=1)
 axes[1].set_xlim(-0.5, 79.5)                 # the camera's field: the path may leave it
 axes[1].set_ylim(59.5, -0.5)
 axes[1].set_title(f"camera, step {first_record.steps}; the scoop's path (yellow)")
-for j, axis in enumerate("xyz"):
-    axes[2].plot(path[:, j], label=axis)
+for j, (axis, style) in enumerate(zip("xyz", ("-", "--", ":"))):
+    axes[2].plot(path[:, j], "k", ls=style, label=axis)
 axes[2].set_xlabel("step")
 axes[2].set_ylabel("scoop point (m)")
 axes[2].set_title(f"{first_record.outcome} after {first_record.steps} steps")
@@ -227,6 +229,8 @@ for ax, image, title in zip(axes, (before, after, change, goal0.goal_map),
                              "stored goal map (x: centroid)")):
     ax.imshow(image, cmap="gray_r" if image.ndim == 2 else None, interpolation="nearest")
     ax.set_title(title, fontsize=10)
+    ax.set_xlabel("image column (px)")
+    ax.set_ylabel("image row (px)")
 axes[3].plot(goal0.centroid[1], goal0.centroid[0], "rx", ms=10)
 fig.tight_layout()
 show(fig, "04_goal_discovery.png")
@@ -247,7 +251,7 @@ learner = Agent(Config.preset("c_grail", max_goals=1), np.random.default_rng(SEE
 learner.discover_goal(goal0.goal_map, goal0.target)
 t0 = time.perf_counter()
 one_goal, _ = run_trials(learner, 1000)
-print(f"1,000 trials of the {TARGET_NAMES[goal0.target]} target in {time.perf_counter() - t0:.1f} s")
+print(f"1,000 trials of {goal_label(goal0.target)} in {time.perf_counter() - t0:.1f} s")
 gm = np.array([r.gm for r in one_goal])
 for lo in range(0, len(gm), 200):
     print(f"trials {lo + 1:>4}-{lo + 200}: success {gm[lo:lo + 200].mean():.0%}, "
@@ -256,17 +260,20 @@ only = learner.known_goals[0].contexts[()]
 print("expert selector values (left, right arm):", np.round(only.expert_values, 3),
       "| noise state d:", [None if e is None else round(e.noise_decrease, 3) for e in only.experts])
 
+colour = plots.GOAL_COLOURS[goal0.target]
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
-axes[0].plot(np.arange(1, gm.size + 1), analysis.moving_mean(gm, 50))
+axes[0].plot(np.arange(50, gm.size + 1), analysis.moving_mean(gm, 50)[49:], color=colour)
 axes[0].set_ylim(0, 1.02)
 axes[0].set_ylabel("success (last 50 trials)")
-axes[1].plot(np.arange(1, gm.size + 1), [r.steps for r in one_goal], ".", ms=2)
+axes[0].set_title("success, from the first full window of 50", fontsize=10)
+axes[1].plot(np.arange(1, gm.size + 1), [r.steps for r in one_goal], ".", ms=2, color=colour)
 axes[1].set_yscale("log")
 axes[1].set_ylabel("steps in the trial")
+axes[1].set_title("trial length (a time-out: 700 steps)", fontsize=10)
 for ax in axes:
     ax.set_xlabel("trial")
     ax.grid(alpha=0.3)
-fig.suptitle(f"one goal ({TARGET_NAMES[goal0.target]} target), no boxes")
+fig.suptitle(f"one expert learns {goal_label(goal0.target)}, no boxes")
 fig.tight_layout()
 show(fig, "05_one_expert.png")
 
@@ -447,7 +454,8 @@ for text in (practised, interesting):
     q_replayed = 0.0
     for r in attempts_at[text]:    # L35 on the logged Delta C, attempt by attempt
         q_replayed += cfg.goal_value_smoothing * (abs(r.delta_c) - q_replayed)
-    print(f"{goal_label(left.target)}, phi_g = {text} ({len(attempts_at[text])} attempts)")
+    print(f"{goal_label(left.target)}, {context_in_words(text, left.target)} "
+          f"(phi_g = {text}; {len(attempts_at[text])} attempts)")
     print(f"  last PT outcomes (GM): {''.join(map(str, rec.outcomes))}")
     print(f"  chi = {sum(rec.outcomes)}/{PT} = {cgrail.chi(rec.outcomes, PT):.2f} (stored {rec.chi:.2f})")
     print(f"  CP windows: older mean {older:.3f}, recent mean {recent:.3f} -> Delta C = {delta_c:+.3f}")
@@ -486,13 +494,15 @@ show(fig, "06_competence.png")
 phi = bits(records[-1].context)
 qs = [g.contexts[CM(phi, g.ucf)].motivation for g in agent.known_goals]
 print("phi =", records[-1].context)
-print("goal  target  phi_g                         Q        p(tau=0.01)  p(tau=1)")
+print("goal             (index)  its context phi_g        Q        p(tau=0.01)  p(tau=1)")
 for g, q, p1, p2 in zip(agent.known_goals, qs, softmax(qs, cfg.goal_tau), softmax(qs, 1.0)):
-    print(f"{g.index:>4}  {TARGET_NAMES[g.target]:<6}  {str(CM(phi, g.ucf)):<28}  {q:.4f}   "
+    print(f"{goal_label(g.target):<16} ({g.index})      "
+          f"{context_in_words(cgrail.phi_to_str(CM(phi, g.ucf)), g.target):<24} {q:.4f}   "
           f"{p1:.3f}        {p2:.3f}")
+print("(index: the agent's own number of the goal, its order of discovery)")
 last = np.array([r.goal for r in records[-500:]])
 print("goals the selector chose in the last 500 trials:",
-      {TARGET_NAMES[g.target]: int((last == g.index).sum()) for g in agent.known_goals})
+      {goal_label(g.target): int((last == g.index).sum()) for g in agent.known_goals})
 
 # %% [markdown]
 # ## 6. The smart context detector fires (Alg.1 L27-L31; IV-B.3, section III)
@@ -515,8 +525,9 @@ for r in fired:
           f"({TARGET_NAMES[r.feature_added // 3]} target's {SIDES[r.feature_added % 3]}), "
           f"prior {r.prior:.2f}, hit at {r.hit_px:.2f} px")
 own = sum(r.feature_added // 3 == r.goal_target for r in fired)
-print(f"boxes of the goal's own target among them: {own} of {len(fired)} "
-      "(the simulator's knowledge; the agent only sees pixels)")
+print(f"boxes of the goal's own target among them: {own} of {len(fired)} (which box a hit "
+      "names, f_fail, is the simulator's contact id; the agent checks only how far from the "
+      "goal the camera sees the hit)")
 
 
 def hit_picture(ax, r):
@@ -534,6 +545,8 @@ def hit_picture(ax, r):
     verdict = f"box {r.feature_added} added" if r.feature_added >= 0 else "not added"
     ax.set_title(f"trial {r.trial}, {goal_label(r.goal_target)}: {r.hit_px:.1f} px, "
                  f"{verdict}", fontsize=10)
+    ax.set_xlabel("image column (px)")
+    ax.set_ylabel("image row (px)")
     ax.legend(fontsize=7, loc="lower right")
 
 
@@ -552,6 +565,7 @@ for is_own, colour in ((True, "0.15"), (False, "0.65")):
 axes[2].axvline(D, color="k", ls="--", label=f"D = {D} px")
 axes[2].set_xlabel("hit's distance to the goal centroid (px)")
 axes[2].set_ylabel("competent box hits")
+axes[2].set_title("every competent box hit of the run", fontsize=10)
 axes[2].legend(fontsize=8)
 fig.tight_layout()
 show(fig, "07_detector.png")
@@ -586,13 +600,15 @@ for r in attempts:
     if r.trial > split.trial:
         child = cgrail.phi_to_str(tuple((k, b) for k, b in phi_of(r.phi_g) if k in known))
         after.setdefault(child, []).append(r)
-print(f"trial {split.trial}: box {k_new} added to the ucf of {goal_label(split.goal_target)}; parent context '{split.phi_g or 'blank'}'")
+print(f"trial {split.trial}: the {SIDES[k_new % 3]} box (bit {k_new}) added to the ucf of "
+      f"{goal_label(split.goal_target)}; parent context: "
+      f"{context_in_words(split.phi_g, split.goal_target)}")
 print(f"parent: {len(before)} attempts before the split, the last 50: "
       f"{np.mean([r.gm for r in before[-50:]]):.0%}")
 for child, group in sorted(after.items()):
     first = [r.gm for r in group[:50]]
-    print(f"child '{child}': {len(group)} attempts after the split, the first {len(first)}: "
-          f"{np.mean(first):.0%}")
+    print(f"child, {context_in_words(child, split.goal_target)}: {len(group)} attempts after "
+          f"the split, the first {len(first)}: {np.mean(first):.0%}")
 pooled = sorted((r for group in after.values() for r in group), key=lambda r: r.trial)[:50]
 print(f"all children, the first 50 attempts after the split: {np.mean([r.gm for r in pooled]):.0%}")
 
@@ -605,8 +621,8 @@ def from_full_window(group, n=20):
 fig, ax = plt.subplots(figsize=(11, 3.8))
 ax.plot(*from_full_window(before), color="k",
         label=f"parent: {context_in_words(split.phi_g, split.goal_target)}")
-for (child, group), colour in zip(sorted(after.items()), ("tab:blue", "tab:cyan", "0.5", "0.7")):
-    ax.plot(*from_full_window(group), color=colour,
+for (child, group), style in zip(sorted(after.items()), ("--", "-.", ":", (0, (1, 3)))):
+    ax.plot(*from_full_window(group), color="0.35", ls=style,
             label=f"child: {context_in_words(child, split.goal_target)}")
 ax.axvline(split.trial, color="0.3", ls=":",
            label=f"the {SIDES[k_new % 3]} box (bit {k_new}) added to ucf_g")
@@ -633,7 +649,8 @@ parent = cgrail.parent_context(goal, child)
 assert parent is not None, "the child's parent context was never met"
 parent_key = next(phi for phi, record in goal.contexts.items() if record is parent)
 fresh = probe.new_context(goal, child)
-print(f"child {child} -> parent {parent_key}")
+print(f"child: {context_in_words(cgrail.phi_to_str(child), goal.target)} -> parent: "
+      f"{context_in_words(cgrail.phi_to_str(parent_key), goal.target)}")
 for arm, (a, b) in enumerate(zip(parent.experts, fresh.experts)):
     if a is not None:
         print(f"  {kin.ARMS[arm]} arm: same weights as the parent's:",
@@ -670,7 +687,8 @@ shown = (done or tried)[0]
 goal = agent.known_goals[shown.goal]
 tests = goal.contexts[phi_of(shown.phi_g)].source_tests
 print(f"trial {shown.trial}: {goal_label(shown.goal_target)}, "
-      f"phi_g = {shown.phi_g}, source phi_k = {shown.transfer_from}, copied: {shown.transfer_done}")
+      f"{context_in_words(shown.phi_g, shown.goal_target)}; source: "
+      f"{context_in_words(shown.transfer_from, shown.goal_target)}; copied: {shown.transfer_done}")
 print("test outcomes in phi_g, per source tried:", {k: v for k, v in tests.items()})
 here = [r for r in records if r.goal == shown.goal and r.phi_g == shown.phi_g]
 before_copy = [r.gm for r in here if r.trial <= shown.trial]
@@ -685,7 +703,8 @@ fig, ax = plt.subplots(figsize=(11, 3.5))
 trials = np.array([r.trial for r in here])
 gms = np.array([r.gm for r in here])
 borrowed = np.array([r.transfer_attempted for r in here])
-ax.plot(trials, analysis.moving_mean(gms, 20), color="tab:blue", label="success, last 20 attempts")
+ax.plot(*from_full_window(here), color=plots.GOAL_COLOURS[shown.goal_target],
+        label="success, last 20 attempts")
 ax.plot(trials[~borrowed], gms[~borrowed] * 1.04 - 0.02, "|", color="0.6", label="own expert (GM)")
 ax.plot(trials[borrowed], gms[borrowed] * 1.04 - 0.02, "|", color="tab:purple", ms=12,
         label="borrowed expert (GM)")
@@ -693,7 +712,9 @@ ax.axvline(shown.trial, color="tab:purple", ls=":",
            label="copied" if shown.transfer_done else "last test")
 ax.set_ylim(-0.05, 1.05)
 ax.set_xlabel("trial")
-ax.set_title(f"{goal_label(shown.goal_target)} in phi_g = {shown.phi_g}: transfer from {shown.transfer_from}")
+ax.set_ylabel("success, GM")
+ax.set_title(f"{goal_label(shown.goal_target)}, {context_in_words(shown.phi_g, shown.goal_target)}: "
+             f"transfer from {context_in_words(shown.transfer_from, shown.goal_target)}", fontsize=10)
 ax.legend(fontsize=8, loc="center right")
 ax.grid(alpha=0.3)
 fig.tight_layout()
@@ -734,13 +755,13 @@ def final_numbers(a, recs, attempts=100):
 
 
 quick_numbers = {system: final_numbers(a, recs) for system, (a, recs) in quick.items()}
-print("\nsystem          " + "".join(f"{t:^17}" for t in TARGET_NAMES) + "   (training / held-out)")
+print("\nsystem          " + "".join(f"{goal_label(t):^17}" for t in range(3)) + "   (training / held-out)")
 for system, numbers in quick_numbers.items():
     print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
         f"{numbers[t][0]:>10.0%} / {numbers[t][1]:<4.0%}" for t in range(3)))
 ahead = [t for t in range(3) if quick_numbers["c_grail"][t][1] > quick_numbers["bandit"][t][1]]
 print(f"\nafter {TRIALS:,} trials, C-GRAIL's held-out success is above the Bandit's on "
-      f"{len(ahead)} of 3 goals" + (f" ({', '.join(TARGET_NAMES[t] for t in ahead)})" if ahead else ""))
+      f"{len(ahead)} of 3 goals" + (f" ({', '.join(goal_label(t) for t in ahead)})" if ahead else ""))
 
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.3), sharey=True)
 for ax, (system, (a, recs)) in zip(axes, quick.items()):
@@ -827,11 +848,11 @@ no_rule = Agent(Config.preset("c_grail", detector_proximity_px=math.inf),
                 np.random.default_rng(SEED), Scene())
 no_rule_records = [no_rule.run_trial() for _ in range(TRIALS)]
 print(f"C-GRAIL without the proximity rule: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
-print("target  rule   ucf_g            boxes of other targets  live contexts  all contexts")
+print("goal            rule   ucf_g            boxes of other targets  live contexts  all contexts")
 for label, a in ((f"D={D}", agent), ("D=inf", no_rule)):
     for g in sorted(ex.goal_summaries(a), key=lambda g: g["target"]):
         others = [k for k in g["ucf"] if k // 3 != g["target"]]
-        print(f"{TARGET_NAMES[g['target']]:<7} {label:<6} {str(g['ucf']):<16} {str(others):<23} "
+        print(f"{goal_label(g['target']):<15} {label:<6} {str(g['ucf']):<16} {str(others):<23} "
               f"{g['live_contexts']:>13}  {g['contexts']:>12}")
 for label, a in ((f"with the rule (D = {D} px)", agent), ("without it (D = inf)", no_rule)):
     summaries = ex.goal_summaries(a)
@@ -859,10 +880,10 @@ bare = Agent(Config.preset("bandit"), np.random.default_rng(SEED), Scene(SceneCo
 bare_records = [bare.run_trial() for _ in range(TRIALS)]
 print(f"Bandit, no boxes: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
 bare_numbers = final_numbers(bare, bare_records)
-print(f"target   p = {sc.obstacle_prob} (training / held-out)   p = 0 (training / held-out)   "
+print(f"goal             p = {sc.obstacle_prob} (training / held-out)   p = 0 (training / held-out)   "
       f"context-blind ceiling at p = {sc.obstacle_prob}")
 for t in range(3):
-    print(f"{TARGET_NAMES[t]:<8} {quick_numbers['bandit'][t][0]:>12.0%} / {quick_numbers['bandit'][t][1]:<18.0%}"
+    print(f"{goal_label(t):<16} {quick_numbers['bandit'][t][0]:>4.0%} / {quick_numbers['bandit'][t][1]:<18.0%}"
           f"{bare_numbers[t][0]:>8.0%} / {bare_numbers[t][1]:<18.0%}"
           f"{summary['ceilings'][t]['context_blind']:.0%}")
 

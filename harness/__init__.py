@@ -1,6 +1,7 @@
 """The experiment's harness: what runs the paper's experiment, checks it and reads it, kept
-apart from the algorithm (``cgrail.py``, ``actor_critic.py``, ``expert.py``) and the world
-(``kinematics.py``, ``scene.py``) so that a reader can skip it.
+apart from the algorithm (``cgrail.py``, ``actor_critic.py``) and the world
+(``kinematics.py``, ``scene.py``) so that a reader can skip it, as the compiled expert
+(``expert.py``) beside them can be.
 
 - ``experiment``: a results folder (fingerprint, logs, checkpoints, timing, held-out trials);
 - ``analysis``, ``plots``: ``summary.json``, ``comparison.md`` and the figures;

@@ -95,11 +95,15 @@ def summarise(out: str, exp) -> dict:
         for t in range(N_TARGETS):
             curves = np.array([performance_curve(r, t, exp.trials) for r in runs])
             mean, lo, hi = bootstrap_band(curves)
+            full = ~np.isnan([performance_curve(r, t, exp.trials, full_windows_only=True)
+                              for r in runs]).any(axis=0)
             tail = max(1, curves.shape[1] // 10)
             reach = {str(th): [trials_to_reach(r, t, th) for r in runs] for th in (0.9, 0.95)}
             goals = [[g for g in r["final"]["goals"] if g["target"] == t] for r in runs]
             per_goal[PAPER_GOAL_NAMES[t]] = {
                 "performance_mean": mean.round(4).tolist(),
+                # the first reading at which every seed has 50 attempts: figures start there
+                "performance_full_from": int(np.argmax(full)) if full.any() else len(full),
                 "performance_ci95": [lo.round(4).tolist(), hi.round(4).tolist()],
                 "final_performance": float(curves[:, -tail:].mean()),
                 "final_performance_per_seed": curves[:, -tail:].mean(1).round(4).tolist(),

@@ -34,11 +34,11 @@ from cgrail import SYSTEM_TITLES, Agent, Config, ContextRecord
 from expert import Expert
 from harness import analysis
 from harness.experiment import Experiment, load_run
-from harness.plots import SYSTEM_COLOURS
+from harness.plots import GOAL_COLOURS, SYSTEM_COLOURS
 from harness.reachability import (boxes_in_words, combination_name, combinations, context_of,
                                   flood_fill)
-from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, NO_CONTACT, SCENES, TARGET_NAMES, Scene,
-                   SceneConfig)
+from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_TARGETS, NO_CONTACT, SCENES, TARGET_NAMES,
+                   Scene, SceneConfig)
 
 COMBOS = combinations()              # the 8 own-box combinations, fewest boxes first
 
@@ -223,7 +223,7 @@ def paths_figure(scene: Scene, target: int, seed: int, path: str, attempts: int 
         train_in_context(agent, expert, target, context_of(target, own, 0), attempts)
         experts[f"{combination_name(own)} box"] = expert
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
-    colours = dict(zip(experts, ("black", "tab:red", "tab:green", "tab:blue")))
+    colours = dict(zip(experts, ("black", "tab:pink", "gold", "0.6")))   # no goal's, no system's
     c, r = scene.target_centres[target], scene.target_radius
     for name, expert in experts.items():
         for k in range(shown):
@@ -231,14 +231,15 @@ def paths_figure(scene: Scene, target: int, seed: int, path: str, attempts: int 
             p = np.array([kin.scoop_point(kin.ARMS[arm], qi) for qi in q])
             for ax, (i, j) in zip(axes, ((1, 2), (1, 0))):
                 ax.plot(p[:, i], p[:, j], color=colours[name], lw=0.6, alpha=0.6,
-                        label=f"trained with the {name}" if k == 0 and ax is axes[0] else None)
+                        label=(f"trained with {name}" if name == "no box" else
+                               f"trained with the {name} present") if k == 0 and ax is axes[0] else None)
     for ax, (i, j), labels in zip(axes, ((1, 2), (1, 0)), (("y (m)", "z (m)"), ("y (m)", "x (m)"))):
         for side in range(3):
             lo, hi = scene.box_lo[3 * target + side], scene.box_hi[3 * target + side]
             ax.add_patch(plt.Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False,
                                        ec="saddlebrown"))
             ax.text(0.5 * (lo[i] + hi[i]), 0.5 * (lo[j] + hi[j]), "LMR"[side], color="saddlebrown")
-        ax.add_patch(plt.Circle((c[i], c[j]), r, fill=False, ec="red"))
+        ax.add_patch(plt.Circle((c[i], c[j]), r, fill=False, ec=GOAL_COLOURS[target]))
         ax.set_xlim(c[1] - 0.15, c[1] + 0.15)
         ax.set_ylim(c[j] - (0.2 if j == 2 else 0.05), c[j] + (0.1 if j == 2 else 0.3))
         ax.set_aspect("equal")
@@ -247,7 +248,8 @@ def paths_figure(scene: Scene, target: int, seed: int, path: str, attempts: int 
     axes[0].set_title("seen from the front")
     axes[1].set_title("seen from above")
     axes[0].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"Target {target + 1}, {kin.ARMS[arm]} arm: 15 attempts of each expert, no box present")
+    fig.suptitle(f"goal {target + 1} ({TARGET_NAMES[target]}), {kin.ARMS[arm]} arm: 15 attempts of each "
+                 "expert, no box present")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -374,12 +376,25 @@ def contexts_figure(folder: str, path: str) -> str:
 
 
 # --------------------------------------------------------------------------- command line
+def goal_targets(parser: argparse.ArgumentParser, goals: str) -> list[int]:
+    """The targets of the paper's goal numbers "1,3" (0-based target indices), or exit 2."""
+    try:
+        numbers = [int(x) for x in goals.split(",")]
+    except ValueError:
+        numbers = []
+    if not numbers or not all(1 <= g <= N_TARGETS for g in numbers):
+        parser.error(f"--goals {goals!r}: give goal numbers 1-3 separated by commas (1 left, "
+                     "2 centre, 3 right)")
+    return [g - 1 for g in numbers]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness.diagnosis", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     cap = sub.add_parser("capacity", help="train single experts in fixed contexts")
     cap.add_argument("--scene", default=MAIN_SCENE, choices=tuple(SCENES))
-    cap.add_argument("--targets", default="0,1,2")
+    cap.add_argument("--goals", default="1,2,3", help="the paper's goal numbers: 1 (left), "
+                     "2 (centre), 3 (right)")
     cap.add_argument("--seeds", type=int, default=2)
     cap.add_argument("--attempts", type=int, default=2000)
     cap.add_argument("--parent-attempts", type=int, default=2000)
@@ -390,7 +405,8 @@ def main(argv=None) -> int:
     cap.add_argument("--out")
     paths = sub.add_parser("paths", help="draw where the experts of one arm go")
     paths.add_argument("--scene", default=MAIN_SCENE, choices=tuple(SCENES))
-    paths.add_argument("--target", type=int, default=0)
+    paths.add_argument("--goal", type=int, default=1, choices=(1, 2, 3),
+                       help="the paper's goal number: 1 (left), 2 (centre), 3 (right)")
     paths.add_argument("--seed", type=int, default=0)
     paths.add_argument("--out", required=True)
     figure = sub.add_parser("figure", help="per-context held-out bars of a folder's systems")
@@ -406,23 +422,23 @@ def main(argv=None) -> int:
         print(contexts_figure(args.folder, args.out))
         return 0
     if args.command == "paths":
-        print(paths_figure(Scene(SceneConfig.preset(args.scene)), args.target, args.seed, args.out))
+        print(paths_figure(Scene(SceneConfig.preset(args.scene)), args.goal - 1, args.seed, args.out))
         return 0
     if args.command == "capacity":
         scene = Scene(SceneConfig.preset(args.scene))
         config = Config()
-        for t in (int(x) for x in args.targets.split(",")):
+        for t in goal_targets(p, args.goals):
             if args.tested:
                 results = [tested_capacity(scene, t, seed, args.attempts, args.parent_attempts,
                                            config=config) for seed in range(args.seeds)]
-                lines += [f"## Target {t + 1} ({TARGET_NAMES[t]})", ""]
+                lines += [f"## Goal {t + 1} ({TARGET_NAMES[t]})", ""]
                 lines += tested_capacity_table(results, args.attempts) + [""]
                 continue
             arm = 0 if scene.target_centres[t, 1] <= 0 else 1
             results = [capacity(scene, t, arm, seed, args.attempts, args.parent_attempts, config,
                                 args.copy_noise)
                        for seed in range(args.seeds)]
-            lines += [f"## Target {t + 1} ({TARGET_NAMES[t]}), {kin.ARMS[arm]} arm", ""]
+            lines += [f"## Goal {t + 1} ({TARGET_NAMES[t]}), {kin.ARMS[arm]} arm", ""]
             lines += capacity_table(results, args.attempts) + [""]
     else:
         exp = Experiment.load(args.folder)

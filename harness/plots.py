@@ -71,7 +71,7 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCE
     for t in range(N_TARGETS):
         c, r = scene.target_centres[t], scene.target_radius
         ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
-                        c[2] + r * np.cos(v), color="tab:red", alpha=0.8, linewidth=0)
+                        c[2] + r * np.cos(v), color=GOAL_COLOURS[t], alpha=0.8, linewidth=0)
         ax.text(c[0], c[1], c[2] + r + 0.03, f"goal {t + 1} ({TARGET_NAMES[t]})", fontsize=8,
                 ha="center", zorder=10, bbox=dict(facecolor="white", alpha=0.8, lw=0, pad=1))
     for k in range(N_OBSTACLES):
@@ -79,10 +79,11 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCE
                                              facecolor="peru", edgecolor="saddlebrown",
                                              alpha=0.3))
     for points in arms:
-        ax.plot(points[:, 0], points[:, 1], points[:, 2], "-o", color="blue", ms=3, lw=3, zorder=5)
+        ax.plot(points[:, 0], points[:, 1], points[:, 2], "-o", color="0.15", ms=3, lw=3, zorder=5)
     ax.set_xlabel("x (m, robot faces -x)")
     ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    ax.zaxis.set_rotate_label(False)  # upright, not turned with the axis
+    ax.set_zlabel("z (m)", rotation=90)
     ax.set_xlim(-0.46, 0.02)
     ax.set_ylim(-0.3, 0.3)
     ax.set_zlim(-0.2, 0.3)
@@ -139,6 +140,12 @@ def _finish_panels(axes, systems, ylabel: str) -> None:
     axes.flat[0].legend(loc="lower right", fontsize=8)
 
 
+def _full_from(goal: dict) -> int:
+    """Where a goal's training curve starts: its first reading with 50 attempts in every seed
+    (before, one early success would read 100%)."""
+    return goal.get("performance_full_from", 0)
+
+
 def performance_figure(out: str, summary: dict) -> str:
     """Fig. 3: performance of each system on the 3 goals (mean over seeds, 95% band)."""
     fig, axes, systems = _system_panels(summary)
@@ -146,8 +153,10 @@ def performance_figure(out: str, summary: dict) -> str:
     for ax, system in zip(axes.flat, systems):
         for t, name in enumerate(analysis.PAPER_GOAL_NAMES):
             g = summary["systems"][system]["goals"][name]
-            ax.plot(x, g["performance_mean"], color=GOAL_COLOURS[t], label=name)
-            ax.fill_between(x, *g["performance_ci95"], color=GOAL_COLOURS[t], alpha=0.2)
+            k = _full_from(g)
+            ax.plot(x[k:], g["performance_mean"][k:], color=GOAL_COLOURS[t], label=name)
+            ax.fill_between(x[k:], *(band[k:] for band in g["performance_ci95"]),
+                            color=GOAL_COLOURS[t], alpha=0.2)
             blind = (summary.get("ceilings") or [{}] * N_TARGETS)[t].get("context_blind", 1.0)
             if blind < 1.0:            # what one context-blind path can achieve at most
                 ax.axhline(blind, color=GOAL_COLOURS[t], ls=":", lw=1)
@@ -173,6 +182,7 @@ def contexts_figure(out: str, summary: dict) -> str:
             ax.plot([pos] * len(per_seed), per_seed, "k.", ms=4,
                     label="one seed" if i == 0 and t == 0 else None)
     ax.set_xticks(range(len(systems)), [SYSTEM_TITLES.get(s, s) for s in systems])
+    ax.set_xlabel("system")
     ax.set_yscale("log", base=2)
     ax.set_ylim(0.8, 1024)
     ticks = [2 ** k for k in range(0, 10)]
@@ -194,7 +204,8 @@ def held_out_figure(out: str, summary: dict) -> str:
         held = summary["systems"][system]["held_out"]
         for t, name in enumerate(analysis.PAPER_GOAL_NAMES):
             goal = summary["systems"][system]["goals"][name]
-            ax.plot(x, goal["performance_mean"], color=GOAL_COLOURS[t], alpha=0.45, lw=1)
+            k = _full_from(goal)
+            ax.plot(x[k:], goal["performance_mean"][k:], color=GOAL_COLOURS[t], alpha=0.45, lw=1)
             if held:
                 ax.plot(held["trials"], held[name], "o--", ms=3, lw=1, color=GOAL_COLOURS[t],
                         label=name)
@@ -215,7 +226,7 @@ def held_out_figure(out: str, summary: dict) -> str:
 
 
 Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
-SUCCESS_COLOUR = "tab:blue"
+SUCCESS_COLOUR = "tab:blue"    # goal 1's colour (GOAL_COLOURS): the goal these figures show
 # Q is an EMA of |Delta C| (at most 1); 0.6 holds every value of the reference runs, and one
 # scale for every system lets their figures be compared (a larger value is drawn clipped).
 Q_RANGE = (0.0, 0.6)
@@ -256,6 +267,7 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
                 color="tab:purple", ms=9, mew=1.2)
         signal.plot(trial[here], q[here], color=Q_COLOUR, lw=0.9)
         signal.set_ylim(*Q_RANGE)
+        signal.set_title("Q, the goal selector's signal there", fontsize=7, color=Q_COLOUR)
         ax.set_title(f"{reachability.boxes_in_words(combo)} ({int(here.sum()):,} attempts)", fontsize=9)
         ax.set_ylim(0, 1.02)
         for a in (ax, signal):

@@ -63,3 +63,15 @@ def test_the_per_context_figure_draws_each_system_of_a_committed_folder(tmp_path
     brown = np.all(np.abs(image - np.array([140, 86, 75]) / 255) < 0.02, axis=-1)
     cyan = np.all(np.abs(image - np.array([23, 190, 207]) / 255) < 0.02, axis=-1)
     assert brown.sum() > 2000 and cyan.sum() > 2000
+
+
+def test_the_diagnosis_takes_the_papers_goal_numbers(capsys):
+    """Goals are numbered 1-3 as in the paper wherever a person types them; others exit 2."""
+    from harness import diagnosis
+    for bad in ("0", "1,4", "left"):
+        with pytest.raises(SystemExit) as stop:
+            diagnosis.main(["capacity", "--goals", bad])
+        assert stop.value.code == 2
+        assert "give goal numbers 1-3" in capsys.readouterr().err
+    import argparse
+    assert diagnosis.goal_targets(argparse.ArgumentParser(), "1,3") == [0, 2]

@@ -279,6 +279,9 @@ def test_the_start_posture_is_the_scenes_and_is_checked():
         SceneConfig(home_angles=(0.0, 0.0, 0.0, 0.0))        # the elbow's lower limit is 0.096
     with pytest.raises(ValueError, match="home_angles must have shape"):
         SceneConfig(home_angles=(0.0, 0.35, 0.5))
+    old = Scene.__new__(Scene)            # a checkpoint of earlier code holds no start posture
+    old.__setstate__({k: v for k, v in Scene().__dict__.items() if k != "home"})
+    np.testing.assert_array_equal(old.home, kin.HOME_ANGLES)
 
 
 def test_moving_arm_without_contact_makes_no_event():
