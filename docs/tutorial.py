@@ -820,6 +820,7 @@ for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "h
         ax.hlines(ceiling["context_blind"], t - 0.45, t + 0.45, colors="k", linestyles=":")
         ax.hlines(ceiling["context_aware"], t - 0.45, t + 0.45, colors="k", linestyles="--")
     ax.set_xticks(range(3), analysis.PAPER_GOAL_NAMES)
+    ax.set_xlabel("goal")
     ax.set_ylim(0.5, 1.02)                   # the axis starts at 50%
     ax.set_title(f"{what}; dotted: context-blind ceiling, dashed: context-aware", fontsize=9)
     ax.grid(alpha=0.3, axis="y")
