@@ -219,8 +219,7 @@ class Scene:
         c = self.config
         self.target_centres = np.array(c.target_centres, dtype=float)
         self.target_radius = float(c.target_radius)
-        self.home = np.array(c.home_angles, dtype=float)      # each trial's start posture
-        self.home.setflags(write=False)
+        self._set_home()
         boxes = np.array(c.boxes, dtype=float)
         self.box_lo = boxes[:, 0].copy()
         self.box_hi = boxes[:, 1].copy()
@@ -239,8 +238,13 @@ class Scene:
         code) starts at its config's, the default one."""
         self.__dict__.update(state)
         if "home" not in state:
-            self.home = np.array(self.config.home_angles, dtype=float)
-            self.home.setflags(write=False)
+            self._set_home()
+
+    def _set_home(self) -> None:
+        self.home = np.array(self.config.home_angles, dtype=float)   # each trial's start posture
+        self.home.setflags(write=False)
+        # each arm's points at rest there: the idle arm of every touch event
+        self._rest_points = [kin.home_points(arm, self.home) for arm in kin.ARMS]
 
     # -- contexts -------------------------------------------------------------------------
     def sample_context(self, rng: np.random.Generator) -> np.ndarray:
@@ -323,7 +327,7 @@ class Scene:
         _arm_touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
                           self.target_centres, self.target_radius ** 2, touched,
                           kin.arm_chain(kin.ARMS[arm]).arrays(), arm,
-                          kin.home_points(kin.ARMS[1 - arm], self.home),
+                          self._rest_points[1 - arm],
                           kin.check_q(q_before, "q_before"),
                           kin.check_q(q_after, "q_after"), out)
         return out
