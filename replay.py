@@ -97,8 +97,7 @@ def _robot(viewer):
 def _stage(viewer, scene: Scene) -> None:
     """A camera behind and above the robot's head, looking at the targets: the robot's own
     view (goal 1, the left target, on the left, as in the camera image), with the reaching
-    arm, the target and its boxes in front of it (the paper's Fig. 2 shows the setup so);
-    no grid, no axes."""
+    arm, the target and its boxes in front of it; no grid, no axes."""
     import meshcat.transformations as tf
 
     viewer["/Cameras/default"].set_transform(

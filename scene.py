@@ -233,12 +233,14 @@ class Scene:
         self._painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
                                         for _, kind, k in sorted(tops)])   # object ids
 
+    def __getstate__(self):         # the start posture's arrays are derived from the config
+        return {k: v for k, v in self.__dict__.items() if k not in ("home", "_rest_points")}
+
     def __setstate__(self, state):
-        """A scene pickled before the start posture was a setting (a checkpoint of earlier
-        code) starts at its config's, the default one."""
+        """Derived again from the config: a scene pickled by earlier code (a checkpoint from
+        before the start posture was a setting) starts at its config's, the default one."""
         self.__dict__.update(state)
-        if "home" not in state:
-            self._set_home()
+        self._set_home()
 
     def _set_home(self) -> None:
         self.home = np.array(self.config.home_angles, dtype=float)   # each trial's start posture
@@ -316,8 +318,8 @@ class Scene:
     def arm_touch_event(self, context, touched: int, arm: int, q_before, q_after) -> np.ndarray:
         """:meth:`touch_event` of the step in which ``arm`` (0 left, 1 right), moving from
         the joint angles ``q_before`` to ``q_after``, touched target ``touched``, the other
-        arm at rest in the scene's start posture: the agent's call, once per touch, with both arms' points computed in
-        the compiled kernel (the same map as ``touch_event`` given
+        arm at rest in the scene's start posture: the agent's call, once per touch, with both
+        arms' points computed in the compiled kernel (the same map as ``touch_event`` given
         ``kinematics.both_arms_points`` of each posture, tested)."""
         context = check_context(context)
         touched = check.index("touched", touched, N_TARGETS, "a target id")

@@ -339,8 +339,7 @@ def runs_table(out: str, system: str, seeds, target: int) -> list[str]:
 
 def contexts_figure(folder: str, path: str) -> str:
     """Held-out success per goal and own-box combination, one bar per system of a results
-    folder (read from its summary.json), pooled over seeds; the reachability analysis's
-    closed combinations hatched grey."""
+    folder (read from its summary.json), pooled over seeds."""
     import json
 
     import matplotlib

@@ -89,7 +89,7 @@ def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCE
     ax.set_zlim(-0.2, 0.3)
     ax.view_init(elev=30, azim=20)    # from behind the robot: its left on the left, as the camera
     ax.set_title(f"{name} scene from behind the robot: targets, the 9 obstacles, both arms at "
-                 "home", fontsize=9)
+                 "the start posture", fontsize=9)
     view_path = _save(fig, os.path.join(out_dir, f"{prefix}_3d.png"), dpi=110)
     return [camera_path, view_path]
 
@@ -226,7 +226,7 @@ def held_out_figure(out: str, summary: dict) -> str:
 
 
 Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
-SUCCESS_COLOUR = "tab:blue"    # goal 1's colour (GOAL_COLOURS): the goal these figures show
+SUCCESS_COLOUR = GOAL_COLOURS[0]   # goal 1's colour: the goal these figures show
 # Q is an EMA of |Delta C| (at most 1); 0.6 holds every value of the reference runs, and one
 # scale for every system lets their figures be compared (a larger value is drawn clipped).
 Q_RANGE = (0.0, 0.6)

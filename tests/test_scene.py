@@ -1,4 +1,6 @@
 """Scene: contexts, swept contact, the camera and its events."""
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -280,8 +282,15 @@ def test_the_start_posture_is_the_scenes_and_is_checked():
     with pytest.raises(ValueError, match="home_angles must have shape"):
         SceneConfig(home_angles=(0.0, 0.35, 0.5))
     old = Scene.__new__(Scene)            # a checkpoint of earlier code holds no start posture
-    old.__setstate__({k: v for k, v in Scene().__dict__.items() if k != "home"})
+    old.__setstate__({k: v for k, v in Scene().__dict__.items() if k not in ("home", "_rest_points")})
     np.testing.assert_array_equal(old.home, kin.HOME_ANGLES)
+    q = kin.HOME_ANGLES + 0.1
+    np.testing.assert_array_equal(old.arm_touch_event(ALL, 1, 0, kin.HOME_ANGLES, q),
+                                  Scene().arm_touch_event(ALL, 1, 0, kin.HOME_ANGLES, q))
+    again = pickle.loads(pickle.dumps(scene))  # a pickle holds the config, not what derives from it
+    assert "home" not in scene.__getstate__()
+    np.testing.assert_array_equal(again.home, RAISED)
+    np.testing.assert_array_equal(again._rest_points[0], scene._rest_points[0])
 
 
 def test_moving_arm_without_contact_makes_no_event():
