@@ -12,6 +12,7 @@ import os
 import numpy as np
 
 from cgrail import SYSTEM_TITLES
+from harness import ROOT
 from harness import experiment as ex
 from harness import reachability
 from harness.experiment import Experiment, load_run
@@ -381,6 +382,52 @@ def comparison_rows(summary: dict) -> list[tuple]:
     return rows
 
 
+LEAD_WINDOW = 5     # held-out evaluations averaged where C-GRAIL's lead over the Bandit is read
+
+
+def lead_from(summary: dict, window: int = LEAD_WINDOW) -> int | None:
+    """The trial from which C-GRAIL's held-out success, averaged over ``window`` evaluations
+    (the one at that trial and those before it), stays above the Bandit's on every goal to
+    the run's end; None if it never does, or if the run lacks either system or evaluations."""
+    systems = summary["systems"]
+    if not {"c_grail", "bandit"} <= set(systems):
+        return None
+    c, b = systems["c_grail"]["held_out"], systems["bandit"]["held_out"]
+    if not c or len(c["trials"]) < window:
+        return None
+    kernel = np.ones(window) / window
+    above = np.all([np.convolve(c[g], kernel, "valid") > np.convolve(b[g], kernel, "valid")
+                    for g in PAPER_GOAL_NAMES], axis=0)
+    ends = c["trials"][window - 1:]
+    stays = np.flatnonzero(~above)
+    first = 0 if stays.size == 0 else int(stays[-1]) + 1
+    return ends[first] if first < len(ends) else None
+
+
+def short_run_note(summary: dict, out: str, results: str = os.path.join(ROOT, "results")) -> list[str]:
+    """A line for a run of a named scene too short to show the paper's result there: where
+    the committed reference run of that scene (``results/<scene>``) has C-GRAIL's held-out
+    success stay above the Bandit's. Nothing for a scene changed by --set, a scene without
+    a reference, a reference in which the lead never comes, or a run long enough."""
+    scene = summary.get("scene", MAIN_SCENE)
+    reference = os.path.join(results, scene, "summary.json")
+    setup = os.path.join(out, "experiment.json")
+    if ("c_grail" not in summary["systems"] or not os.path.exists(reference)
+            or os.path.abspath(reference) == os.path.abspath(os.path.join(out, "summary.json"))):
+        return []
+    if os.path.exists(setup) and any(k.startswith("scene.") for k, _ in ex.read_json(setup).get("overrides", [])):
+        return []
+    known = ex.read_json(reference)
+    lead = lead_from(known)
+    if lead is None or summary["trials"] >= lead:
+        return []
+    return [f"Too short to show the paper's result in this scene: in its reference run "
+            f"({os.path.relpath(os.path.dirname(reference), ROOT)}, {len(known['seeds'])} seeds x "
+            f"{known['trials']:,} trials) "
+            f"C-GRAIL's held-out success, averaged over {LEAD_WINDOW} evaluations, stays above the "
+            f"Bandit's on every goal only from trial {lead:,}; this run stopped at {summary['trials']:,}."]
+
+
 def findings(summary: dict, out: str) -> list[str]:
     """What a finished run found, for the terminal: each system's held-out and training
     success per goal, the paper's claims with their verdicts, and the files to open first."""
@@ -396,6 +443,7 @@ def findings(summary: dict, out: str) -> list[str]:
         lines.append(f"  {SYSTEM_TITLES.get(system, system):15s} held-out {held}   training {train}")
     lines.append("The paper's claims:")
     lines += [f"  {claim}: {verdict}" for claim, _, verdict in comparison_rows(summary)]
+    lines += short_run_note(summary, out)
     lines.append("Open first: " + ", ".join(os.path.join(out, name) for name in (
         "comparison.md", "fig3_performance.png", "held_out_evaluation.png")))
     return lines

@@ -1,4 +1,6 @@
 """The experiment's numbers: hand-made runs with known answers."""
+import json
+
 import numpy as np
 import pytest
 
@@ -75,3 +77,50 @@ def test_the_diagnosis_takes_the_papers_goal_numbers(capsys):
         assert "give goal numbers 1-3" in capsys.readouterr().err
     import argparse
     assert diagnosis.goal_targets(argparse.ArgumentParser(), "1,3") == [0, 2]
+
+
+def _summary(trials, c_grail, bandit, total=None):
+    """A summary of C-GRAIL and the Bandit with the same held-out curve on every goal."""
+    curve = lambda values: {"trials": trials, **{g: list(values) for g in analysis.PAPER_GOAL_NAMES}}  # noqa: E731
+    return {"trials": total or trials[-1], "seeds": [0, 1], "scene": "sealed",
+            "systems": {"c_grail": {"held_out": curve(c_grail)}, "bandit": {"held_out": curve(bandit)}}}
+
+
+def test_the_lead_is_read_where_the_windowed_means_stay_above_to_the_end():
+    trials = list(range(1000, 11000, 1000))
+    # C-GRAIL above from the 4th evaluation, with one dip at the 8th that a 3-window mean absorbs
+    c = [0.5, 0.6, 0.7, 0.9, 0.9, 0.95, 0.95, 0.8, 0.97, 0.97]
+    b = [0.85] * 10
+    assert analysis.lead_from(_summary(trials, c, b), window=1) == 9000
+    # at 5,000: (0.7 + 0.9 + 0.9) / 3 = 0.83; at 6,000: 0.92; over the dip at 8,000: 0.90
+    assert analysis.lead_from(_summary(trials, c, b), window=3) == 6000
+    assert analysis.lead_from(_summary(trials, b, c), window=3) is None    # never above at the end
+    one_goal_behind = _summary(trials, c, b)
+    one_goal_behind["systems"]["bandit"]["held_out"]["goal 2 (centre)"] = [0.99] * 10
+    assert analysis.lead_from(one_goal_behind, window=3) is None
+
+
+def test_a_short_run_of_a_named_scene_says_it_is_too_short(tmp_path):
+    trials = list(range(1000, 11000, 1000))
+    results = tmp_path / "results"
+    (results / "sealed").mkdir(parents=True)
+    (results / "sealed" / "summary.json").write_text(json.dumps(
+        _summary(trials, [0.5] * 5 + [0.95] * 5, [0.85] * 10)))
+    out = tmp_path / "short"
+    out.mkdir()
+    short = _summary([500, 1000], [0.6, 0.7], [0.85, 0.85])
+    note = analysis.short_run_note(short, str(out), str(results))
+    # the 5-evaluation mean ending at 9,000 is (0.5 + 4 x 0.95) / 5 = 0.86 > 0.85; at 8,000, 0.77
+    assert len(note) == 1 and "only from trial 9,000" in note[0] and "stopped at 1,000" in note[0]
+    assert "2 seeds x 10,000 trials" in note[0]
+    long_enough = _summary([10000], [0.95], [0.85], total=10000)
+    assert analysis.short_run_note(long_enough, str(out), str(results)) == []
+    # a scene changed on the command line is not the reference's scene: no note
+    (out / "experiment.json").write_text(json.dumps({"overrides": [["scene.obstacle_prob", 0.2]]}))
+    assert analysis.short_run_note(short, str(out), str(results)) == []
+    (out / "experiment.json").write_text(json.dumps({"overrides": [["c_grail.goal_tau", 0.02]]}))
+    assert len(analysis.short_run_note(short, str(out), str(results))) == 1
+    # no reference for the scene, or no C-GRAIL in the run: no note
+    assert analysis.short_run_note({**short, "scene": "pie"}, str(out), str(results)) == []
+    del short["systems"]["c_grail"]
+    assert analysis.short_run_note(short, str(out), str(results)) == []

@@ -145,6 +145,8 @@ def test_tiny_sweep_writes_every_output_and_refuses_another_experiment(tmp_path)
     assert "| paper | ours | verdict |" in open(os.path.join(out, "comparison.md")).read()
     # The printed findings name the goals as the paper does.
     assert "per goal (goal 1 (left) / goal 2 (centre) / goal 3 (right))" in result.stdout
+    # ... and say that 120 trials are too short to show the paper's result in this scene.
+    assert "Too short to show the paper's result in this scene" in result.stdout
     # The same folder, another experiment: refused, nothing touched.
     before = open(os.path.join(out, "experiment.json")).read()
     result = cli(*TINY[:-1], "--trials", "200", "--out", out)
