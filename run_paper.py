@@ -2,7 +2,7 @@
 
     python run_paper.py                      # the full protocol in the sealed scene, into results/run-paper
     python run_paper.py --scene open         # the open scene, into results/run-paper-open
-    python run_paper.py --quick              # 2 seeds x 3,000 trials into results/run-quick
+    python run_paper.py --quick              # C-GRAIL and the Bandit, 4 seeds x 30,000 trials, into results/run-quick
     python run_paper.py --systems c_grail,bandit --seeds 3 --trials 20000 --out results/x
 
 Each run (system, seed) is one task that keeps its state in memory; every
@@ -668,7 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--systems", help=f"comma-separated, from {', '.join(SYSTEMS)} (default: "
-                   "all four; with --regenerate, all the folder's)")
+                   f"all four; {','.join(quick['systems'])} with --quick; with --regenerate, all "
+                   "the folder's)")
     p.add_argument("--seeds", type=int, help=f"number of seeds per system (default "
                    f"{paper['seeds']}; {quick['seeds']} with --quick; with --regenerate, "
                    "the folder's seeds from --first-seed on)")
@@ -680,7 +681,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="results folder (default results/run-paper[-SCENE]; "
                    "results/run-quick[-SCENE] with --quick); results/sealed and results/open hold "
                    "the committed reference runs")
-    p.add_argument("--quick", action="store_true", help="a short look, for CI and a first try")
+    p.add_argument("--quick", action="store_true", help="a first look: C-GRAIL against the "
+                   "context-blind Bandit, long enough to see C-GRAIL lead (about a minute)")
     p.add_argument("--regenerate", metavar="FOLDER", help="recompute the per-trial logs and final "
                    "agents that a committed results folder leaves out (--systems selects), each "
                    "checked against the folder's final.json before it is kept")
@@ -720,7 +722,7 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
     first = positive("--first-seed", args.first_seed, allow_zero=True)
     seeds = given("seeds", args.seeds)
     exp = Experiment(
-        systems=parse_systems(args.systems or ",".join(SYSTEMS)),
+        systems=parse_systems(args.systems or ",".join(protocol["systems"] or SYSTEMS)),
         seeds=tuple(range(first, first + seeds)),
         trials=given("trials", args.trials),
         checkpoint_every=given("checkpoint_every", args.checkpoint_every),

@@ -777,9 +777,11 @@ show(fig, "10_quick_comparison.png")
 # it. The Bandit's one expert per goal learns one path in every context at once, while
 # C-GRAIL is still splitting its goals' contexts and training an expert for each; a
 # context that blocks the Bandit's path costs it only the trials where that box is present.
-# The paper's picture, C-GRAIL above the Bandit on every goal, needs whole runs here: the
-# committed protocol below (in its mean, C-GRAIL is above the Bandit on every goal from
-# about trial 34,000: docs/experiments.md, section 7).
+# The paper's picture, C-GRAIL above the Bandit on every goal, needs longer runs here: in
+# the committed protocol below, C-GRAIL's held-out success, averaged over five evaluations,
+# stays above the Bandit's on every goal from trial 26,000 (docs/experiments.md, section 7).
+# `python run_paper.py --quick` runs just those two systems, 4 seeds x 30,000 trials in
+# under a minute, and shows it: held-out 87 / 97 / 88% against the Bandit's 85 / 86 / 85%.
 #
 # A few thousand trials are the start of a run. The committed full protocol,
 # `results/sealed/summary.json`: 4 systems x 10 seeds x 50,000 trials

@@ -51,11 +51,14 @@ log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= a
 CODE_FILES = ("cgrail.py", "actor_critic.py", "expert.py", "kinematics.py", "scene.py")
 TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
-# The paper's protocol (section V-B) and the short look for CI and a first try.
-PAPER_PROTOCOL = dict(seeds=10, trials=50_000, checkpoint_every=5_000, eval_every=1_000,
-                      eval_trials=20, final_eval_trials=1_000)
-QUICK_PROTOCOL = dict(seeds=2, trials=3_000, checkpoint_every=1_000, eval_every=500,
-                      eval_trials=20, final_eval_trials=200)
+# The paper's protocol (section V-B), and a first look: C-GRAIL and the context-blind Bandit
+# only, long enough for C-GRAIL's held-out success to lead on every goal of the main scene
+# (its reference run's lead, averaged over five evaluations, comes at trial 26,000).
+PAPER_PROTOCOL = dict(systems=None, seeds=10, trials=50_000, checkpoint_every=5_000,
+                      eval_every=1_000, eval_trials=20, final_eval_trials=1_000)
+QUICK_PROTOCOL = dict(systems=("c_grail", "bandit"), seeds=4, trials=30_000,
+                      checkpoint_every=10_000, eval_every=2_000, eval_trials=20,
+                      final_eval_trials=500)
 
 
 class CheckpointError(Exception):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import run_paper
-from cgrail import Agent, Config
+from cgrail import SYSTEMS, Agent, Config
 from harness import experiment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -114,6 +114,17 @@ def test_switch_words_and_number_words_are_read_by_the_fields_kind():
         "scene.camera_y_range", (-0.3, 0.3))
     help_text = run_paper.build_parser().format_help().replace("\n", " ")
     assert "true/yes/on/1/false/no/off/0" in " ".join(help_text.split())
+
+
+def test_quick_is_c_grail_against_the_bandit_and_the_paper_protocol_every_system():
+    parse = lambda *a: run_paper.experiment_from_args(run_paper.build_parser().parse_args(list(a)))  # noqa: E731
+    out, quick = parse("--quick")
+    assert out == os.path.join("results", "run-quick")
+    assert quick.systems == ("c_grail", "bandit") and quick.seeds == (0, 1, 2, 3)
+    assert quick.trials == 30_000 and quick.final_eval_trials == 500
+    assert parse("--quick", "--systems", "smart_c_bandit")[1].systems == ("smart_c_bandit",)
+    _, paper = parse()
+    assert paper.systems == tuple(SYSTEMS) and paper.seeds == tuple(range(10)) and paper.trials == 50_000
 
 
 def test_a_switch_given_as_no_reaches_the_run_as_false(tmp_path):
