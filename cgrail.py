@@ -23,7 +23,7 @@ import numpy as np
 import kinematics as kin
 from actor_critic import Transition, noise_scale
 from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, _run_steps,
-                    draw_index, mean, rbf_grid, td_update)
+                    draw_index, mean, rbf_grid, softmax, td_update)
 from harness import checks as check
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
@@ -154,13 +154,6 @@ def system_of(context_detection: str, transfer: bool) -> str | None:
 # ---------------------------------------------------------------------------------------
 # Components, each a small function in the paper's terms
 # ---------------------------------------------------------------------------------------
-
-def softmax(values, tau: float) -> np.ndarray:
-    """Softmax of values / tau, computed stably (max subtracted: tau = 0.01 overflows exp)."""
-    z = np.asarray(values, dtype=float) / tau
-    z = np.exp(z - z.max())
-    return z / z.sum()
-
 
 def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
     """Context matching: phi_g, the contextual features phi seen through ucf_g.

@@ -280,7 +280,26 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
 # the plain numpy expression it names, the same numbers bit for bit (tests/test_components.py)
 # ---------------------------------------------------------------------------------------
 
-def draw_index(rng: np.random.Generator, p: np.ndarray) -> int:
+def softmax(values, tau: float) -> list[float]:
+    """Softmax of values / tau, computed stably (the max subtracted: tau = 0.01 overflows
+    exp), as a list: ``e = np.exp(z - z.max()); e / e.sum()`` for ``z = values / tau``, bit
+    for bit (tests/test_components.py). The few values are Python floats and only the
+    exponential is numpy's (math.exp differs from it in the last bit of about one value in
+    twenty); below 8 values numpy sums left to right, as here: 2 us a call instead of 4,
+    twice a trial."""
+    z = [float(v) / tau for v in values]
+    if len(z) >= 8:                  # numpy's pairwise summation: its own order
+        e = np.exp(np.array(z) - max(z))
+        return (e / np.add.reduce(e)).tolist()
+    top = max(z)
+    e = np.exp(np.array([x - top for x in z])).tolist()
+    total = 0.0
+    for x in e:
+        total += x
+    return [x / total for x in e]
+
+
+def draw_index(rng: np.random.Generator, p) -> int:
     """The index ``rng.choice(len(p), p=p)`` draws, drawn as it draws it: one uniform
     through the cumulative sum, so the same index and the same random stream (tested in
     tests/test_components.py). Without Generator.choice's argument checks, which take
@@ -288,7 +307,7 @@ def draw_index(rng: np.random.Generator, p: np.ndarray) -> int:
     sum of a few probabilities is summed in Python floats, in numpy's order (left to right),
     and the count of its normalised values <= u is ``searchsorted(u, side="right")``."""
     total, cdf = 0.0, []
-    for x in p.tolist():
+    for x in (p.tolist() if isinstance(p, np.ndarray) else p):
         total += x
         cdf.append(total)
     u = rng.random()

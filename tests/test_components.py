@@ -96,20 +96,31 @@ def test_delta_c_with_full_history_uses_two_windows_of_pt():
 
 
 def test_softmax_is_stable_at_tau_001_with_large_gaps():
-    p = softmax([0.0, 50.0, 100.0, -1e6], 0.01)
+    p = np.array(softmax([0.0, 50.0, 100.0, -1e6], 0.01))
     assert np.all(np.isfinite(p)) and p.sum() == pytest.approx(1.0)
     assert p[2] == pytest.approx(1.0)
     np.testing.assert_allclose(softmax([0.3, 0.3], 0.01), [0.5, 0.5])
-    p = softmax([0.0, 0.01], 0.01)                           # a gap of tau: odds e
+    p = np.array(softmax([0.0, 0.01], 0.01))                 # a gap of tau: odds e
     assert p[1] / p[0] == pytest.approx(np.e)
 
 
 @given(st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=12),
        st.sampled_from([0.01, 0.05, 1.0]))
 def test_softmax_is_a_distribution(values, tau):
-    p = softmax(values, tau)
+    p = np.array(softmax(values, tau))
     assert np.all(p >= 0) and p.sum() == pytest.approx(1.0)
     assert p[int(np.argmax(values))] == p.max()
+
+
+@given(st.lists(st.floats(-1e3, 1e3) | st.sampled_from([0.0, 0.3, 1.0]), min_size=1, max_size=12),
+       st.sampled_from([0.01, 0.05, 1.0, 0.3]))
+def test_the_softmax_helper_is_the_numpy_expression_bit_for_bit(values, tau):
+    """The selectors' draws read these numbers against a uniform: a last-bit change could
+    change a draw, so the helper must round as the plain numpy expression does."""
+    z = np.asarray(values, dtype=float) / tau
+    e = np.exp(z - z.max())
+    assert softmax(values, tau) == (e / e.sum()).tolist()
+    assert softmax(np.array(values), tau) == (e / e.sum()).tolist()
 
 
 def test_context_matching_filters_phi_through_ucf():
