@@ -168,7 +168,11 @@ def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
 def normalised_event(change: np.ndarray) -> np.ndarray | None:
     """An event's binary change map with unit norm, or None when nothing changed."""
     n = int(np.count_nonzero(change))
-    return None if n == 0 else change / math.sqrt(n)
+    if n == 0:
+        return None
+    event = np.zeros(change.shape)
+    event[change] = 1.0 / math.sqrt(n)
+    return event
 
 
 def GM(event: np.ndarray | None, goal_map: np.ndarray) -> int:
@@ -520,8 +524,8 @@ class Agent:
         if attempt.touched == NO_CONTACT or attempt.touched >= FIRST_OBSTACLE_ID:
             return None
         before_q, after_q = attempt.q_trajectory[-2], attempt.q_trajectory[-1]
-        return normalised_event(self.scene.arm_touch_event(phi, attempt.touched, attempt.arm,
-                                                           before_q, after_q))
+        return normalised_event(self.scene.agent_touch_event(phi, attempt.touched, attempt.arm,
+                                                             before_q, after_q))
 
     def learn_last_step(self, expert: Expert, attempt: Attempt, gm: int, learn: bool) -> None:
         """The final transition's TD update, once GM has given its reward (V_t = 0)."""

@@ -1,5 +1,6 @@
 """Each C-GRAIL component against hand-computed values."""
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -110,6 +111,18 @@ def test_softmax_is_a_distribution(values, tau):
     p = np.array(softmax(values, tau))
     assert np.all(p >= 0) and p.sum() == pytest.approx(1.0)
     assert p[int(np.argmax(values))] == p.max()
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
+def test_a_normalised_event_is_the_change_map_over_the_root_of_its_pixels(seed, density):
+    """Bit for bit: goal maps are these arrays, and goal matching reads their overlaps."""
+    change = np.random.default_rng(seed).random((60, 80)) < density
+    n = int(np.count_nonzero(change))
+    event = normalised_event(change)
+    if n == 0:
+        assert event is None
+    else:
+        assert event.dtype == np.float64 and np.array_equal(event, change / math.sqrt(n))
 
 
 @given(st.lists(st.floats(-1e3, 1e3) | st.sampled_from([0.0, 0.3, 1.0]), min_size=1, max_size=12),
