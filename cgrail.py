@@ -215,7 +215,7 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     half = n // 2
     if half == 0:
         return 0.0, 0.0, 0.0
-    window = np.array(cp_history)[-2 * half:]
+    window = list(cp_history)[-2 * half:]
     older, recent = mean(window[:half]), mean(window[half:])
     return older, recent, recent - older
 

@@ -314,11 +314,34 @@ def draw_index(rng: np.random.Generator, p) -> int:
     return sum(c / total <= u for c in cdf)
 
 
-def mean(values) -> float:
-    """``float(np.mean(values))``, bit for bit: the reduction and the division that np.mean
-    runs, without its wrapper (2-3 us a call, twice a trial)."""
-    arr = np.asarray(values, dtype=float)
-    return float(np.add.reduce(arr) / arr.size)
+def mean(values: list) -> float:
+    """``float(np.mean(values))`` of a list of floats, bit for bit: numpy's pairwise sum in
+    Python floats (left to right below 8 values; eight running sums, added in pairs, then the
+    rest, up to 128), then the division; numpy itself beyond that. 0.7 us for Delta C's
+    20 values instead of 1.5 (np.mean's reduction without its wrapper), twice a trial."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for x in values:
+            total += x
+        return total / n
+    if n > 128:
+        return float(np.add.reduce(np.asarray(values, dtype=float)) / n)
+    r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
+    whole = n - n % 8
+    for i in range(8, whole, 8):
+        r0 += values[i]
+        r1 += values[i + 1]
+        r2 += values[i + 2]
+        r3 += values[i + 3]
+        r4 += values[i + 4]
+        r5 += values[i + 5]
+        r6 += values[i + 6]
+        r7 += values[i + 7]
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(whole, n):
+        total += values[i]
+    return total / n
 
 
 def td_update(expert: Expert, step: Transition, reward: float, v_next: float, gamma: float,

@@ -231,10 +231,11 @@ def test_draw_index_is_the_draw_of_generator_choice():
         assert a.bit_generator.state == b.bit_generator.state
 
 
-@given(st.lists(st.sampled_from([k / 20 for k in range(21)]) | st.floats(0, 1), min_size=1,
-                max_size=40))
+@given(st.lists(st.sampled_from([k / 20 for k in range(21)]) | st.floats(0, 1)
+                | st.floats(-1e6, 1e6), min_size=1, max_size=200))
 def test_the_mean_helper_is_np_mean_bit_for_bit(values):
-    """Sums of many terms depend on their order: the helper must sum as numpy does."""
+    """Sums of many terms depend on their order: the helper must sum as numpy does (below 8
+    terms, to 128, and beyond)."""
     assert mean(values) == float(np.mean(values))
     assert mean(np.array(values)[:len(values) // 2 + 1]) == float(np.array(values)[:len(values) // 2 + 1].mean())
 
