@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -308,6 +309,7 @@ def parent_context(goal: "Goal", phi_g: tuple) -> ContextRecord | None:
     return None
 
 
+@lru_cache(maxsize=None)           # a run meets a few dozen contexts, each in thousands of trials
 def phi_to_str(phi_g: tuple) -> str:
     """A goal's context as the log writes it: "1:1,4:0" (feature index: bit)."""
     return ",".join(f"{k}:{b}" for k, b in phi_g)
@@ -315,7 +317,12 @@ def phi_to_str(phi_g: tuple) -> str:
 
 def bits_to_str(phi: np.ndarray) -> str:
     """The 9 contextual features as the log writes them: "010000110"."""
-    return "".join(map(str, phi.tolist()))
+    return _bits_to_str(np.asarray(phi, dtype=np.uint8).tobytes())
+
+
+@lru_cache(maxsize=2 ** N_OBSTACLES)
+def _bits_to_str(bits: bytes) -> str:
+    return "".join(str(b) for b in bits)
 
 
 @dataclass
