@@ -147,13 +147,13 @@ def _subprocess(code: str, env=None) -> dict:
 
 
 def _call(expr: str, env=None) -> dict:
-    return _subprocess(f"import bench, json; print(json.dumps(bench.{expr}))", env)
+    return _subprocess(f"from harness import bench; import json; print(json.dumps(bench.{expr}))", env)
 
 
 def _call_together(exprs: list[str]) -> list[dict]:
     """Each expression in its own process, all at once (the cores loaded as in a sweep)."""
     procs = [subprocess.Popen([sys.executable, "-c",
-                               f"import bench, json; print(json.dumps(bench.{e}))"],
+                               f"from harness import bench; import json; print(json.dumps(bench.{e}))"],
                               cwd=ROOT, stdout=subprocess.PIPE, text=True) for e in exprs]
     outs = [p.communicate()[0] for p in procs]
     if any(p.returncode for p in procs):

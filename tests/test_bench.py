@@ -86,3 +86,10 @@ def test_the_account_of_a_measured_protocol_adds_up_to_its_wall_time(tmp_path):
     assert a["parts"]["analysis and figures"] == 8
     assert abs(a["parts"]["cores idle at the end"] - (12 + 1) / 2) < 1e-9   # pid 1 from 20, pid 2 from 31
     assert abs(a["parts"]["compiled loop"] - 3 * 10_000e-6 / 2) < 1e-12
+
+
+def test_a_measurement_in_its_own_process_imports_the_benchmark():
+    """The benchmark runs each timing in a fresh process, which must find harness.bench from
+    the repository (it once imported a top-level ``bench`` that had moved into harness/)."""
+    assert bench._call("real_mean_steps()") == bench.real_mean_steps()
+    assert bench._call_together(["real_mean_steps()"]) == [bench.real_mean_steps()]
