@@ -830,6 +830,20 @@ axes[0].set_ylabel(f"success, from 50% ({len(summary['seeds'])} seeds x {summary
 fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=9)
 fig.tight_layout(rect=(0, 0.07, 1, 1))
 show(fig, "11_full_protocol.png")
+lead = [summary["systems"]["c_grail"]["goals"][name]["held_out_final"]["mean"]
+        - summary["systems"]["bandit"]["goals"][name]["held_out_final"]["mean"]
+        for name in analysis.PAPER_GOAL_NAMES]
+print("C-GRAIL's held-out lead over the Bandit, per goal: "
+      + ", ".join(f"{name} {d:+.1%}" for name, d in zip(analysis.PAPER_GOAL_NAMES, lead)))
+
+# %% [markdown]
+# **What this figure shows** (the line above gives the numbers): over whole runs, C-GRAIL's
+# final agents beat the context-blind Bandit on every goal, the Bandit held at its dotted
+# 85% ceiling. The lead is largest on the centre goal, whose contexts C-GRAIL masters
+# (close to the dashed context-aware ceiling); on the side goals some two-box contexts stay
+# closed (docs/diagnosis.md), and by training performance (left) the side goals are only
+# a few points above the Bandit. C-Transfer, which splits every combination of the nine
+# boxes, is last: its goals' contexts are too many to practise.
 
 # %% [markdown]
 # ## 10. Exercises
