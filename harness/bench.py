@@ -269,7 +269,7 @@ def projection(measured: dict, real_steps: dict, startup: dict, outputs: dict, c
     parts = {name: sum(run_parts[s][name] for s, _ in order) / cores for name in run_parts[SYSTEMS[0]]}
     parts["start-up and compilation"] = startup["main_s"] + spawn * min(cores, len(order)) / cores
     parts["analysis and figures"] = outputs["fixed_s"] + outputs["row_s"] * len(order) * pr["trials"]
-    parts["cores idle at the end"] = (cores * sweep - busy) / cores
+    parts["cores idle at the end"] = max(0.0, (cores * sweep - busy) / cores)   # no -0.0 from rounding
     return {"parts": parts, "wall_s": sum(parts.values()), "per_run_s": durations}
 
 
@@ -335,7 +335,7 @@ def sample_projection(folder: str, seeds: int, startup: dict, outputs: dict,
     per_row = max(top["outputs_ended"] - top["sweep_ended"] - outputs["fixed_s"], 0.0) / rows
     parts = {name: seconds / cores for name, seconds in totals.items()}
     parts["start-up and compilation"] += top["sweep_started"] - top["process_started"]
-    parts["cores idle at the end"] = (cores * sweep - sum(tasks)) / cores
+    parts["cores idle at the end"] = max(0.0, (cores * sweep - sum(tasks)) / cores)
     parts["analysis and figures"] = outputs["fixed_s"] + per_row * len(order) * (rows / sum(
         len(rs) for rs in sample.values()))
     return {"parts": parts, "wall_s": sum(parts.values()), "cores": cores, "runs": len(order)}
