@@ -402,7 +402,7 @@ class Agent:
         event = self.camera_event(attempt, phi)                       # Alg.1 L25: the camera
         gm = GM(event, goal.goal_map)                                 # Alg.1 L25
         self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26: last step
-        new_goal = self.discover_goal(event, attempt.touched)         # not in Alg.1: IV-B.2
+        new_goal = self.discover_goal(event, attempt.touched, gm)     # not in Alg.1: IV-B.2
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
         done = self.transfer(phi_k, source, record, gm)               # Alg.1 L17, moved: IV-B.7
         self.update_expert_selector(record, acting, gm,               # not in Alg.1: IV-B.5
@@ -542,12 +542,14 @@ class Agent:
         td_update(expert, attempt.last_step, trial_reward(c, attempt.touched, gm), 0.0,  # Alg.1 L26
                   c.gamma, c.lr_critic, c.lr_actor)
 
-    def discover_goal(self, event: np.ndarray | None, touched: int) -> int:
+    def discover_goal(self, event: np.ndarray | None, touched: int, gm: int = 0) -> int:
         """GR-M: a novel event becomes a goal bound to the first free selector unit, with
         an empty ucf_g (C-Transfer: all 9 features) and no known context (Goal's fields).
-        Returns the new goal's index, or -1."""
-        maps = [goal.goal_map for goal in self.known_goals]
-        if event is None or len(maps) >= self.config.max_goals or not is_new_goal(event, maps):
+        An event that matched the pursued goal (``gm`` = 1) overlaps that goal's map, so it
+        is not novel without comparing the maps. Returns the new goal's index, or -1."""
+        if event is None or gm or len(self.known_goals) >= self.config.max_goals:
+            return -1
+        if not is_new_goal(event, [goal.goal_map for goal in self.known_goals]):
             return -1
         ucf = list(range(N_OBSTACLES)) if self.config.context_detection == "all" else []
         self.known_goals.append(Goal(index=len(self.known_goals), goal_map=event,  # Alg.1 L2-L4

@@ -12,7 +12,7 @@ import pytest
 
 import kinematics as kin
 from actor_critic import Transition
-from cgrail import (CM, Agent, Attempt, Config, ContextRecord, Goal, TrialRecord, image_centroid,
+from cgrail import (CM, GM, Agent, Attempt, Config, ContextRecord, Goal, TrialRecord, image_centroid,
                     parent_context)
 from scene import FIRST_OBSTACLE_ID, N_TARGETS, NO_CONTACT, Scene, SceneConfig
 
@@ -295,6 +295,23 @@ def test_no_goal_is_discovered_beyond_the_goal_selectors_units():
         events.append(e)
     assert [agent.discover_goal(e, k) for k, e in enumerate(events)] == [0, 1, -1]
     assert len(agent.known_goals) == 2
+
+
+def test_an_event_that_matched_the_pursued_goal_is_that_goals_not_a_new_one():
+    """discover_goal skips the maps' comparison when goal matching succeeded: the event then
+    overlaps the pursued goal's map, which the comparison would have found."""
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    first = np.zeros((60, 80))
+    first[10:13, 5:8] = 1 / 3
+    assert agent.discover_goal(first, 0) == 0
+    overlapping = np.zeros((60, 80))
+    overlapping[12:15, 6:9] = 1 / 3
+    matched = GM(overlapping, agent.known_goals[0].goal_map)
+    assert matched == 1
+    assert agent.discover_goal(overlapping, 0, matched) == agent.discover_goal(overlapping, 0) == -1
+    elsewhere = np.zeros((60, 80))
+    elsewhere[40:43, 50:53] = 1 / 3
+    assert agent.discover_goal(elsewhere, 2, GM(elsewhere, agent.known_goals[0].goal_map)) == 1
 
 
 def assert_copied(copied, src):
