@@ -309,7 +309,7 @@ def parent_context(goal: "Goal", phi_g: tuple) -> ContextRecord | None:
     return None
 
 
-@lru_cache(maxsize=None)           # a run meets a few dozen contexts, each in thousands of trials
+@lru_cache(maxsize=None)      # a run's goals meet a few dozen contexts (C-Transfer: up to 512 each)
 def phi_to_str(phi_g: tuple) -> str:
     """A goal's context as the log writes it: "1:1,4:0" (feature index: bit)."""
     return ",".join(f"{k}:{b}" for k, b in phi_g)

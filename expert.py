@@ -280,22 +280,45 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
 # the plain numpy expression it names, the same numbers bit for bit (tests/test_components.py)
 # ---------------------------------------------------------------------------------------
 
+def numpy_sum(values: list) -> float:
+    """``float(np.add.reduce(values))`` of a list of floats, bit for bit, in Python floats:
+    numpy's pairwise order (left to right below 8 values; eight running sums, added in pairs,
+    then the rest, up to 128 values), numpy itself beyond that (tests/test_components.py)."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for x in values:
+            total += x
+        return total
+    if n > 128:
+        return float(np.add.reduce(np.asarray(values, dtype=float)))
+    r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
+    whole = n - n % 8
+    for i in range(8, whole, 8):
+        r0 += values[i]
+        r1 += values[i + 1]
+        r2 += values[i + 2]
+        r3 += values[i + 3]
+        r4 += values[i + 4]
+        r5 += values[i + 5]
+        r6 += values[i + 6]
+        r7 += values[i + 7]
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(whole, n):
+        total += values[i]
+    return total
+
+
 def softmax(values, tau: float) -> list[float]:
     """Softmax of values / tau, computed stably (the max subtracted: tau = 0.01 overflows
     exp), as a list: ``e = np.exp(z - z.max()); e / e.sum()`` for ``z = values / tau``, bit
     for bit (tests/test_components.py). The few values are Python floats and only the
     exponential is numpy's (math.exp differs from it in the last bit of about one value in
-    twenty); below 8 values numpy sums left to right, as here: 2 us a call instead of 4,
-    twice a trial."""
+    twenty): 2 us a call instead of 4, twice a trial."""
     z = [float(v) / tau for v in values]
-    if len(z) >= 8:                  # numpy's pairwise summation: its own order
-        e = np.exp(np.array(z) - max(z))
-        return (e / np.add.reduce(e)).tolist()
     top = max(z)
     e = np.exp(np.array([x - top for x in z])).tolist()
-    total = 0.0
-    for x in e:
-        total += x
+    total = numpy_sum(e)
     return [x / total for x in e]
 
 
@@ -315,33 +338,10 @@ def draw_index(rng: np.random.Generator, p) -> int:
 
 
 def mean(values: list) -> float:
-    """``float(np.mean(values))`` of a list of floats, bit for bit: numpy's pairwise sum in
-    Python floats (left to right below 8 values; eight running sums, added in pairs, then the
-    rest, up to 128), then the division; numpy itself beyond that. 0.7 us for Delta C's
-    20 values instead of 1.5 (np.mean's reduction without its wrapper), twice a trial."""
-    n = len(values)
-    if n < 8:
-        total = 0.0
-        for x in values:
-            total += x
-        return total / n
-    if n > 128:
-        return float(np.add.reduce(np.asarray(values, dtype=float)) / n)
-    r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
-    whole = n - n % 8
-    for i in range(8, whole, 8):
-        r0 += values[i]
-        r1 += values[i + 1]
-        r2 += values[i + 2]
-        r3 += values[i + 3]
-        r4 += values[i + 4]
-        r5 += values[i + 5]
-        r6 += values[i + 6]
-        r7 += values[i + 7]
-    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    for i in range(whole, n):
-        total += values[i]
-    return total / n
+    """``float(np.mean(values))`` of a list of floats, bit for bit: :func:`numpy_sum` and the
+    division. 0.7 us for Delta C's 20 values instead of 1.5 (np.mean's reduction without its
+    wrapper), twice a trial."""
+    return numpy_sum(values) / len(values)
 
 
 def td_update(expert: Expert, step: Transition, reward: float, v_next: float, gamma: float,

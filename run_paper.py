@@ -722,7 +722,7 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
     first = positive("--first-seed", args.first_seed, allow_zero=True)
     seeds = given("seeds", args.seeds)
     exp = Experiment(
-        systems=parse_systems(args.systems or ",".join(protocol["systems"] or SYSTEMS)),
+        systems=parse_systems(args.systems or ",".join(protocol["systems"])),
         seeds=tuple(range(first, first + seeds)),
         trials=given("trials", args.trials),
         checkpoint_every=given("checkpoint_every", args.checkpoint_every),

@@ -146,15 +146,19 @@ def _subprocess(code: str, env=None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _measurement(expr: str) -> str:
+    """Python code that prints ``bench.<expr>`` as JSON, for a process of its own."""
+    return f"from harness import bench; import json; print(json.dumps(bench.{expr}))"
+
+
 def _call(expr: str, env=None) -> dict:
-    return _subprocess(f"from harness import bench; import json; print(json.dumps(bench.{expr}))", env)
+    return _subprocess(_measurement(expr), env)
 
 
 def _call_together(exprs: list[str]) -> list[dict]:
     """Each expression in its own process, all at once (the cores loaded as in a sweep)."""
-    procs = [subprocess.Popen([sys.executable, "-c",
-                               f"from harness import bench; import json; print(json.dumps(bench.{e}))"],
-                              cwd=ROOT, stdout=subprocess.PIPE, text=True) for e in exprs]
+    procs = [subprocess.Popen([sys.executable, "-c", _measurement(e)], cwd=ROOT,
+                              stdout=subprocess.PIPE, text=True) for e in exprs]
     outs = [p.communicate()[0] for p in procs]
     if any(p.returncode for p in procs):
         raise RuntimeError(f"a benchmark process failed: {exprs}")

@@ -40,7 +40,7 @@ from typing import Iterator
 
 import numpy as np
 
-from cgrail import GM, Agent, Attempt, Config, Goal, TrialRecord
+from cgrail import GM, SYSTEMS, Agent, Attempt, Config, Goal, TrialRecord
 from harness import ROOT
 from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
@@ -54,8 +54,9 @@ RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 # The paper's protocol (section V-B), and a first look: C-GRAIL and the context-blind Bandit
 # only, long enough for C-GRAIL's held-out success to lead on every goal of the main scene
 # (its reference run's lead, averaged over five evaluations, comes at trial 26,000).
-PAPER_PROTOCOL = dict(systems=None, seeds=10, trials=50_000, checkpoint_every=5_000,
-                      eval_every=1_000, eval_trials=20, final_eval_trials=1_000)
+PAPER_PROTOCOL = dict(systems=tuple(SYSTEMS), seeds=10, trials=50_000,
+                      checkpoint_every=5_000, eval_every=1_000, eval_trials=20,
+                      final_eval_trials=1_000)
 QUICK_PROTOCOL = dict(systems=("c_grail", "bandit"), seeds=4, trials=30_000,
                       checkpoint_every=10_000, eval_every=2_000, eval_trials=20,
                       final_eval_trials=500)

@@ -12,7 +12,7 @@ import kinematics as kin
 from actor_critic import Transition, td_update
 from cgrail import (CM, GM, Agent, Config, chi, competence_improvement, is_new_goal,
                     normalised_event, softmax)
-from expert import N_FEATURES, Expert, draw_index, mean, rbf_features, rbf_grid
+from expert import N_FEATURES, Expert, draw_index, mean, numpy_sum, rbf_features, rbf_grid
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
@@ -229,6 +229,11 @@ def test_draw_index_is_the_draw_of_generator_choice():
         p = softmax(np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4), 0.01)
         assert [int(a.choice(len(p), p=p)) for _ in range(30)] == [draw_index(b, p) for _ in range(30)]
         assert a.bit_generator.state == b.bit_generator.state
+
+
+@given(st.lists(st.floats(-1e6, 1e6) | st.floats(0, 1), min_size=1, max_size=200))
+def test_the_sum_helper_sums_in_numpys_order(values):
+    assert numpy_sum(values) == float(np.add.reduce(np.array(values)))
 
 
 @given(st.lists(st.sampled_from([k / 20 for k in range(21)]) | st.floats(0, 1)
