@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from actor_critic import Transition
-from kinematics import _arm_points
+from kinematics import STEP_KERNEL, _arm_points
 from scene import NO_CONTACT, _move_arm
 
 N_JOINTS = 4
@@ -96,7 +96,7 @@ def _joint_factors(q, centres, inv_two_sigma2, d):
             math.exp(-(x - c[4]) * (x - c[4]) * s))
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def rbf_features(q, centres, inv_two_sigma2, out):
     """y_i = exp(-sum_d (q_d - c_id)^2 / (2 sigma_d^2)) on the 5^4 grid (separable product:
     y = ((a0 a1) a2) a3 of the joints' factors, the last joint varying fastest)."""
@@ -238,37 +238,43 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
     Compiled and unchecked (a wrong shape reads or writes past an array): ``Agent.act``
     builds every input.
     """
-    c, e = constants, expert
+    c = constants
+    # The bundles' arrays as locals, read once: each read of a bundle's field inside the
+    # loop is a new reference, two atomic counter updates per read and step.
+    centres, inv_two_sigma2 = expert.rbf_centres, expert.inv_two_sigma2
+    actor_w, actor_b, critic_w, critic_b = (expert.actor_w, expert.actor_b, expert.critic_w,
+                                            expert.critic_b)
     y, o, command = buffers.y, buffers.o, buffers.command
+    q_log, command_log = buffers.q_log, buffers.command_log
     y_next = np.empty(y.shape[0])           # y and y_next swap buffers each step
     points = np.empty((5, 3))
     noise = np.zeros(4)
-    buffers.q_log[0] = q
+    q_log[0] = q
     _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
     p_prev = points[4].copy()
-    rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y)
-    v_prev = _value_and_action(y, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
+    rbf_features(q, centres, inv_two_sigma2, y)
+    v_prev = _value_and_action(y, actor_w, actor_b, critic_w, critic_b, o)
     t, hit = 0, NO_CONTACT
     for t in range(c.n_steps):                                        # Alg.1 L8, L21
         for j in range(4):
             noise[j] += c.noise_smoothing * (c.noise_scale * rng.standard_normal() - noise[j])
             command[j] = min(max(o[j] + noise[j], 0.0), 1.0)          # Alg.1 L22
         for j in range(4):                   # element by element: a row copy costs 3x
-            buffers.command_log[t, j] = command[j]
+            command_log[t, j] = command[j]
         hit = _move_arm(q, command, c.max_speed, c.dt, chain, objects, present,    # Alg.1 L23
                        points, p_prev)
         for j in range(4):                                            # Alg.1 L24
-            buffers.q_log[t + 1, j] = q[j]
+            q_log[t + 1, j] = q[j]
         if hit != NO_CONTACT or t == c.n_steps - 1:                   # Alg.1 L21: the end
             break
-        rbf_features(q, e.rbf_centres, e.inv_two_sigma2, y_next)
+        rbf_features(q, centres, inv_two_sigma2, y_next)
         if c.learn:                          # (a transfer trial's borrowed expert does not)
             v_prev = _td_update_and_act(y, y_next, o, command, v_prev,    # Alg.1 L26, r_t = 0
-                                        _critic_value(y_next, e.critic_w, e.critic_b), 0.0,
-                                        c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,
-                                        e.critic_w, e.critic_b)
+                                        _critic_value(y_next, critic_w, critic_b), 0.0,
+                                        c.gamma, c.lr_critic, c.lr_actor, actor_w, actor_b,
+                                        critic_w, critic_b)
         else:
-            v_prev = _value_and_action(y_next, e.actor_w, e.actor_b, e.critic_w, e.critic_b, o)
+            v_prev = _value_and_action(y_next, actor_w, actor_b, critic_w, critic_b, o)
         y, y_next = y_next, y
     for _ in range(4 * (c.n_steps - t - 1)):        # the unused steps' draws, discarded
         rng.standard_normal()

@@ -50,6 +50,12 @@ def compiled_cache_dir(here: str = os.path.dirname(os.path.abspath(__file__))) -
 if not os.environ.get("NUMBA_CACHE_DIR"):
     numba.config.CACHE_DIR = compiled_cache_dir()
 
+# What the step loop calls every step is compiled into it (numba's inlining): a compiled call
+# takes a reference on each array it is passed, an atomic update of a counter on the way in
+# and another on the way out, and the world step's 17 arrays made these a fifth of the loop's
+# time (docs/performance.md).
+STEP_KERNEL = {"cache": True, "inline": "always"}
+
 ARMS = ("left", "right")
 ARM_INDEX = ("an arm index", " (0 left, 1 right)")     # an arm's number in messages
 JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow")
@@ -263,7 +269,7 @@ def _moved(rot, t):
             rot[6] * t[0] + rot[7] * t[1] + rot[8] * t[2])
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def _arm_points(rotations, translations, axes, tip, q, out):
     """Forward kinematics of one arm: world positions of its 4 joints and the scoop point.
 
@@ -347,7 +353,7 @@ def _command_to_velocity(command, max_speed):
     return (2.0 * command - 1.0) * max_speed
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def _integrate(q, command, max_speed, dt, lower, upper):
     """One Euler step of the joint angles under velocity commands, clipped to the limits
     (in place; compiled and unchecked: the step loop calls it)."""

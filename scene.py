@@ -51,7 +51,7 @@ from numba import njit
 
 import kinematics as kin
 from harness import checks as check
-from kinematics import _arm_points, _integrate
+from kinematics import STEP_KERNEL, _arm_points, _integrate
 
 N_TARGETS = 3
 SIDES = ("left", "middle", "right")
@@ -550,7 +550,7 @@ def check_context(context) -> np.ndarray:
     return arr.astype(np.uint8)
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def _segment_hits_sphere(p, q, centre, radius):
     """Parameter in [0, 1] where segment p->q first enters the sphere, or 2.0 if never."""
     d0, d1, d2 = q[0] - p[0], q[1] - p[1], q[2] - p[2]
@@ -569,7 +569,7 @@ def _segment_hits_sphere(p, q, centre, radius):
     return t if t <= 1.0 else 2.0
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def _segment_hits_box(p, q, lo, hi):
     """Parameter in [0, 1] where segment p->q first enters the box (slab method), or 2.0."""
     t_enter, t_exit = 0.0, 1.0
@@ -590,7 +590,7 @@ def _segment_hits_box(p, q, lo, hi):
     return t_enter
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def _first_contact(p, q, centres, radius, box_lo, box_hi, present):
     """Swept contact test of the scoop point along p->q (no tunnelling through thin objects).
 
@@ -611,7 +611,7 @@ def _first_contact(p, q, centres, radius, box_lo, box_hi, present):
     return best
 
 
-@njit(cache=True)
+@njit(**STEP_KERNEL)
 def _move_arm(q, command, max_speed, dt, chain, objects, present, points, p_prev):
     """One control step of the world, shared by the agent's step loop and the Gymnasium env.
 
