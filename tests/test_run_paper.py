@@ -261,8 +261,11 @@ def test_the_progress_of_a_killed_run_restarts_from_its_checkpoint(tmp_path):
     assert experiment.read_progress(out, "bandit", 0) == 0
 
 
-# A sweep of two runs on two workers, long enough to be stopped in its middle.
-SWEEP = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", "700",
+# A sweep of two runs on two workers, long enough to be stopped in its middle: its runs end
+# about a second after their first checkpoint here (at 700 trials, 0.4 s: the kill 0.3 s
+# after that checkpoint came too late once the step loop got faster).
+SWEEP_TRIALS = 2000
+SWEEP = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", str(SWEEP_TRIALS),
          "--checkpoint-every", "100", "--eval-every", "350", "--eval-trials", "2",
          "--final-eval-trials", "5", "--jobs", "2", "--no-progress"]
 SWEEP_SYSTEMS = ("c_grail", "smart_c_bandit")
@@ -336,7 +339,7 @@ def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
         assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
     saved = {system: pickle.load(open(path, "rb"))["agent"].trial for system in SWEEP_SYSTEMS
              for path in glob.glob(experiment.checkpoint_path(out, system, 0))}
-    assert saved and all(0 < trial < 700 for trial in saved.values())
+    assert saved and all(0 < trial < SWEEP_TRIALS for trial in saved.values())
     result = cli(*SWEEP, "--out", out)               # the same command resumes
     assert result.returncode == 0, result.stderr
     assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
