@@ -10,6 +10,7 @@ cache goes to a fresh folder for each change, so that every kernel is compiled f
 changed source. A change its test does not notice prints "passed": that rule has lost its test.
 """
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -79,8 +80,8 @@ CHANGES = [
      "attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=True, rng=rng)",
      "test_rule_held_out_trials_leave_the_experts_weights_untouched"),
     ("compiled loop: TD error's sign flipped", "expert.py",
-     "c.gamma, c.lr_critic, c.lr_actor, e.actor_w, e.actor_b,",
-     "c.gamma, -c.lr_critic, -c.lr_actor, e.actor_w, e.actor_b,",
+     "c.gamma, c.lr_critic, c.lr_actor, actor_w, actor_b,",
+     "c.gamma, -c.lr_critic, -c.lr_actor, actor_w, actor_b,",
      "test_rule_the_compiled_loop_learns_each_step_by_the_plain_td_update"),
 ]
 
@@ -109,6 +110,8 @@ def try_change(name: str, file: str, old: str, new: str, test: str) -> bool:
 
 
 if __name__ == "__main__":
+    # stopped (SIGTERM), it still puts the changed file back: try_change's ``finally``
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     words = sys.argv[1:]
     chosen = [c for c in CHANGES if not words or any(w in c[0] for w in words)]
     caught = [try_change(*change) for change in chosen]

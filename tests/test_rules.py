@@ -304,3 +304,19 @@ def test_rule_goal_matching_is_against_the_selected_goal_only():
         record = agent.run_trial()
         outcomes.append((record.goal, record.gm, record.outcome))
     assert outcomes == [(0, 0, "target:1"), (1, 1, "goal")]
+
+
+# --------------------------------------------------------------------------- the rules' script
+def test_every_change_of_the_mutation_script_finds_its_line_once_and_names_a_test_here():
+    """mutation/rules.py changes one line per rule: a rewrite of that line (or a renamed
+    test) must come with the rule's change written anew, or the script stops at it."""
+    import importlib.util
+    import os
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("rules", os.path.join(root, "mutation", "rules.py"))
+    rules = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rules)
+    here = open(os.path.abspath(__file__)).read()
+    for name, file, old, new, test in rules.CHANGES:
+        assert open(os.path.join(root, file)).read().count(old) == 1, name
+        assert old != new and f"def {test}(" in here, name
