@@ -36,7 +36,8 @@ from harness import plots
 from harness.experiment import CheckpointError, Experiment, ResultsError
 from scene import MAIN_SCENE, SCENES, SceneConfig
 
-PROGRESS_EVERY = 100        # trials between updates of a run's progress file
+PROGRESS_EVERY = 500        # trials between updates of a run's progress file (each synced to
+                            # disk, 0.4 ms: every 100 trials cost a 50,000-trial run 0.3-0.5 s)
 # Scheduling order: mean steps per trial over whole reference runs 266, 326, 111 and 53.
 LONGEST_FIRST = ("smart_c_bandit", "c_transfer", "c_grail", "bandit")
 SCHEDULER_TIMEOUT = 10      # s to reach a dask scheduler given by --scheduler
