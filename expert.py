@@ -328,7 +328,7 @@ def softmax(values, tau: float) -> list[float]:
     return [x / total for x in e]
 
 
-def draw_index(rng: np.random.Generator, p) -> int:
+def draw_index(rng: np.random.Generator, p: list[float]) -> int:
     """The index ``rng.choice(len(p), p=p)`` draws, drawn as it draws it: one uniform
     through the cumulative sum, so the same index and the same random stream (tested in
     tests/test_components.py). Without Generator.choice's argument checks, which take
@@ -336,7 +336,7 @@ def draw_index(rng: np.random.Generator, p) -> int:
     sum of a few probabilities is summed in Python floats, in numpy's order (left to right),
     and the count of its normalised values <= u is ``searchsorted(u, side="right")``."""
     total, cdf = 0.0, []
-    for x in (p.tolist() if isinstance(p, np.ndarray) else p):
+    for x in p:
         total += x
         cdf.append(total)
     u = rng.random()

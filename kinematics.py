@@ -52,8 +52,8 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 
 # What the step loop calls every step is compiled into it (numba's inlining): a compiled call
 # takes a reference on each array it is passed, an atomic update of a counter on the way in
-# and another on the way out, and the world step's 17 arrays made these a fifth of the loop's
-# time (docs/performance.md).
+# and another on the way out, and the world step's 17 references a call made these a fifth of
+# the loop's time (docs/performance.md).
 STEP_KERNEL = {"cache": True, "inline": "always"}
 
 ARMS = ("left", "right")

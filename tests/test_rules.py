@@ -7,6 +7,9 @@ lists the change made by hand for each and what the test then said). The transfe
 tests are kept small, one rule each, so that a change of the transfer rule itself changes
 one test.
 """
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 from test_agent import goal_seen_at, hit_attempt
@@ -19,6 +22,7 @@ from expert import N_FEATURES
 from harness import experiment, planning
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig, change_map, is_blue
 
+ROOT = Path(__file__).resolve().parent.parent
 NONE = np.zeros(N_OBSTACLES, np.uint8)
 NO_STEP = Transition(np.zeros(N_FEATURES), 0.0, np.zeros(4), np.zeros(4))   # not learnt from
 
@@ -310,13 +314,10 @@ def test_rule_goal_matching_is_against_the_selected_goal_only():
 def test_every_change_of_the_mutation_script_finds_its_line_once_and_names_a_test_here():
     """mutation/rules.py changes one line per rule: a rewrite of that line (or a renamed
     test) must come with the rule's change written anew, or the script stops at it."""
-    import importlib.util
-    import os
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    spec = importlib.util.spec_from_file_location("rules", os.path.join(root, "mutation", "rules.py"))
+    spec = importlib.util.spec_from_file_location("rules", ROOT / "mutation" / "rules.py")
     rules = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(rules)
-    here = open(os.path.abspath(__file__)).read()
+    here = Path(__file__).read_text()
     for name, file, old, new, test in rules.CHANGES:
-        assert open(os.path.join(root, file)).read().count(old) == 1, name
+        assert (ROOT / file).read_text().count(old) == 1, name
         assert old != new and f"def {test}(" in here, name
