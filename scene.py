@@ -343,6 +343,8 @@ class Scene:
 ARM_HALF_WIDTH = 0.012   # m, half width of the drawn arm links
 SCOOP_RADIUS = 0.018     # m, radius of the drawn scoop
 ARM_HALF_WIDTH2, SCOOP_RADIUS2 = ARM_HALF_WIDTH ** 2, SCOOP_RADIUS ** 2
+ARM_REACH = max(ARM_HALF_WIDTH, SCOOP_RADIUS) + 0.01   # m, beyond the arm's points: generous,
+                                                       # so that rounding cannot matter
 
 
 def _pixel_centres(x_range, y_range):
@@ -439,8 +441,8 @@ def _paint_disc(image, xs, ys, cx, cy, radius2, colour):
 @njit(cache=True)
 def _paint_arm(image, xs, ys, points, colour):
     px, py = _arm_outline(points)
-    reach = max(ARM_HALF_WIDTH, SCOOP_RADIUS) + 0.01      # generous: rounding cannot matter
-    x_lo, x_hi, y_lo, y_hi = min(px) - reach, max(px) + reach, min(py) - reach, max(py) + reach
+    x_lo, x_hi = min(px) - ARM_REACH, max(px) + ARM_REACH
+    y_lo, y_hi = min(py) - ARM_REACH, max(py) + ARM_REACH
     for r in range(xs.shape[0]):
         if not x_lo <= xs[r] <= x_hi:
             continue
@@ -453,11 +455,18 @@ def _paint_arm(image, xs, ys, points, colour):
 @njit(cache=True)
 def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
                   arms_before, arms_after, out):
-    """The touch's change map: the touched disc where it is the top object and no arm is."""
+    """The touch's change map: the touched disc where it is the top object and no arm is.
+    An arm is tested pixel by pixel only if its box, widened as in :func:`_paint_arm`, meets
+    the disc's: the idle arm, and often the acting one, never comes near (same map)."""
     cx, cy = centres[touched, 0], centres[touched, 1]
     above = 1
     while painter_order[above - 1] != touched:
         above += 1                      # painter_order[above:] is painted over the target
+    n_before = arms_before.shape[0]
+    near = np.zeros(n_before + arms_after.shape[0], dtype=np.bool_)
+    for a in range(near.shape[0]):
+        points = arms_before[a] if a < n_before else arms_after[a - n_before]
+        near[a] = _box_meets_disc(points, cx, cy, radius2)
     for r in range(xs.shape[0]):
         if (xs[r] - cx) * (xs[r] - cx) > radius2:  # the whole row is outside
             continue
@@ -474,12 +483,21 @@ def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radiu
                 else:
                     covered = _in_disc(x, y, centres[obj, 0], centres[obj, 1], radius2)
                 visible = visible and not covered
-            for arms in (arms_before, arms_after):
-                for a in range(arms.shape[0]):
-                    if visible:
-                        px, py = _arm_outline(arms[a])
-                        visible = not _on_arm(x, y, px, py)
+            for a in range(near.shape[0]):
+                if visible and near[a]:
+                    points = arms_before[a] if a < n_before else arms_after[a - n_before]
+                    px, py = _arm_outline(points)
+                    visible = not _on_arm(x, y, px, py)
             out[r, k] = visible
+
+
+@njit(cache=True)
+def _box_meets_disc(points, cx, cy, radius2):
+    """The box of the arm's points, widened by ARM_REACH, meets the box of the disc of centre
+    (cx, cy): else no pixel of the disc is on the arm."""
+    px, py = _arm_outline(points)
+    reach = ARM_REACH + math.sqrt(radius2)
+    return (min(px) - reach <= cx <= max(px) + reach) and (min(py) - reach <= cy <= max(py) + reach)
 
 
 @njit(cache=True)
