@@ -26,7 +26,7 @@ from actor_critic import Transition, noise_scale
 from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, _run_steps,
                     draw_index, mean, rbf_grid, softmax, td_update)
 from harness import checks as check
-from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
+from scene import FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")
 MOTIVATION_SIGNALS = ("absolute", "signed")
@@ -327,13 +327,16 @@ def _bits_to_str(bits: bytes) -> str:
 
 @dataclass
 class Attempt:
-    """What the time-step loop hands back: how the trial ended, and its last transition."""
+    """What the time-step loop hands back: how the trial ended, what the camera saw change
+    at its last step, and its last transition."""
     arm: int
     steps: int
     touched: int              # object id (scene._first_contact), NO_CONTACT at time-out
     q_trajectory: np.ndarray  # (steps + 1, 4) postures of the acting arm
     commands: np.ndarray      # (steps, 4) the commands o^n sent
     last_step: Transition     # the final transition, learnt once goal matching gives its reward
+    change: np.ndarray | None  # (60, 80) the camera's change map of the last step if it
+                               # touched a target (None otherwise: nothing switched on)
 
     def label(self, gm: int) -> str:
         """The outcome as the log prints it: "goal", "target:<k>", "obstacle:<k>", "timeout"."""
@@ -371,7 +374,8 @@ class Agent:
         every trial; ``act`` hands copies of what matters back in its Attempt."""
         t = self.config.max_steps
         self._buffers = StepBuffers(np.empty(N_FEATURES), np.empty(4), np.empty(4),
-                                    np.empty((t + 1, 4)), np.empty((t, 4)))
+                                    np.empty((t + 1, 4)), np.empty((t, 4)),
+                                    np.empty((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool))
 
     def __getstate__(self):          # checkpoints hold the state, not the scratch arrays
         state = self.__dict__.copy()
@@ -399,7 +403,7 @@ class Agent:
         phi_k, source = self.transfer_source(g, phi_g, prior_prob)    # Alg.1 L16, moved: IV-B.7
         acting = source or self.select_expert(record)                 # not in Alg.1: IV-B.5
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
-        event = self.camera_event(attempt, phi)                       # Alg.1 L25: the camera
+        event = self.camera_event(attempt)                            # Alg.1 L25: the camera
         gm = GM(event, goal.goal_map)                                 # Alg.1 L25
         self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26: last step
         new_goal = self.discover_goal(event, attempt.touched, gm)     # not in Alg.1: IV-B.2
@@ -512,10 +516,13 @@ class Agent:
         weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
                                expert.critic_w, expert.critic_b)
         steps, touched, last_step = _run_steps(q, self.chains[expert.arm], self.scene.objects,
-                                               phi, weights, constants, rng or self.rng, b)
+                                               self.scene.cameras[expert.arm], phi, weights,
+                                               constants, rng or self.rng, b)
+        target = NO_CONTACT < touched < FIRST_OBSTACLE_ID
         return Attempt(arm=expert.arm, steps=steps, touched=touched,
                        q_trajectory=b.q_log[:steps + 1].copy(),
-                       commands=b.command_log[:steps].copy(), last_step=last_step)
+                       commands=b.command_log[:steps].copy(), last_step=last_step,
+                       change=b.change.copy() if target else None)
 
     def step_constants(self, expert: Expert, learn: bool) -> StepConstants:
         """The numbers of ``expert``'s trial: its length, the noise's scale S = sd (1 - d)
@@ -525,14 +532,11 @@ class Agent:
                              c.noise_smoothing, kin.MAX_JOINT_SPEED, kin.DT, c.gamma,
                              c.lr_critic, c.lr_actor, learn)
 
-    def camera_event(self, attempt: Attempt, phi: np.ndarray) -> np.ndarray | None:
+    def camera_event(self, attempt: Attempt) -> np.ndarray | None:
         """The event of the trial's last step: what the camera saw change, as a normalised
-        map; None unless a target was touched, as only that switches something on."""
-        if attempt.touched == NO_CONTACT or attempt.touched >= FIRST_OBSTACLE_ID:
-            return None
-        before_q, after_q = attempt.q_trajectory[-2], attempt.q_trajectory[-1]
-        return normalised_event(self.scene.agent_touch_event(phi, attempt.touched, attempt.arm,
-                                                             before_q, after_q))
+        map; None unless a target was touched, as only that switches something on (the
+        step loop hands the change map of a touch back in the Attempt)."""
+        return None if attempt.change is None else normalised_event(attempt.change)
 
     def learn_last_step(self, expert: Expert, attempt: Attempt, gm: int, learn: bool) -> None:
         """The final transition's TD update, once GM has given its reward (V_t = 0)."""
@@ -634,7 +638,7 @@ class Agent:
         """No goal known yet: a random arm's untrained expert explores with its noise."""
         expert = self.explorers[int(self.rng.integers(2))]
         attempt = self.act(expert, phi, learn=False)
-        new_goal = self.discover_goal(self.camera_event(attempt, phi), attempt.touched)
+        new_goal = self.discover_goal(self.camera_event(attempt), attempt.touched)
         return TrialRecord(
             trial=self.trial, goal=-1, goal_target=-1, context=bits_to_str(phi), phi_g="",
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,

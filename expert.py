@@ -32,7 +32,7 @@ from numba import njit
 
 from actor_critic import Transition
 from kinematics import STEP_KERNEL, _arm_points
-from scene import NO_CONTACT, _move_arm
+from scene import FIRST_OBSTACLE_ID, NO_CONTACT, _arm_touch_change, _move_arm
 
 N_JOINTS = 4
 RBF_PER_DIM = 5          # per joint; _joint_factors writes the 5 factors out
@@ -46,8 +46,9 @@ ExpertArrays = namedtuple("ExpertArrays", "rbf_centres inv_two_sigma2 actor_w ac
 # speed, TD(0)'s rates, learning on/off.
 StepConstants = namedtuple("StepConstants", "n_steps noise_scale noise_smoothing max_speed dt "
                                             "gamma lr_critic lr_actor learn")
-# Scratch and output arrays: features, actor output, command; the postures and commands logged.
-StepBuffers = namedtuple("StepBuffers", "y o command q_log command_log")
+# Scratch and output arrays: features, actor output, command; the postures and commands logged,
+# and the camera's change map of a touched target (60 x 80 booleans).
+StepBuffers = namedtuple("StepBuffers", "y o command q_log command_log change")
 
 
 def rbf_grid(lower: np.ndarray, upper: np.ndarray, per_dim: int = RBF_PER_DIM):
@@ -213,17 +214,21 @@ def _td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_
 
 
 @njit(cache=True)
-def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
+def _run_steps(q, chain, objects, camera, present, expert, constants, rng, buffers):
     """Algorithm 1's time-step loop for one trial, up to ``constants.n_steps`` steps.
 
-    ``chain``: the acting arm (``kinematics.ChainArrays``); ``objects`` and ``present``: the
-    scene (``scene.ObjectArrays``) and the context's 9 bits; ``expert``: :data:`ExpertArrays`
+    ``chain``: the acting arm (``kinematics.ChainArrays``); ``objects``, ``camera`` and
+    ``present``: the scene (``scene.ObjectArrays``, the acting arm's ``scene.CameraArrays``)
+    and the context's 9 bits; ``expert``: :data:`ExpertArrays`
     (its weights are learnt in place); ``constants``: :data:`StepConstants`; ``rng``: the
     run's Generator; ``buffers``: :data:`StepBuffers`.
 
     Runs every step until the scoop touches an object or the time is up. Each step that
     does not end the trial is learnt from at once (reward 0). The last step's transition is
-    returned, not learnt: its reward needs the camera (goal matching), which the caller has.
+    returned, not learnt: its reward needs goal matching, which the caller does. If the last
+    step touched a target, the camera's change map of that step is written to
+    ``buffers.change`` (``scene.Scene.arm_touch_event``, the same kernel): the event that
+    goal matching reads (Alg.1 L25), computed here to spare a second call a trial.
     ``q`` ends at the final posture; ``q_log[t]`` is the posture after t steps,
     ``command_log[t]`` the command of step t + 1. The noise starts from 0.
 
@@ -278,6 +283,8 @@ def _run_steps(q, chain, objects, present, expert, constants, rng, buffers):
         y, y_next = y_next, y
     for _ in range(4 * (c.n_steps - t - 1)):        # the unused steps' draws, discarded
         rng.standard_normal()
+    if NO_CONTACT < hit < FIRST_OBSTACLE_ID:        # a target switched on: the camera's event
+        _arm_touch_change(objects, camera, present, hit, chain, q_log[t], q, buffers.change)
     return t + 1, hit, Transition(y.copy(), v_prev, o.copy(), command.copy())
 
 

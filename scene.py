@@ -206,6 +206,10 @@ SCENES = {
 # The objects as the compiled step loop reads them: one named bundle (the context's presence
 # bits travel apart, as they change every trial).
 ObjectArrays = namedtuple("ObjectArrays", "centres radius box_lo box_hi")
+# The camera as the step loop of one arm's trials reads it, for its touch events: the pixel
+# centres (world x of each row, y of each column), the painter's order (object ids, lowest
+# top first), the targets' squared radius, and the other arm's (5, 3) points at rest.
+CameraArrays = namedtuple("CameraArrays", "pixel_rows pixel_cols painter_order radius2 idle_arm")
 
 
 class Scene:
@@ -219,7 +223,6 @@ class Scene:
         c = self.config
         self.target_centres = np.array(c.target_centres, dtype=float)
         self.target_radius = float(c.target_radius)
-        self._set_home()
         boxes = np.array(c.boxes, dtype=float)
         self.box_lo = boxes[:, 0].copy()
         self.box_hi = boxes[:, 1].copy()
@@ -232,9 +235,11 @@ class Scene:
                  for t in range(N_TARGETS)]
         self._painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
                                         for _, kind, k in sorted(tops)])   # object ids
+        self._set_home()
 
     def __getstate__(self):         # the start posture's arrays are derived from the config
-        return {k: v for k, v in self.__dict__.items() if k not in ("home", "_rest_points")}
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("home", "_rest_points", "cameras")}
 
     def __setstate__(self, state):
         """Derived again from the config: a scene pickled by earlier code (a checkpoint from
@@ -247,6 +252,9 @@ class Scene:
         self.home.setflags(write=False)
         # each arm's points at rest there: the idle arm of every touch event
         self._rest_points = [kin.home_points(arm, self.home) for arm in kin.ARMS]
+        xs, ys = self._pixel_xy
+        self.cameras = [CameraArrays(xs, ys, self._painter_order, self.target_radius ** 2,
+                                     self._rest_points[1 - arm]) for arm in range(len(kin.ARMS))]
 
     # -- contexts -------------------------------------------------------------------------
     def sample_context(self, rng: np.random.Generator) -> np.ndarray:
@@ -320,23 +328,15 @@ class Scene:
         the joint angles ``q_before`` to ``q_after``, touched target ``touched``, the other
         arm at rest in the scene's start posture: the agent's call, once per touch, with both
         arms' points computed in the compiled kernel (the same map as ``touch_event`` given
-        ``kinematics.both_arms_points`` of each posture, tested)."""
-        return self.agent_touch_event(
-            check_context(context), check.index("touched", touched, N_TARGETS, "a target id"),
-            check.index("arm", arm, len(kin.ARMS), *kin.ARM_INDEX),
-            kin.check_q(q_before, "q_before"), kin.check_q(q_after, "q_after"))
-
-    def agent_touch_event(self, context: np.ndarray, touched: int, arm: int,
-                          q_before: np.ndarray, q_after: np.ndarray) -> np.ndarray:
-        """:meth:`arm_touch_event` without its input checks, for the agent, which hands it
-        the context it sampled and the contact and postures its own step loop returned
-        (the checks cost 3.6 us a touch)."""
-        out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
-        xs, ys = self._pixel_xy
-        _arm_touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
-                          self.target_centres, self.target_radius ** 2, touched,
-                          kin.arm_chain(kin.ARMS[arm]).arrays(), arm,
-                          self._rest_points[1 - arm], q_before, q_after, out)
+        ``kinematics.both_arms_points`` of each posture, tested). The agent's step loop
+        computes its touches' maps with the same kernel (``expert._run_steps``)."""
+        context = check_context(context)
+        touched = check.index("touched", touched, N_TARGETS, "a target id")
+        arm = check.index("arm", arm, len(kin.ARMS), *kin.ARM_INDEX)
+        out = np.empty((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
+        _arm_touch_change(self.objects, self.cameras[arm], context, touched,
+                          kin.arm_chain(kin.ARMS[arm]).arrays(), kin.check_q(q_before, "q_before"),
+                          kin.check_q(q_after, "q_after"), out)
         return out
 
 
@@ -501,15 +501,17 @@ def _box_meets_disc(points, cx, cy, radius2):
 
 
 @njit(cache=True)
-def _arm_touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
-                      chain, acting, home, q_before, q_after, out):
-    """:func:`_touch_change` with the acting arm's points at ``q_before`` and ``q_after``
-    (``chain``: its ``kinematics.ChainArrays``) and the other arm's ``home`` points."""
+def _arm_touch_change(objects, camera, context, touched, chain, q_before, q_after, out):
+    """:func:`_touch_change` of a touch by the arm of ``chain`` (its
+    ``kinematics.ChainArrays``), its points at ``q_before`` and ``q_after``, the other arm at
+    rest (``camera``: the acting arm's :data:`CameraArrays`); ``out`` is written whole."""
     before, after = np.empty((2, 5, 3)), np.empty((2, 5, 3))
-    before[1 - acting], after[1 - acting] = home, home
-    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_before, before[acting])
-    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_after, after[acting])
-    _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
+    before[1], after[1] = camera.idle_arm, camera.idle_arm   # the arms' order does not matter
+    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_before, before[0])
+    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_after, after[0])
+    out[:, :] = False
+    _touch_change(camera.pixel_rows, camera.pixel_cols, camera.painter_order, context,
+                  objects.box_lo, objects.box_hi, objects.centres, camera.radius2, touched,
                   before, after, out)
 
 

@@ -214,7 +214,7 @@ event = normalised_event(change)
 goal0 = explorer.known_goals[record.new_goal]
 print(f"changed pixels: {int(change.sum())}; event norm {np.linalg.norm(event):.3f}")
 print("the agent's event (Agent.camera_event, computed on the disc only) equals the frames':",
-      np.array_equal(explorer.camera_event(attempt, phi), event))
+      np.array_equal(explorer.camera_event(attempt), event))
 print("the stored goal map is that event:", np.array_equal(goal0.goal_map, event))
 print("new against no stored map:", is_new_goal(event, []),
       "| new against the stored one:", is_new_goal(event, [goal0.goal_map]))
@@ -319,7 +319,7 @@ no_boxes = np.zeros(N_OBSTACLES, np.uint8)
 trained = learner.best_expert(goal, no_boxes, learner.rng)
 centres, inv_two_sigma2 = learner.rbf[trained.arm]
 attempt = learner.act(trained, no_boxes, learn=False)         # one more trial, learning off
-gm_last = GM(learner.camera_event(attempt, no_boxes), goal.goal_map)
+gm_last = GM(learner.camera_event(attempt), goal.goal_map)
 q_path = attempt.q_trajectory
 WEIGHTS = ("actor_w", "actor_b", "critic_w", "critic_b")
 

@@ -501,7 +501,7 @@ def held_out_trials(agent: Agent, rng: np.random.Generator, trials_per_goal: int
         for _ in range(trials_per_goal):
             phi = agent.scene.sample_context(rng)
             attempt = agent.act(agent.best_expert(goal, phi, rng), phi, learn=False, rng=rng)
-            event = agent.camera_event(attempt, phi)
+            event = agent.camera_event(attempt)
             yield HeldOutTrial(goal, phi, attempt, GM(event, goal.goal_map))
 
 

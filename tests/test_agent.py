@@ -157,7 +157,7 @@ def hit_attempt(agent, obstacle, steps=30, arm=0, q=None):
     q = kin.HOME_ANGLES if q is None else np.asarray(q, float)
     return Attempt(arm=arm, steps=steps, touched=FIRST_OBSTACLE_ID + obstacle,
                    q_trajectory=np.array([kin.HOME_ANGLES, q]), commands=np.zeros((1, 4)),
-                   last_step=Transition(np.zeros(625), 0.0, np.zeros(4), np.zeros(4)))
+                   last_step=Transition(np.zeros(625), 0.0, np.zeros(4), np.zeros(4)), change=None)
 
 
 def goal_seen_at(agent, attempt, offset_px):

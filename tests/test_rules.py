@@ -210,7 +210,8 @@ def last_step(v_last: float, gm: int):
     y[7] = 1.0
     o, command = np.full(4, 0.5), np.full(4, 0.9)
     attempt = Attempt(arm=0, steps=5, touched=0, q_trajectory=np.zeros((6, 4)),
-                      commands=np.zeros((5, 4)), last_step=Transition(y, v_last, o, command))
+                      commands=np.zeros((5, 4)), last_step=Transition(y, v_last, o, command),
+                      change=None)
     agent.learn_last_step(expert, attempt, gm, learn=True)
     c = agent.config
     delta = trial_reward(c, 0, bool(gm)) + c.gamma * 0.0 - v_last
@@ -249,15 +250,11 @@ def test_rule_the_exploration_noise_is_scaled_by_1_minus_d():
 def test_rule_the_camera_masks_the_acting_arm_where_it_covers_the_target():
     """The left arm touches the left target from above: the event is the target's disc less
     the pixels the arm covers in the last two frames, not the whole disc."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
-    scene = agent.scene
+    scene = Scene()
     top = scene.target_centres[0] + [0, 0, scene.target_radius]
     q_after, _ = planning.solve_ik("left", top)
     q_before, _ = planning.solve_ik("left", top + [0, 0, 0.02], q_after)
-    attempt = Attempt(arm=0, steps=2, touched=0,
-                      q_trajectory=np.array([kin.HOME_ANGLES, q_before, q_after]),
-                      commands=np.zeros((2, 4)), last_step=NO_STEP)
-    event = agent.camera_event(attempt, NONE) > 0
+    event = scene.arm_touch_event(NONE, 0, 0, q_before, q_after)
     off = np.zeros(N_TARGETS, bool)
     on = np.array([True, False, False])
     disc = change_map(scene.render(NONE, off, []), scene.render(NONE, on, []))
@@ -266,6 +263,34 @@ def test_rule_the_camera_masks_the_acting_arm_where_it_covers_the_target():
     covered = disc & (arm[0] | arm[1])
     assert covered.sum() > 5                               # the arm hides part of the disc
     np.testing.assert_array_equal(event, disc & ~covered)
+
+
+def test_rule_the_step_loop_sees_a_touch_with_the_arm_in_its_last_two_postures():
+    """The change map the compiled step loop hands back with a touch of a target is the
+    scene's camera event of the attempt's last two postures (the acting arm covering part
+    of the disc in every touch here), and there is none without a target touched."""
+    touches = 0
+    for name in ("sealed", "open"):
+        scene = Scene(SceneConfig.preset(name))
+        agent = Agent(Config(max_steps=200), np.random.default_rng(0), scene)
+        rng = np.random.default_rng(1)
+        for i in range(150):
+            expert = agent._new_expert(i % 2)
+            expert.actor_w[:] = rng.normal(0, 0.3, expert.actor_w.shape)
+            phi = (rng.random(N_OBSTACLES) < 0.3).astype(np.uint8)
+            attempt = agent.act(expert, phi, learn=False)
+            if not 0 <= attempt.touched < FIRST_OBSTACLE_ID:
+                assert attempt.change is None and agent.camera_event(attempt) is None
+                continue
+            touches += 1
+            before, after = attempt.q_trajectory[-2], attempt.q_trajectory[-1]
+            expected = scene.arm_touch_event(phi, attempt.touched, attempt.arm, before, after)
+            at_home = scene.arm_touch_event(phi, attempt.touched, attempt.arm,
+                                            kin.HOME_ANGLES, kin.HOME_ANGLES)
+            assert (expected != at_home).any()                 # the arm's postures matter
+            np.testing.assert_array_equal(attempt.change, expected)
+            np.testing.assert_array_equal(agent.camera_event(attempt) > 0, expected)
+    assert touches > 30
 
 
 def test_rule_contact_is_swept_from_the_previous_scoop_point():
@@ -295,7 +320,8 @@ def test_rule_goal_matching_is_against_the_selected_goal_only():
     1 achieves goal 1, a known goal too (the goal selector and the arm are set by hand)."""
     home = kin.both_arms_points(0, kin.HOME_ANGLES)
     touch_1 = Attempt(arm=0, steps=3, touched=1, q_trajectory=np.array([kin.HOME_ANGLES] * 4),
-                      commands=np.zeros((3, 4)), last_step=NO_STEP)
+                      commands=np.zeros((3, 4)), last_step=NO_STEP,
+                      change=Scene().arm_touch_event(NONE, 1, 0, kin.HOME_ANGLES, kin.HOME_ANGLES))
     outcomes = []
     for selected in (0, 1):
         agent = Agent(Config.preset("c_grail", noise_sd=0.0), np.random.default_rng(0),

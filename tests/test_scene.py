@@ -242,9 +242,9 @@ def test_event_maps_equal_rendering_only_on_object_state_change(paths):
 
 
 def test_the_agents_touch_event_is_touch_event_of_both_arms_points():
-    """Scene.arm_touch_event and the agent's unchecked call (the arms' points computed in
-    the kernel) give the map of touch_event given kinematics.both_arms_points, arms over the
-    discs."""
+    """Scene.arm_touch_event (the arms' points computed in the kernel that the agent's step
+    loop calls) gives the map of touch_event given kinematics.both_arms_points, arms over
+    the discs."""
     rng = np.random.default_rng(3)
     raised = Scene(SceneConfig(home_angles=RAISED))     # the idle arm in view, in front
     for scene in (SCENE, Scene(), raised):
@@ -256,7 +256,6 @@ def test_the_agents_touch_event_is_touch_event_of_both_arms_points():
             expected = scene.touch_event(context, touched, kin.both_arms_points(a, before, scene.home),
                                          kin.both_arms_points(a, after, scene.home))
             np.testing.assert_array_equal(scene.arm_touch_event(context, touched, a, before, after), expected)
-            np.testing.assert_array_equal(scene.agent_touch_event(context, touched, a, before, after), expected)
     with pytest.raises(ValueError, match="arm must be an arm index"):
         SCENE.arm_touch_event(ALL, 0, 2, before, after)
     with pytest.raises(ValueError, match="q_after must have shape"):
