@@ -163,7 +163,7 @@ def CM(phi: np.ndarray, ucf: list[int]) -> tuple:
     built from different ucf_g of the same goal never collide.
     """
     bits = phi.tolist()
-    return tuple((int(k), bits[k]) for k in sorted(ucf))
+    return tuple([(k, bits[k]) for k in sorted(ucf)])
 
 
 def normalised_event(change: np.ndarray) -> np.ndarray | None:

@@ -328,7 +328,9 @@ def softmax(values, tau: float) -> list[float]:
     for bit (tests/test_components.py). The few values are Python floats and only the
     exponential is numpy's (math.exp differs from it in the last bit of about one value in
     twenty): 2 us a call instead of 4, twice a trial."""
-    z = [float(v) / tau for v in values]
+    if isinstance(values, np.ndarray):
+        values = values.tolist()        # Python floats: numpy's scalars divide slower
+    z = [v / tau for v in values]
     top = max(z)
     e = np.exp(np.array([x - top for x in z])).tolist()
     total = numpy_sum(e)
@@ -341,13 +343,19 @@ def draw_index(rng: np.random.Generator, p: list[float]) -> int:
     tests/test_components.py). Without Generator.choice's argument checks, which take
     about 25 us: two draws per trial would add 4-8% to the protocol's time. The cumulative
     sum of a few probabilities is summed in Python floats, in numpy's order (left to right),
-    and the count of its normalised values <= u is ``searchsorted(u, side="right")``."""
-    total, cdf = 0.0, []
+    and the count of its normalised values <= u (``searchsorted(u, side="right")``) is the
+    index of the first one above u, as they never decrease."""
+    total = 0.0
     for x in p:
         total += x
-        cdf.append(total)
     u = rng.random()
-    return sum(c / total <= u for c in cdf)
+    cumulative, index = 0.0, 0
+    for x in p:
+        cumulative += x
+        if cumulative / total > u:
+            break
+        index += 1
+    return index
 
 
 def mean(values: list) -> float:

@@ -231,6 +231,15 @@ def test_draw_index_is_the_draw_of_generator_choice():
         assert a.bit_generator.state == b.bit_generator.state
 
 
+@given(st.lists(st.floats(-1e3, 1e3) | st.sampled_from([0.0, 1.0]), min_size=1, max_size=6),
+       st.integers(0, 2 ** 32))
+def test_draw_index_is_the_draw_of_generator_choice_with_zeros_in_p(values, seed):
+    """tau = 0.01 makes exact zeros (exp underflows): a zero is never drawn, as in choice."""
+    p = softmax(values, 0.01)
+    a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+    assert [int(a.choice(len(p), p=p)) for _ in range(10)] == [draw_index(b, p) for _ in range(10)]
+
+
 @given(st.lists(st.floats(-1e6, 1e6) | st.floats(0, 1), min_size=1, max_size=200))
 def test_the_sum_helper_sums_in_numpys_order(values):
     assert numpy_sum(values) == float(np.add.reduce(np.array(values)))
