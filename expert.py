@@ -324,15 +324,17 @@ def numpy_sum(values: list) -> float:
 
 def softmax(values, tau: float) -> list[float]:
     """Softmax of values / tau, computed stably (the max subtracted: tau = 0.01 overflows
-    exp), as a list: ``e = np.exp(z - z.max()); e / e.sum()`` for ``z = values / tau``, bit
-    for bit (tests/test_components.py). The few values are Python floats and only the
-    exponential is numpy's (math.exp differs from it in the last bit of about one value in
-    twenty): 2 us a call instead of 4, twice a trial."""
+    exp), as a list: ``e = exp(z - max z); e / sum e`` for ``z = values / tau``, in Python
+    floats, the sum in numpy's order. math.exp (the C library's) differs from numpy's
+    vectorised exponential in the last bit of about one value in twenty; the selectors only
+    compare these numbers with a uniform draw and none is logged, so a draw changes only if
+    the uniform falls within about 1e-16 of a boundary (tests/test_components.py; no log
+    changed: docs/performance.md). Without numpy's three calls, 3-4 us less a trial."""
     if isinstance(values, np.ndarray):
         values = values.tolist()        # Python floats: numpy's scalars divide slower
     z = [v / tau for v in values]
     top = max(z)
-    e = np.exp(np.array([x - top for x in z])).tolist()
+    e = [math.exp(x - top) for x in z]
     total = numpy_sum(e)
     return [x / total for x in e]
 

@@ -126,14 +126,18 @@ def test_a_normalised_event_is_the_change_map_over_the_root_of_its_pixels(seed, 
 
 
 @given(st.lists(st.floats(-1e3, 1e3) | st.sampled_from([0.0, 0.3, 1.0]), min_size=1, max_size=12),
-       st.sampled_from([0.01, 0.05, 1.0, 0.3]))
-def test_the_softmax_helper_is_the_numpy_expression_bit_for_bit(values, tau):
-    """The selectors' draws read these numbers against a uniform: a last-bit change could
-    change a draw, so the helper must round as the plain numpy expression does."""
+       st.sampled_from([0.01, 0.05, 1.0, 0.3]), st.integers(0, 2 ** 32))
+def test_the_softmax_helper_is_the_numpy_expression_and_draws_as_it_does(values, tau, seed):
+    """The selectors' draws read these numbers against a uniform: the helper (math.exp) is
+    the plain numpy expression to the last bits, and the index drawn through it is the one
+    drawn through numpy's numbers, draw for draw."""
     z = np.asarray(values, dtype=float) / tau
     e = np.exp(z - z.max())
-    assert softmax(values, tau) == (e / e.sum()).tolist()
-    assert softmax(np.array(values), tau) == (e / e.sum()).tolist()
+    reference = (e / e.sum()).tolist()
+    for p in (softmax(values, tau), softmax(np.array(values), tau)):
+        np.testing.assert_allclose(p, reference, rtol=1e-14, atol=1e-300)
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        assert [draw_index(a, p) for _ in range(20)] == [draw_index(b, reference) for _ in range(20)]
 
 
 def test_context_matching_filters_phi_through_ucf():
