@@ -235,8 +235,8 @@ def trial_model(first: dict, later: dict) -> tuple[float, float]:
     s1, s2 = first["steps_per_trial"], later["steps_per_trial"]
     e1, e2 = 1 / first["trials_per_s"], 1 / later["trials_per_s"]
     per_step = (e1 - e2) / (s1 - s2) if abs(s1 - s2) > 20 else later["loop_us_per_step"] * 1e-6
-    if per_step <= 0:                        # noise: the later stretch's loop alone
-        per_step = later["loop_us_per_step"] * 1e-6
+    if per_step <= 0 or e2 - per_step * s2 <= 0:   # noise (a slope too steep or falling): the
+        per_step = later["loop_us_per_step"] * 1e-6  # later stretch's loop alone
     return e2 - per_step * s2, per_step
 
 

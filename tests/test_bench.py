@@ -59,6 +59,9 @@ def test_the_trial_model_is_the_line_through_two_stretches():
     assert abs(per_trial - 100e-6) < 1e-12 and abs(per_step - 1.2e-6) < 1e-15
     same = dict(later, steps_per_trial=105)          # too close to fit: the loop's own figure
     assert bench.trial_model(same, later)[1] == 1.4e-6
+    steep = dict(first, trials_per_s=1 / (100e-6 + 300 * 3.0e-6))   # a noisy first stretch:
+    per_trial, per_step = bench.trial_model(steep, later)            # the line's per-trial cost
+    assert per_step == 1.4e-6 and per_trial > 0                      # would be negative
 
 
 def test_the_account_of_a_measured_protocol_adds_up_to_its_wall_time(tmp_path):
