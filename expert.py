@@ -290,7 +290,8 @@ def _run_steps(q, chain, objects, camera, present, expert, constants, rng, buffe
 
 # ---------------------------------------------------------------------------------------
 # Once-a-trial arithmetic of the agent, here with the other code kept fast: each helper is
-# the plain numpy expression it names, the same numbers bit for bit (tests/test_components.py)
+# the plain numpy expression it names, the same numbers bit for bit but the softmax's last bits
+# (its docstring says why no draw depends on them; tests/test_components.py)
 # ---------------------------------------------------------------------------------------
 
 def numpy_sum(values: list) -> float:

@@ -457,16 +457,14 @@ def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radiu
                   arms_before, arms_after, out):
     """The touch's change map: the touched disc where it is the top object and no arm is.
     An arm is tested pixel by pixel only if its box, widened as in :func:`_paint_arm`, meets
-    the disc's: the idle arm, and often the acting one, never comes near (same map)."""
+    the disc's: an arm far from the target (the idle one, at the agent's touches) is
+    skipped, the same map."""
     cx, cy = centres[touched, 0], centres[touched, 1]
     above = 1
     while painter_order[above - 1] != touched:
         above += 1                      # painter_order[above:] is painted over the target
-    n_before = arms_before.shape[0]
-    near = np.zeros(n_before + arms_after.shape[0], dtype=np.bool_)
-    for a in range(near.shape[0]):
-        points = arms_before[a] if a < n_before else arms_after[a - n_before]
-        near[a] = _box_meets_disc(points, cx, cy, radius2)
+    arms = np.concatenate((arms_before, arms_after))     # either frame's arms mask a pixel
+    near = np.array([_box_meets_disc(arms[a], cx, cy, radius2) for a in range(arms.shape[0])])
     for r in range(xs.shape[0]):
         if (xs[r] - cx) * (xs[r] - cx) > radius2:  # the whole row is outside
             continue
@@ -483,10 +481,9 @@ def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radiu
                 else:
                     covered = _in_disc(x, y, centres[obj, 0], centres[obj, 1], radius2)
                 visible = visible and not covered
-            for a in range(near.shape[0]):
+            for a in range(arms.shape[0]):
                 if visible and near[a]:
-                    points = arms_before[a] if a < n_before else arms_after[a - n_before]
-                    px, py = _arm_outline(points)
+                    px, py = _arm_outline(arms[a])
                     visible = not _on_arm(x, y, px, py)
             out[r, k] = visible
 
