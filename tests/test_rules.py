@@ -267,8 +267,8 @@ def test_rule_the_camera_masks_the_acting_arm_where_it_covers_the_target():
 
 def test_rule_the_step_loop_sees_a_touch_with_the_arm_in_its_last_two_postures():
     """The change map the compiled step loop hands back with a touch of a target is the
-    scene's camera event of the attempt's last two postures (the acting arm covering part
-    of the disc in every touch here), and there is none without a target touched."""
+    scene's camera event of the attempt's last two postures (which differs, in every touch
+    here, from the event with the arm at home), and there is none without a target touched."""
     touches = 0
     for name in ("sealed", "open"):
         scene = Scene(SceneConfig.preset(name))
