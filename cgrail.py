@@ -9,8 +9,14 @@ learns one actor-critic expert per (goal, context, arm) and speeds that up by tr
 ``Agent.run_trial`` is Algorithm 1's loop body; each block is a method named in the
 paper's terms and each statement is tagged ``# Alg.1 L<n>``. The four compared systems
 (section V-B) are presets of one :class:`Config`: ``bandit``, ``c_transfer``,
-``smart_c_bandit`` and ``c_grail``. The compiled time-step loop lives in ``expert.py``;
-the experiment's files (logs, checkpoints, held-out trials) in ``harness/experiment.py``.
+``smart_c_bandit`` and ``c_grail``.
+
+The agent runs as it reads: plain Python and numpy, its expert's time-step loop in
+``actor_critic.py``, the world in ``kinematics.py`` (Pinocchio) and ``scene.py``. The
+hot paths can be swapped for compiled ones through one seam, :class:`Engine`: the package
+``compiled/`` holds them (``Agent(config, rng, engine=compiled.ENGINE)``), tested equal to
+these, per-trial log for log. The experiment's files (logs, checkpoints, held-out trials)
+live in ``harness/experiment.py``.
 """
 from __future__ import annotations
 
@@ -18,15 +24,15 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Callable
 
 import numpy as np
 
+import actor_critic
+import checks as check
 import kinematics as kin
-from actor_critic import Transition, noise_scale
-from expert import (N_FEATURES, Expert, ExpertArrays, StepBuffers, StepConstants, _run_steps,
-                    draw_index, mean, rbf_grid, softmax, td_update)
-from harness import checks as check
-from scene import FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES, NO_CONTACT, Scene
+from actor_critic import Attempt, Expert, StepConstants, noise_scale, rbf_grid
+from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, NO_CONTACT, Scene
 
 CONTEXT_DETECTION = ("none", "all", "smart")
 MOTIVATION_SIGNALS = ("absolute", "signed")
@@ -44,8 +50,10 @@ class Config:
     goal_tau: float = 0.01             # tau, softmax temperature of Pi
     goal_value_smoothing: float = 0.3  # gamma of the EMA Q(g|phi_g) <- Q + gamma (|Delta C| - Q)
     # -- competence predictor chi and CB-IM Delta C (section IV-B.9) --
-    chi_window: int = 20               # PT: chi(g|phi_g) is the success rate of the last PT tries
-    delta_c_window: int = 20           # PT again: Delta C compares two windows of PT predictions CP
+    chi_window: int = 20               # chi(g|phi_g) is the success rate of the last 20 tries
+                                       # (ours: the paper gives chi no window; PT's length)
+    delta_c_window: int = 20           # PT: Delta C compares two windows of PT predictions CP
+                                       # (the Appendix's Delta C equation, eq:IMs)
     motivation_signal: str = "absolute"  # what Q(g|phi_g) averages: |Delta C| or the signed Delta C
                                        # (docs/deviations.md: signed starves goals for good)
     # -- smart context detector (section IV-B.3) --
@@ -79,9 +87,10 @@ class Config:
     transfer_tests: int = 5            # trials of a source in the test (ours)
     transfer_noise: bool = True        # a transfer also copies the source's noise state d,
                                        # as a split does (docs/deviations.md)
-    inherit_at_split: bool = True      # a new phi_g starts from the experts of its parent, the
-                                       # known context of g without the newest feature (section
-                                       # III, "the context most similar"; Alg.1 L15-L17)
+    inherit_at_split: bool = True      # ours: a new phi_g starts from the experts of its
+                                       # parent, the known context of g without the newest
+                                       # feature (section III, "the context most similar";
+                                       # docs/deviations.md)
     # -- trial (section V-A) --
     max_steps: int = 700               # T, steps per trial
 
@@ -202,8 +211,8 @@ def chi(outcomes, pt: int) -> float:
 
 
 def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
-    """Delta C of eq. (4): (older mean, recent mean, recent - older) of the competence
-    predictions CP in two windows of PT attempts.
+    """Delta C, the Appendix's CB-IM equation (eq:IMs): (older mean, recent mean, recent -
+    older) of the competence predictions CP in two windows of PT attempts.
 
     recent = the mean of the last PT predictions, older = the mean of the PT before them;
     with fewer than 2 PT predictions the history is split into two halves (the oldest one
@@ -217,16 +226,17 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     if half == 0:
         return 0.0, 0.0, 0.0
     window = list(cp_history)[-2 * half:]
-    older, recent = mean(window[:half]), mean(window[half:])
+    older, recent = float(np.mean(window[:half])), float(np.mean(window[half:]))
     return older, recent, recent - older
 
 
 @dataclass
 class ContextRecord:
     """Everything C-GRAIL keeps for one (g, phi_g): Q, chi's window, CP, the experts."""
-    motivation: float = 0.0  # Alg.1 L5: the intrinsic motivation of (g, phi_g), the goal
-                             # selector's Q(g|phi_g): an EMA of Delta C (|Delta C| by default)
-    outcomes: deque = field(default_factory=deque)           # the last PT GM outcomes
+    goal_value: float = 0.0  # Q(g|phi_g), what the goal selector reads: the Appendix's EMA
+                             # (eq:EMA) of the intrinsic motivation Delta C of (g, phi_g)
+                             # (Alg.1 L5), of |Delta C| by default (the log's "motivation")
+    outcomes: deque = field(default_factory=deque)           # the last chi_window GM outcomes
     chi: float = 0.0         # chi(g|phi_g) now: the success rate of those PT attempts
     cp_history: deque = field(default_factory=deque)         # the last 2 PT predictions CP_i
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -325,66 +335,61 @@ def _bits_to_str(bits: bytes) -> str:
     return "".join(str(b) for b in bits)
 
 
-@dataclass
-class Attempt:
-    """What the time-step loop hands back: how the trial ended, what the camera saw change
-    at its last step, and its last transition."""
-    arm: int
-    steps: int
-    touched: int              # object id (scene._first_contact), NO_CONTACT at time-out
-    q_trajectory: np.ndarray  # (steps + 1, 4) postures of the acting arm
-    commands: np.ndarray      # (steps, 4) the commands o^n sent
-    last_step: Transition     # the final transition, learnt once goal matching gives its reward
-    change: np.ndarray | None  # (60, 80) the camera's change map of the last step if it
-                               # touched a target (None otherwise: nothing switched on)
+# ---------------------------------------------------------------------------------------
+# The seam: what runs the hot paths
+# ---------------------------------------------------------------------------------------
 
-    def label(self, gm: int) -> str:
-        """The outcome as the log prints it: "goal", "target:<k>", "obstacle:<k>", "timeout"."""
-        if gm:
-            return "goal"
-        if self.touched == NO_CONTACT:
-            return "timeout"
-        if self.touched >= FIRST_OBSTACLE_ID:
-            return f"obstacle:{self.touched - FIRST_OBSTACLE_ID}"
-        return f"target:{self.touched}"
+def softmax(values, tau: float) -> np.ndarray:
+    """The Appendix's softmax (eq:softmax) of values / tau, computed stably: the largest
+    value is subtracted first (at tau = 0.01, exp(Q / tau) overflows)."""
+    z = np.asarray(values, dtype=float) / tau
+    e = np.exp(z - z.max())
+    return e / e.sum()
+
+
+def softmax_draw(rng: np.random.Generator, values, tau: float) -> int:
+    """An index drawn with the probabilities softmax(values / tau): a selector's choice."""
+    p = softmax(values, tau)
+    return int(rng.choice(len(p), p=p))
+
+
+@dataclass(frozen=True)
+class Engine:
+    """What runs the agent's hot paths, the one seam between the model and its compiled
+    engine: the time-step loop of a trial, the last step's TD update and the selectors'
+    softmax draw. :data:`PLAIN` is the model itself; ``compiled.ENGINE`` runs the same
+    three fast, tested equal to these (tests/test_engines.py: the same per-trial log)."""
+    name: str
+    run_steps: Callable      # actor_critic.run_steps's arguments, an Attempt back
+    td_update: Callable      # actor_critic.td_update's
+    softmax_draw: Callable   # softmax_draw's
+
+
+PLAIN = Engine("plain", actor_critic.run_steps, actor_critic.td_update, softmax_draw)
 
 
 class Agent:
-    """The C-GRAIL architecture (or one of its three ablations, by ``config``)."""
+    """The C-GRAIL architecture (or one of its three ablations, by ``config``), run by
+    ``engine``: :data:`PLAIN`, this module and ``actor_critic.py`` as they read, or
+    ``compiled.ENGINE``, the same numbers fast."""
 
     def __init__(self, config: Config | None = None, rng: np.random.Generator | None = None,
-                 scene: Scene | None = None):
+                 scene: Scene | None = None, engine: Engine = PLAIN):
         if not isinstance(rng, np.random.Generator):
             raise ValueError("rng must be the run's numpy.random.Generator (no global RNG), "
                              f"got {rng!r}; make it with numpy.random.default_rng(seed)")
+        if not isinstance(engine, Engine):
+            raise ValueError(f"engine must be cgrail.PLAIN or compiled.ENGINE, got {engine!r}")
         self.config = config or Config()
         self.rng = rng
         self.scene = scene or Scene()
-        self.chains = [kin.arm_chain(arm).arrays() for arm in kin.ARMS]
-        self.rbf = [rbf_grid(c.lower, c.upper) for c in self.chains]
+        self.engine = engine
+        self.rbf = [rbf_grid(*kin.joint_limits(arm)) for arm in kin.ARMS]
         self.known_goals: list[Goal] = []                             # Alg.1 L1
         self.trial = 0
         self.n_experts = 0
         # Exploration before any goal is known: each arm's untrained expert and its noise.
         self.explorers = [self._new_expert(arm) for arm in range(2)]
-        self._make_buffers()
-
-    def _make_buffers(self):
-        """Scratch arrays of the step loop (features, output, command, postures), reused by
-        every trial; ``act`` hands copies of what matters back in its Attempt."""
-        t = self.config.max_steps
-        self._buffers = StepBuffers(np.empty(N_FEATURES), np.empty(4), np.empty(4),
-                                    np.empty((t + 1, 4)), np.empty((t, 4)),
-                                    np.empty((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool))
-
-    def __getstate__(self):          # checkpoints hold the state, not the scratch arrays
-        state = self.__dict__.copy()
-        del state["_buffers"]
-        return state
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self._make_buffers()
 
     # ---------------------------------------------------------------- Algorithm 1, L6-L35
     def run_trial(self) -> TrialRecord:
@@ -418,7 +423,7 @@ class Agent:
             steps=attempt.steps, outcome=attempt.label(gm), gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
             transfer_done=done, feature_added=added, hit_px=round(hit_px, 3),
-            contexts_created=created, new_goal=new_goal, motivation=record.motivation,
+            contexts_created=created, new_goal=new_goal, motivation=record.goal_value,
             transfer_from=phi_to_str(phi_k) if source is not None else "")
 
     # ---------------------------------------------------------------- blocks of Algorithm 1
@@ -462,8 +467,8 @@ class Agent:
     def select_goal(self, phi_g_of: list[tuple]) -> int:
         """Goal selector Pi: softmax (tau) over the known goals' Q(g|phi_g), each goal in
         its current context."""
-        q = [goal.contexts[phi_g].motivation for goal, phi_g in zip(self.known_goals, phi_g_of)]
-        return draw_index(self.rng, softmax(q, self.config.goal_tau))  # Alg.1 L19
+        q = [goal.contexts[phi_g].goal_value for goal, phi_g in zip(self.known_goals, phi_g_of)]
+        return self.engine.softmax_draw(self.rng, q, self.config.goal_tau)  # Alg.1 L19
 
     def transfer_source(self, g: int, phi_g: tuple,
                         prior_prob: float) -> tuple[tuple | None, Expert | None]:
@@ -498,31 +503,21 @@ class Agent:
 
     def select_expert(self, record: ContextRecord) -> Expert:
         """Expert selector: softmax (tau) over the arms' success EMAs for (g, phi_g)."""
-        arm = draw_index(self.rng, softmax(record.expert_values, self.config.expert_tau))
+        arm = self.engine.softmax_draw(self.rng, record.expert_values, self.config.expert_tau)
         return self._expert_of(record, arm)
 
     def act(self, expert: Expert, phi: np.ndarray, learn: bool,
             rng: np.random.Generator | None = None) -> Attempt:
-        """The time-step loop (Alg.1 L21-L26) for ``expert``'s arm, compiled in expert.py; it
-        learns from every step but the last, whose reward waits for goal matching
-        (:meth:`learn_last_step`).
+        """The time-step loop (Alg.1 L21-L26) for ``expert``'s arm (``actor_critic.run_steps``,
+        or the engine's); it learns from every step but the last, whose reward waits for goal
+        matching (:meth:`learn_last_step`).
 
         The noise is drawn inside the loop from ``rng`` (the run's by default), n_steps x 4
         draws whatever the trial's length.
         """
-        b = self._buffers
         q = self.scene.home.copy()                                    # Alg.1 L7: arms at home
-        constants = self.step_constants(expert, learn)
-        weights = ExpertArrays(*self.rbf[expert.arm], expert.actor_w, expert.actor_b,
-                               expert.critic_w, expert.critic_b)
-        steps, touched, last_step = _run_steps(q, self.chains[expert.arm], self.scene.objects,
-                                               self.scene.cameras[expert.arm], phi, weights,
-                                               constants, rng or self.rng, b)
-        target = NO_CONTACT < touched < FIRST_OBSTACLE_ID
-        return Attempt(arm=expert.arm, steps=steps, touched=touched,
-                       q_trajectory=b.q_log[:steps + 1].copy(),
-                       commands=b.command_log[:steps].copy(), last_step=last_step,
-                       change=b.change.copy() if target else None)
+        return self.engine.run_steps(expert, self.rbf[expert.arm], self.scene, phi, q,
+                                     self.step_constants(expert, learn), rng or self.rng)
 
     def step_constants(self, expert: Expert, learn: bool) -> StepConstants:
         """The numbers of ``expert``'s trial: its length, the noise's scale S = sd (1 - d)
@@ -543,8 +538,9 @@ class Agent:
         if not learn:
             return
         c = self.config
-        td_update(expert, attempt.last_step, trial_reward(c, attempt.touched, gm), 0.0,  # Alg.1 L26
-                  c.gamma, c.lr_critic, c.lr_actor)
+        self.engine.td_update(expert, attempt.last_step,                          # Alg.1 L26
+                              trial_reward(c, attempt.touched, gm), 0.0, c.gamma, c.lr_critic,
+                              c.lr_actor)
 
     def discover_goal(self, event: np.ndarray | None, touched: int, gm: int = 0) -> int:
         """GR-M: a novel event becomes a goal bound to the first free selector unit, with
@@ -575,8 +571,7 @@ class Agent:
         if attempt.touched < FIRST_OBSTACLE_ID:
             return -1, -1.0
         goal = self.known_goals[g]
-        scoop = kin.scoop_point(kin.ARMS[attempt.arm], attempt.q_trajectory[-1])
-        hit_px = self.scene.image_distance(scoop, goal.centroid)      # not in Alg.1: see below
+        hit_px = self.scene.image_distance(attempt.scoop, goal.centroid)  # not in Alg.1: below
         if (c.context_detection == "smart" and attempt.steps < c.max_steps           # Alg.1 L27
                 and prior_prob > c.competence_threshold
                 and hit_px <= c.detector_proximity_px):       # not in Alg.1: III's proximity
@@ -617,21 +612,23 @@ class Agent:
     def update_competence(self, g: int, phi_g: tuple, gm: int) -> tuple[float, float]:
         """chi from GM, posterior_prob, Delta C, and the goal selector's Q(g|phi_g).
 
-        Algorithm 1 L35 drives Q with posterior_prob - prior_prob, one trial's change of chi;
-        Q here follows the Appendix's eq. (4), the change between two windows of CP
-        predictions (docs/design.md)."""
+        Algorithm 1 L35 sets Delta C to posterior_prob - prior_prob, one trial's change of
+        chi; here Delta C is the Appendix's CB-IM equation (eq:IMs), the change between two
+        windows of CP predictions, and Q follows it by the Appendix's EMA (eq:EMA;
+        docs/design.md)."""
         c = self.config
         record = self.known_goals[g].contexts[phi_g]
         posterior_prob = record.add_outcome(gm, c.chi_window)         # Alg.1 L33, L34
         record.cp_history.append(posterior_prob)
         if len(record.cp_history) > 2 * c.delta_c_window:
             record.cp_history.popleft()
-        _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window)  # eq. (4)
+        _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window)  # Alg.1 L35
+        # Alg.1 L35 departs: Delta C is the Appendix's change between two windows of CP
+        # (eq:IMs, its window order read reversed: docs/design.md), not posterior_prob -
+        # prior_prob. Not in Alg.1: Q(g|phi_g) follows by the Appendix's EMA (eq:EMA), of
+        # |Delta C| by default (motivation_signal, docs/deviations.md).
         signal = abs(delta_c) if c.motivation_signal == "absolute" else delta_c
-        # Alg.1 L35, departs twice: Delta C is eq. (4)'s change between two windows of CP (the
-        # Appendix's window order read reversed, docs/design.md), not posterior_prob -
-        # prior_prob; and Q averages |Delta C| (motivation_signal, docs/deviations.md)
-        record.motivation += c.goal_value_smoothing * (signal - record.motivation)
+        record.goal_value += c.goal_value_smoothing * (signal - record.goal_value)
         return posterior_prob, delta_c
 
     def exploration_trial(self, phi: np.ndarray) -> TrialRecord:

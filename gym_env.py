@@ -29,7 +29,7 @@ from gymnasium.utils import seeding
 
 import kinematics as kin
 from cgrail import Config, trial_reward
-from harness import checks as check
+import checks as check
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene, SceneConfig,
                    _move_arm, check_context)
 

@@ -10,7 +10,8 @@ its cap, its middle and right boxes the inner part, low and high; the right targ
 box its outer third, its left and middle boxes the inner part, high and low; the centre
 target's boxes as in the open scene). All objects are anchored. A touched target "switches on"
 (turns green). A fixed camera sees the whole scene (section IV-B.2 and Appendix): here a
-top-down orthographic rasteriser producing an 80x60 RGB image, the arms drawn in blue.
+top-down orthographic rasteriser producing an 80x60 RGB image, the arms drawn in blue
+(:meth:`Scene.render`, numpy masks in the painter's order).
 
 Three named scenes (``SCENES``, ``SceneConfig.preset``, docs/scenes.md): ``sealed``, the
 main one (``SceneConfig()``), where every target is reachable by both arms, sealed by its
@@ -35,7 +36,9 @@ Gymnasium-style summary of one trial (the agent drives it, see ``cgrail.py``):
   start of each trial: each obstacle present independently with ``obstacle_prob`` (0.15 in
   the sealed and pie scenes, 0.25 in the open one; docs/deviations.md says why).
 - **Episode end.** As soon as the scoop point touches any object (a target or a present
-  obstacle), or after ``max_steps`` (700) steps.
+  obstacle), or after ``max_steps`` (700) steps. Contact is swept: the segment the scoop
+  point moved along in the step is tested against each sphere and each present box
+  (:meth:`Scene.contact`), so that no step tunnels through a thin box.
 
 Geometry (positions in metres, robot frame: z up, -x in front, +y to the robot's right)
 is set in :class:`SceneConfig`; docs/deviations.md says why these values.
@@ -43,15 +46,12 @@ is set in :class:`SceneConfig`; docs/deviations.md says why these values.
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+import checks as check
 import kinematics as kin
-from harness import checks as check
-from kinematics import STEP_KERNEL, _arm_points, _integrate
 
 N_TARGETS = 3
 SIDES = ("left", "middle", "right")
@@ -172,11 +172,11 @@ class SceneConfig:
         check.number("obstacle_prob", self.obstacle_prob, 0.0, 1.0)
         home = check.array("home_angles", self.home_angles, (kin.N_JOINTS,),
                            "4 joint angles (shoulder pitch, roll, yaw, elbow) in rad")
-        chain = kin.arm_chain(kin.ARMS[0])          # both arms have the same limits
-        if np.any(home < chain.lower) or np.any(home > chain.upper):
+        lower, upper = kin.joint_limits(kin.ARMS[0])   # both arms have the same limits
+        if np.any(home < lower) or np.any(home > upper):
             raise ValueError(f"home_angles {self.home_angles!r} must lie within the joint "
-                             f"limits {np.round(chain.lower, 3).tolist()} .. "
-                             f"{np.round(chain.upper, 3).tolist()}")
+                             f"limits {np.round(lower, 3).tolist()} .. "
+                             f"{np.round(upper, 3).tolist()}")
         for name in ("camera_x_range", "camera_y_range"):
             low, high = check.array(name, getattr(self, name), (2,), "low, high in metres")
             if not low < high:
@@ -203,17 +203,8 @@ SCENES = {
 }
 
 
-# The objects as the compiled step loop reads them: one named bundle (the context's presence
-# bits travel apart, as they change every trial).
-ObjectArrays = namedtuple("ObjectArrays", "centres radius box_lo box_hi")
-# The camera as the step loop of one arm's trials reads it, for its touch events: the pixel
-# centres (world x of each row, y of each column), the painter's order (object ids, lowest
-# top first), the targets' squared radius, and the other arm's (5, 3) points at rest.
-CameraArrays = namedtuple("CameraArrays", "pixel_rows pixel_cols painter_order radius2 idle_arm")
-
-
 class Scene:
-    """Objects of the scene as arrays the compiled step loop reads, plus the camera."""
+    """The scene's objects (target spheres, obstacle boxes) and its camera, as arrays."""
 
     def __init__(self, config: SceneConfig | None = None):
         if config is not None and not isinstance(config, SceneConfig):
@@ -226,35 +217,26 @@ class Scene:
         boxes = np.array(c.boxes, dtype=float)
         self.box_lo = boxes[:, 0].copy()
         self.box_hi = boxes[:, 1].copy()
-        self.objects = ObjectArrays(self.target_centres, self.target_radius, self.box_lo,
-                                    self.box_hi)
-        self._pixel_xy = _pixel_centres(c.camera_x_range, c.camera_y_range)
-        # Painter's order: the top-down camera sees the highest surface.
+        self.home = np.array(c.home_angles, dtype=float)   # each trial's start posture
+        self.home.setflags(write=False)
+        # The camera: world x of each pixel row, y of each column (the pixels' centres), and
+        # the painter's order (object ids, the lowest top surface first: the top-down camera
+        # sees the highest one).
+        self.pixel_rows, self.pixel_cols = _pixel_centres(c.camera_x_range, c.camera_y_range)
         tops = [(self.box_hi[k, 2], "box", k) for k in range(N_OBSTACLES)]
         tops += [(self.target_centres[t, 2] + self.target_radius, "target", t)
                  for t in range(N_TARGETS)]
-        self._painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
-                                        for _, kind, k in sorted(tops)])   # object ids
-        self._set_home()
+        self.painter_order = np.array([k + (FIRST_OBSTACLE_ID if kind == "box" else 0)
+                                       for _, kind, k in sorted(tops)])   # object ids
+        # The objects as Python floats, for the contact test's scalar arithmetic.
+        self._spheres = [tuple(centre) for centre in self.target_centres.tolist()]
+        self._boxes = list(zip(self.box_lo.tolist(), self.box_hi.tolist()))
 
-    def __getstate__(self):         # the start posture's arrays are derived from the config
-        return {k: v for k, v in self.__dict__.items()
-                if k not in ("home", "_rest_points", "cameras")}
+    def __getstate__(self):          # a checkpoint holds the settings; the arrays follow
+        return {"config": self.config}
 
     def __setstate__(self, state):
-        """Derived again from the config: a scene pickled by earlier code (a checkpoint from
-        before the start posture was a setting) starts at its config's, the default one."""
-        self.__dict__.update(state)
-        self._set_home()
-
-    def _set_home(self) -> None:
-        self.home = np.array(self.config.home_angles, dtype=float)   # each trial's start posture
-        self.home.setflags(write=False)
-        # each arm's points at rest there: the idle arm of every touch event
-        self._rest_points = [kin.home_points(arm, self.home) for arm in kin.ARMS]
-        xs, ys = self._pixel_xy
-        self.cameras = [CameraArrays(xs, ys, self._painter_order, self.target_radius ** 2,
-                                     self._rest_points[1 - arm]) for arm in range(len(kin.ARMS))]
+        self.__init__(state["config"])
 
     # -- contexts -------------------------------------------------------------------------
     def sample_context(self, rng: np.random.Generator) -> np.ndarray:
@@ -279,72 +261,76 @@ class Scene:
 
     # -- contact --------------------------------------------------------------------------
     def contact(self, p_from, p_to, context) -> int:
-        """Id of the first object the scoop touches moving p_from -> p_to (-1 if none)."""
-        return int(_first_contact(check.array("p_from", p_from, (3,), "x, y, z in metres"),
-                                  check.array("p_to", p_to, (3,), "x, y, z in metres"),
-                                  self.target_centres, self.target_radius,
-                                  self.box_lo, self.box_hi, check_context(context)))
+        """Id of the first object the scoop point touches moving from p_from to p_to: a
+        target 0..2, an obstacle FIRST_OBSTACLE_ID + k for a present obstacle k, or
+        NO_CONTACT (-1). The segment is swept, so that a step never tunnels through a box."""
+        p = check.array("p_from", p_from, (3,), "x, y, z in metres").tolist()
+        q = check.array("p_to", p_to, (3,), "x, y, z in metres").tolist()
+        present = check_context(context)
+        first_t, first = 2.0, NO_CONTACT          # 2.0: beyond the segment's end
+        for i, centre in enumerate(self._spheres):
+            t = segment_hits_sphere(p, q, centre, self.target_radius)
+            if t < first_t:
+                first_t, first = t, i
+        for k, (lo, hi) in enumerate(self._boxes):
+            if present[k]:
+                t = segment_hits_box(p, q, lo, hi)
+                if t < first_t:
+                    first_t, first = t, FIRST_OBSTACLE_ID + k
+        return first
 
     # -- camera ---------------------------------------------------------------------------
     def render(self, context, targets_on, arm_points_list) -> np.ndarray:
-        """The 60x80 RGB camera frame: present obstacles, targets, then the blue arms.
+        """The 60x80 RGB camera frame: the present obstacles and the targets in the
+        painter's order, then the arms in blue.
 
-        ``arm_points_list``: for each arm, its (5, 3) points from ``kinematics._arm_points``
-        (4 joint origins and the scoop), drawn as thick blue segments and a scoop disc.
+        ``arm_points_list``: for each arm, its (5, 3) points (``kinematics.arm_points``: 4
+        joint origins and the scoop), drawn as thick segments and a scoop disc.
         """
         context = check_context(context)
         targets_on = check_targets_on(targets_on)
         arms = check_arm_points("arm_points_list", arm_points_list)
+        x, y = np.meshgrid(self.pixel_rows, self.pixel_cols, indexing="ij")  # each pixel's centre
         image = np.empty((IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
-        xs, ys = self._pixel_xy
-        _rasterise(image, xs, ys, self._painter_order, context, targets_on, self.box_lo,
-                   self.box_hi, self.target_centres, self.target_radius ** 2, arms)
+        image[:] = BACKGROUND
+        for obj in self.painter_order:
+            if obj >= FIRST_OBSTACLE_ID:
+                k = obj - FIRST_OBSTACLE_ID
+                if context[k]:
+                    lo, hi = self.box_lo[k], self.box_hi[k]
+                    image[(lo[0] <= x) & (x <= hi[0]) & (lo[1] <= y) & (y <= hi[1])] = OBSTACLE_COLOUR
+            else:
+                cx, cy = self.target_centres[obj, :2]
+                disc = (x - cx) ** 2 + (y - cy) ** 2 <= self.target_radius ** 2
+                image[disc] = TARGET_ON if targets_on[obj] else TARGET_OFF
+        for points in arms:
+            image[on_arm(x, y, points)] = ARM_BLUE
         return image
 
-
     def touch_event(self, context, touched: int, arms_before, arms_after) -> np.ndarray:
-        """Change map of the step in which target ``touched`` switches on.
-
-        Frames are rendered only where the scene's object state changes: between any other
-        two consecutive frames only the arms move, and blue pixels are excluded from change
-        detection, so their change maps are empty (tests/test_scene.py checks this against
-        rendering every step). Between the two frames of the touch only the touched disc
-        changes colour, so the map is computed on that disc alone: its pixels not covered by
-        a higher object nor blue in either frame (equal to ``change_map`` of the two
-        rendered frames, tested).
-        """
-        context = check_context(context)
+        """The camera's change map of the step in which target ``touched`` switches on
+        (section IV-B.2): the frame before (every target off, the arms at ``arms_before``)
+        against the frame after (that target on, the arms at ``arms_after``), outside the
+        arms' blue. A step that touches no target changes no pixel but the arms' (the
+        objects are anchored), so its map is empty and needs no frames
+        (tests/test_scene.py checks this against rendering every step)."""
         touched = check.index("touched", touched, N_TARGETS, "a target id")
-        out = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
-        xs, ys = self._pixel_xy
-        _touch_change(xs, ys, self._painter_order, context, self.box_lo, self.box_hi,
-                      self.target_centres, self.target_radius ** 2, touched,
-                      check_arm_points("arms_before", arms_before),
-                      check_arm_points("arms_after", arms_after), out)
-        return out
+        lit = np.zeros(N_TARGETS, dtype=bool)
+        lit[touched] = True
+        return change_map(self.render(context, np.zeros(N_TARGETS, dtype=bool), arms_before),
+                          self.render(context, lit, arms_after))
 
     def arm_touch_event(self, context, touched: int, arm: int, q_before, q_after) -> np.ndarray:
         """:meth:`touch_event` of the step in which ``arm`` (0 left, 1 right), moving from
         the joint angles ``q_before`` to ``q_after``, touched target ``touched``, the other
-        arm at rest in the scene's start posture: the agent's call, once per touch, with both
-        arms' points computed in the compiled kernel (the same map as ``touch_event`` given
-        ``kinematics.both_arms_points`` of each posture, tested). The agent's step loop
-        computes its touches' maps with the same kernel (``expert._run_steps``)."""
-        context = check_context(context)
-        touched = check.index("touched", touched, N_TARGETS, "a target id")
+        arm at rest in the scene's start posture: the event the step loop observes."""
         arm = check.index("arm", arm, len(kin.ARMS), *kin.ARM_INDEX)
-        out = np.empty((IMAGE_HEIGHT, IMAGE_WIDTH), dtype=bool)
-        _arm_touch_change(self.objects, self.cameras[arm], context, touched,
-                          kin.arm_chain(kin.ARMS[arm]).arrays(), kin.check_q(q_before, "q_before"),
-                          kin.check_q(q_after, "q_after"), out)
-        return out
+        return self.touch_event(context, touched, kin.both_arms_points(arm, q_before, self.home),
+                                kin.both_arms_points(arm, q_after, self.home))
 
 
 ARM_HALF_WIDTH = 0.012   # m, half width of the drawn arm links
 SCOOP_RADIUS = 0.018     # m, radius of the drawn scoop
-ARM_HALF_WIDTH2, SCOOP_RADIUS2 = ARM_HALF_WIDTH ** 2, SCOOP_RADIUS ** 2
-ARM_REACH = max(ARM_HALF_WIDTH, SCOOP_RADIUS) + 0.01   # m, beyond the arm's points: generous,
-                                                       # so that rounding cannot matter
 
 
 def _pixel_centres(x_range, y_range):
@@ -357,159 +343,18 @@ def _pixel_centres(x_range, y_range):
     return rows, cols
 
 
-# The compiled camera. The per-pixel helpers take scalars and tuples, not arrays: a numba
-# call with an array argument costs a reference count update, which per pixel dominated.
-@njit(cache=True)
-def _rasterise(image, xs, ys, painter_order, context, targets_on, box_lo, box_hi, centres,
-               radius2, arms):
-    """Paint the frame: background, objects from the lowest top surface up, the arms last."""
-    for r in range(image.shape[0]):
-        for k in range(image.shape[1]):
-            for ch in range(3):
-                image[r, k, ch] = BACKGROUND[ch]
-    for obj in painter_order:
-        if obj >= FIRST_OBSTACLE_ID:
-            b = obj - FIRST_OBSTACLE_ID
-            if context[b]:
-                _paint_box(image, xs, ys, box_lo[b], box_hi[b], OBSTACLE_COLOUR)
-        else:
-            _paint_disc(image, xs, ys, centres[obj, 0], centres[obj, 1], radius2,
-                        TARGET_ON if targets_on[obj] else TARGET_OFF)
-    for arm in range(arms.shape[0]):
-        _paint_arm(image, xs, ys, arms[arm], ARM_BLUE)
-
-
-@njit(cache=True)
-def _in_box(x, y, lo0, lo1, hi0, hi1):
-    """The (x, y) footprint of a box contains the point."""
-    return lo0 <= x <= hi0 and lo1 <= y <= hi1
-
-
-@njit(cache=True)
-def _in_disc(x, y, cx, cy, radius2):
-    """The disc (a sphere seen from above) contains the point."""
-    dx, dy = x - cx, y - cy
-    return dx * dx + dy * dy <= radius2
-
-
-@njit(cache=True)
-def _arm_outline(points):
-    """The arm's 5 points seen from above, as two tuples (x's, y's)."""
-    return ((points[0, 0], points[1, 0], points[2, 0], points[3, 0], points[4, 0]),
-            (points[0, 1], points[1, 1], points[2, 1], points[3, 1], points[4, 1]))
-
-
-@njit(cache=True)
-def _on_arm(x, y, px, py):
-    """The arm covers the point: its scoop disc, or one of its 4 links drawn thick."""
-    if _in_disc(x, y, px[4], py[4], SCOOP_RADIUS2):
-        return True
-    for s in range(4):
-        ax, ay = px[s], py[s]
-        d0, d1 = px[s + 1] - ax, py[s + 1] - ay
+def on_arm(x, y, points) -> np.ndarray:
+    """Which of the pixels (x, y: their centres) the arm of ``points`` covers, seen from
+    above: its scoop disc, or one of its 4 links drawn ARM_HALF_WIDTH thick (each pixel's
+    distance to the nearest point of the link)."""
+    covered = (x - points[4, 0]) ** 2 + (y - points[4, 1]) ** 2 <= SCOOP_RADIUS ** 2
+    for a, b in zip(points[:-1], points[1:]):
+        d0, d1 = b[0] - a[0], b[1] - a[1]
         length2 = d0 * d0 + d1 * d1
-        t = 0.0 if length2 == 0.0 else min(max(((x - ax) * d0 + (y - ay) * d1) / length2,
-                                               0.0), 1.0)
-        ex, ey = x - ax - t * d0, y - ay - t * d1    # the point to its nearest link point
-        if ex * ex + ey * ey <= ARM_HALF_WIDTH2:
-            return True
-    return False
-
-
-@njit(cache=True)
-def _paint_box(image, xs, ys, lo, hi, colour):
-    for r in range(xs.shape[0]):
-        if not lo[0] <= xs[r] <= hi[0]:          # the whole row is outside
-            continue
-        for k in range(ys.shape[0]):
-            if _in_box(xs[r], ys[k], lo[0], lo[1], hi[0], hi[1]):
-                for ch in range(3):
-                    image[r, k, ch] = colour[ch]
-
-
-@njit(cache=True)
-def _paint_disc(image, xs, ys, cx, cy, radius2, colour):
-    for r in range(xs.shape[0]):
-        if (xs[r] - cx) * (xs[r] - cx) > radius2:  # the whole row is outside
-            continue
-        for k in range(ys.shape[0]):
-            if _in_disc(xs[r], ys[k], cx, cy, radius2):
-                for ch in range(3):
-                    image[r, k, ch] = colour[ch]
-
-
-@njit(cache=True)
-def _paint_arm(image, xs, ys, points, colour):
-    px, py = _arm_outline(points)
-    x_lo, x_hi = min(px) - ARM_REACH, max(px) + ARM_REACH
-    y_lo, y_hi = min(py) - ARM_REACH, max(py) + ARM_REACH
-    for r in range(xs.shape[0]):
-        if not x_lo <= xs[r] <= x_hi:
-            continue
-        for k in range(ys.shape[0]):
-            if y_lo <= ys[k] <= y_hi and _on_arm(xs[r], ys[k], px, py):
-                for ch in range(3):
-                    image[r, k, ch] = colour[ch]
-
-
-@njit(cache=True)
-def _touch_change(xs, ys, painter_order, context, box_lo, box_hi, centres, radius2, touched,
-                  arms_before, arms_after, out):
-    """The touch's change map: the touched disc where it is the top object and no arm is.
-    An arm is tested pixel by pixel only if its box, widened as in :func:`_paint_arm`, meets
-    the disc's: an arm far from the target (the idle one, at the agent's touches) is
-    skipped, the same map."""
-    cx, cy = centres[touched, 0], centres[touched, 1]
-    above = 1
-    while painter_order[above - 1] != touched:
-        above += 1                      # painter_order[above:] is painted over the target
-    arms = np.concatenate((arms_before, arms_after))     # either frame's arms mask a pixel
-    near = np.array([_box_meets_disc(arms[a], cx, cy, radius2) for a in range(arms.shape[0])])
-    for r in range(xs.shape[0]):
-        if (xs[r] - cx) * (xs[r] - cx) > radius2:  # the whole row is outside
-            continue
-        for k in range(ys.shape[0]):
-            x, y = xs[r], ys[k]
-            if not _in_disc(x, y, cx, cy, radius2):
-                continue
-            visible = True
-            for obj in painter_order[above:]:
-                if obj >= FIRST_OBSTACLE_ID:
-                    b = obj - FIRST_OBSTACLE_ID
-                    covered = context[b] != 0 and _in_box(x, y, box_lo[b, 0], box_lo[b, 1],
-                                                          box_hi[b, 0], box_hi[b, 1])
-                else:
-                    covered = _in_disc(x, y, centres[obj, 0], centres[obj, 1], radius2)
-                visible = visible and not covered
-            for a in range(arms.shape[0]):
-                if visible and near[a]:
-                    px, py = _arm_outline(arms[a])
-                    visible = not _on_arm(x, y, px, py)
-            out[r, k] = visible
-
-
-@njit(cache=True)
-def _box_meets_disc(points, cx, cy, radius2):
-    """The box of the arm's points, widened by ARM_REACH, meets the box of the disc of centre
-    (cx, cy): else no pixel of the disc is on the arm."""
-    px, py = _arm_outline(points)
-    reach = ARM_REACH + math.sqrt(radius2)
-    return (min(px) - reach <= cx <= max(px) + reach) and (min(py) - reach <= cy <= max(py) + reach)
-
-
-@njit(cache=True)
-def _arm_touch_change(objects, camera, context, touched, chain, q_before, q_after, out):
-    """:func:`_touch_change` of a touch by the arm of ``chain`` (its
-    ``kinematics.ChainArrays``), its points at ``q_before`` and ``q_after``, the other arm at
-    rest (``camera``: the acting arm's :data:`CameraArrays`); ``out`` is written whole."""
-    before, after = np.empty((2, 5, 3)), np.empty((2, 5, 3))
-    before[1], after[1] = camera.idle_arm, camera.idle_arm   # the arms' order does not matter
-    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_before, before[0])
-    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q_after, after[0])
-    out[:, :] = False
-    _touch_change(camera.pixel_rows, camera.pixel_cols, camera.painter_order, context,
-                  objects.box_lo, objects.box_hi, objects.centres, camera.radius2, touched,
-                  before, after, out)
+        t = np.zeros_like(x) if length2 == 0.0 else np.clip(
+            ((x - a[0]) * d0 + (y - a[1]) * d1) / length2, 0.0, 1.0)
+        covered |= (x - a[0] - t * d0) ** 2 + (y - a[1] - t * d1) ** 2 <= ARM_HALF_WIDTH ** 2
+    return covered
 
 
 def check_arm_points(name: str, arm_points) -> np.ndarray:
@@ -567,9 +412,9 @@ def check_context(context) -> np.ndarray:
     return arr.astype(np.uint8)
 
 
-@njit(**STEP_KERNEL)
-def _segment_hits_sphere(p, q, centre, radius):
-    """Parameter in [0, 1] where segment p->q first enters the sphere, or 2.0 if never."""
+def segment_hits_sphere(p, q, centre, radius: float) -> float:
+    """Where the segment p -> q first enters the sphere, as a fraction in [0, 1] of the way
+    (0 if p is inside already), or 2.0 if it never does (p, q, centre: 3 floats each)."""
     d0, d1, d2 = q[0] - p[0], q[1] - p[1], q[2] - p[2]
     f0, f1, f2 = p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]
     c = f0 * f0 + f1 * f1 + f2 * f2 - radius * radius
@@ -577,71 +422,30 @@ def _segment_hits_sphere(p, q, centre, radius):
         return 0.0
     a = d0 * d0 + d1 * d1 + d2 * d2
     b = f0 * d0 + f1 * d1 + f2 * d2
-    if a == 0.0 or b >= 0.0:
+    if a == 0.0 or b >= 0.0:                # not moving, or moving away
         return 2.0
     disc = b * b - a * c
-    if disc < 0.0:
+    if disc < 0.0:                          # the line misses the sphere
         return 2.0
-    t = (-b - math.sqrt(disc)) / a
+    t = (-b - math.sqrt(disc)) / a          # the nearer root of |p + t d - centre| = radius
     return t if t <= 1.0 else 2.0
 
 
-@njit(**STEP_KERNEL)
-def _segment_hits_box(p, q, lo, hi):
-    """Parameter in [0, 1] where segment p->q first enters the box (slab method), or 2.0."""
+def segment_hits_box(p, q, lo, hi) -> float:
+    """Where the segment p -> q first enters the box [lo, hi], as a fraction in [0, 1] of
+    the way, or 2.0 if it never does: the slab method, the segment clipped to each axis's
+    slab in turn."""
     t_enter, t_exit = 0.0, 1.0
     for k in range(3):
         d = q[k] - p[k]
-        if d == 0.0:
+        if d == 0.0:                        # parallel to this slab: inside it or never
             if p[k] < lo[k] or p[k] > hi[k]:
                 return 2.0
         else:
-            t0 = (lo[k] - p[k]) / d
-            t1 = (hi[k] - p[k]) / d
+            t0, t1 = (lo[k] - p[k]) / d, (hi[k] - p[k]) / d
             if t0 > t1:
                 t0, t1 = t1, t0
-            t_enter = max(t_enter, t0)
-            t_exit = min(t_exit, t1)
+            t_enter, t_exit = max(t_enter, t0), min(t_exit, t1)
             if t_enter > t_exit:
                 return 2.0
     return t_enter
-
-
-@njit(**STEP_KERNEL)
-def _first_contact(p, q, centres, radius, box_lo, box_hi, present):
-    """Swept contact test of the scoop point along p->q (no tunnelling through thin objects).
-
-    Returns the id of the object entered first: a target 0..2, an obstacle 3 + k for a
-    present obstacle k, or -1 (NO_CONTACT). Compiled and unchecked: Python code calls
-    :meth:`Scene.contact`, which checks the context.
-    """
-    best_t, best = 2.0, -1
-    for i in range(centres.shape[0]):
-        t = _segment_hits_sphere(p, q, centres[i], radius)
-        if t < best_t:
-            best_t, best = t, i
-    for k in range(box_lo.shape[0]):
-        if present[k]:
-            t = _segment_hits_box(p, q, box_lo[k], box_hi[k])
-            if t < best_t:
-                best_t, best = t, centres.shape[0] + k
-    return best
-
-
-@njit(**STEP_KERNEL)
-def _move_arm(q, command, max_speed, dt, chain, objects, present, points, p_prev):
-    """One control step of the world, shared by the agent's step loop and the Gymnasium env.
-
-    Commands in [0, 1] -> joint velocities -> integrated angles (within the limits) -> the
-    arm's FK ``points`` -> swept contact of the scoop from ``p_prev`` (then set to the new
-    scoop point). ``chain``: ``kinematics.ChainArrays``; ``objects``: :data:`ObjectArrays`;
-    ``present``: the context's 9 bits. Updates ``q``, ``points`` and ``p_prev`` in place;
-    returns the id of the object touched on the way, or -1. Compiled and unchecked: the step
-    loop and the Gymnasium environment (which checks its action and context) call it.
-    """
-    _integrate(q, command, max_speed, dt, chain.lower, chain.upper)
-    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
-    hit = _first_contact(p_prev, points[4], objects.centres, objects.radius, objects.box_lo,
-                        objects.box_hi, present)
-    p_prev[0], p_prev[1], p_prev[2] = points[4, 0], points[4, 1], points[4, 2]
-    return hit

@@ -12,6 +12,7 @@ import hashlib
 import numpy as np
 import pytest
 
+import compiled
 from cgrail import Agent, Config, TrialRecord
 
 FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
@@ -27,7 +28,7 @@ GOLDEN = {
 
 def golden(system, trials=TRIALS, seed=SEED):
     """sha256 of the repr of the records' tuples of ``trials`` trials of ``system``."""
-    agent = Agent(Config.preset(system), np.random.default_rng(seed))
+    agent = Agent(Config.preset(system), np.random.default_rng(seed), engine=compiled.ENGINE)
     records = [dataclasses.astuple(agent.run_trial()) for _ in range(trials)]
     return hashlib.sha256(repr(records).encode()).hexdigest(), records
 

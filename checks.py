@@ -1,9 +1,9 @@
-"""Checks of what a setting or a public function is given, shared by every module.
+"""Checks of what a setting or a public function is given, shared by the model and the harness.
 
 Each check returns the value it was given (as an array, for arrays) or raises a ValueError
 that names the argument, the value and what is allowed, so that bad input is refused where
-it enters, never by a traceback from deep inside. The compiled kernels (names starting with
-``_``) trust their inputs: they are called only by code that checked them.
+it enters, never by a traceback from deep inside. The compiled kernels (``compiled/``)
+trust their inputs: they are called only by code that checked them.
 """
 from __future__ import annotations
 

@@ -1,16 +1,11 @@
-"""Actor-critic experts and the compiled time-step loop of Algorithm 1 (lines 21-26).
+"""Algorithm 1's time-step loop (lines 21-26) compiled: the expert's equations of
+``actor_critic.py`` fused into one numba kernel with the world's step (``compiled/world.py``)
+and the arm's chain (``compiled/chain.py``).
 
-What is modelled (paper, section IV-B.6 "Experts" and the Appendix): each expert reads the 4
-joint angles of its arm through Gaussian radial basis functions on a 5^4 grid, has a linear
-critic ``V = u . y + b_V`` and a logistic actor ``o = sigmoid(W y + b)`` with 4 outputs, sends
-``o^n = clip(o + n, 0, 1)`` with ``n`` filtered Gaussian noise of scale ``S = sd (1 - d)``, and
-learns by TD(0). ``actor_critic.py`` writes these equations in plain numpy, and is the place to
-read them; this module runs them fast, and the tests check it against that reference.
-
-:func:`_run_steps` is the inner loop (act, integrate, observe, update) compiled with numba;
-with ``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python (tests/test_step_loop.py
-compares the two). All sums are written out (no BLAS calls). The compiled kernels trust their
-inputs and are private (``_``); the agent's methods are the checked way in.
+:func:`_run_steps` is the inner loop (act, integrate, observe, update); with
+``NUMBA_DISABLE_JIT=1`` the very same source runs as plain Python (tests/test_step_loop.py
+compares the two). All sums are written out (no BLAS calls). The kernels trust their inputs:
+``compiled.engine.run_steps`` builds every one.
 
 The 625-term passes of the critic and the actor are compiled with
 ``fastmath={"reassoc", "contract"}`` (:data:`SUMS`): summed in one running total they are
@@ -19,8 +14,7 @@ splits them into vector lanes (the five sums of a step: 0.73 -> 0.26 us); contra
 multiply-add (a weight's update, a term of a sum) is one fused instruction that rounds once
 instead of twice, which halves the arithmetic of the TD pass, the loop's bound. The last bits
 then differ from the plain equations': an updated weight by at most one rounding, values
-and outputs by ~1e-15, and the per-trial logs are identical: the golden log test, and every
-line of the reference protocol (docs/performance.md).
+and outputs by ~1e-15, and the per-trial logs are identical (tests/test_engines.py).
 """
 from __future__ import annotations
 
@@ -30,61 +24,19 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from actor_critic import Transition
-from kinematics import STEP_KERNEL, _arm_points
-from scene import FIRST_OBSTACLE_ID, NO_CONTACT, _arm_touch_change, _move_arm
+from actor_critic import RBF_PER_DIM, Transition
+from compiled.chain import STEP_KERNEL, arm_points_into
+from compiled.world import _arm_touch_change, _move_arm
+from scene import FIRST_OBSTACLE_ID, NO_CONTACT
 
-N_JOINTS = 4
-RBF_PER_DIM = 5          # per joint; _joint_factors writes the 5 factors out
 SUMS = {"reassoc", "contract"}   # fastmath flags of the 625-term passes (module docstring)
-N_FEATURES = RBF_PER_DIM ** N_JOINTS   # 625
 
 # The step loop's inputs as named bundles (numba compiles namedtuples of arrays and numbers).
 # One expert: its RBF grid and its weights (updated in place).
 ExpertArrays = namedtuple("ExpertArrays", "rbf_centres inv_two_sigma2 actor_w actor_b critic_w critic_b")
-# One trial's numbers: its length, the noise's scale S = sd (1 - d) and smoothing, the arm's
-# speed, TD(0)'s rates, learning on/off.
-StepConstants = namedtuple("StepConstants", "n_steps noise_scale noise_smoothing max_speed dt "
-                                            "gamma lr_critic lr_actor learn")
 # Scratch and output arrays: features, actor output, command; the postures and commands logged,
 # and the camera's change map of a touched target (60 x 80 booleans).
 StepBuffers = namedtuple("StepBuffers", "y o command q_log command_log change")
-
-
-def rbf_grid(lower: np.ndarray, upper: np.ndarray, per_dim: int = RBF_PER_DIM):
-    """Centres (4, per_dim) spanning each joint's range, and 1 / (2 sigma_d^2) per joint.
-
-    sigma_d is set so that an input midway between two neighbouring centres activates both
-    at 0.5 along that dimension: exp(-(h/2)^2 / (2 sigma^2)) = 0.5 (Appendix, eq. RBF).
-    """
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    centres = np.linspace(lower, upper, per_dim, axis=1)
-    spacing = (upper - lower) / (per_dim - 1)
-    inv_two_sigma2 = np.log(2.0) / (0.5 * spacing) ** 2
-    return centres, inv_two_sigma2
-
-
-class Expert:
-    """One actor-critic expert: the policy pi_{g, phi_g} of one arm (weights start at 0)."""
-
-    def __init__(self, arm: int, expert_id: int):
-        self.arm = arm
-        self.expert_id = expert_id
-        self.actor_w = np.zeros((N_JOINTS, N_FEATURES))
-        self.actor_b = np.zeros(N_JOINTS)
-        self.critic_w = np.zeros(N_FEATURES)
-        self.critic_b = np.zeros(1)
-        self.noise_decrease = 0.0     # d: EMA of the expert's success per trial
-
-    def copy_policy_from(self, source: "Expert", with_noise: bool = False) -> None:
-        """Transfer: the source's actor and critic become this expert's (and its noise
-        state d only ``with_noise``, as when a new context starts from its parent's)."""
-        self.actor_w[:] = source.actor_w
-        self.actor_b[:] = source.actor_b
-        self.critic_w[:] = source.critic_w
-        self.critic_b[:] = source.critic_b
-        if with_noise:
-            self.noise_decrease = source.noise_decrease
 
 
 @njit(cache=True)
@@ -217,17 +169,17 @@ def _td_update_and_act(y, y_next, o, command, v_prev, v_next, reward, gamma, lr_
 def _run_steps(q, chain, objects, camera, present, expert, constants, rng, buffers):
     """Algorithm 1's time-step loop for one trial, up to ``constants.n_steps`` steps.
 
-    ``chain``: the acting arm (``kinematics.ChainArrays``); ``objects``, ``camera`` and
-    ``present``: the scene (``scene.ObjectArrays``, the acting arm's ``scene.CameraArrays``)
+    ``chain``: the acting arm (``compiled.chain.ChainArrays``); ``objects``, ``camera`` and
+    ``present``: the scene (``compiled.world.ObjectArrays``, the acting arm's ``CameraArrays``)
     and the context's 9 bits; ``expert``: :data:`ExpertArrays`
-    (its weights are learnt in place); ``constants``: :data:`StepConstants`; ``rng``: the
+    (its weights are learnt in place); ``constants``: ``actor_critic.StepConstants``; ``rng``: the
     run's Generator; ``buffers``: :data:`StepBuffers`.
 
     Runs every step until the scoop touches an object or the time is up. Each step that
     does not end the trial is learnt from at once (reward 0). The last step's transition is
     returned, not learnt: its reward needs goal matching, which the caller does. If the last
     step touched a target, the camera's change map of that step is written to
-    ``buffers.change`` (``scene.Scene.arm_touch_event``, the same kernel): the event that
+    ``buffers.change`` (``compiled.world.arm_touch_event``, the same kernel): the event that
     goal matching reads (Alg.1 L25), computed here to spare a second call a trial.
     ``q`` ends at the final posture; ``q_log[t]`` is the posture after t steps,
     ``command_log[t]`` the command of step t + 1. The noise starts from 0.
@@ -238,10 +190,10 @@ def _run_steps(q, chain, objects, camera, present, expert, constants, rng, buffe
     where trials end.
 
     Returns (steps taken, id of the object touched or -1, the last step's
-    ``actor_critic.Transition``).
+    ``actor_critic.Transition``, the scoop point at the end).
 
-    Compiled and unchecked (a wrong shape reads or writes past an array): ``Agent.act``
-    builds every input.
+    Compiled and unchecked (a wrong shape reads or writes past an array):
+    ``compiled.engine.run_steps`` builds every input.
     """
     c = constants
     # The bundles' arrays as locals, read once: each read of a bundle's field inside the
@@ -255,7 +207,7 @@ def _run_steps(q, chain, objects, camera, present, expert, constants, rng, buffe
     points = np.empty((5, 3))
     noise = np.zeros(4)
     q_log[0] = q
-    _arm_points(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
+    arm_points_into(chain.rotations, chain.translations, chain.axes, chain.tip, q, points)
     p_prev = points[4].copy()
     rbf_features(q, centres, inv_two_sigma2, y)
     v_prev = _value_and_action(y, actor_w, actor_b, critic_w, critic_b, o)
@@ -285,90 +237,10 @@ def _run_steps(q, chain, objects, camera, present, expert, constants, rng, buffe
         rng.standard_normal()
     if NO_CONTACT < hit < FIRST_OBSTACLE_ID:        # a target switched on: the camera's event
         _arm_touch_change(objects, camera, present, hit, chain, q_log[t], q, buffers.change)
-    return t + 1, hit, Transition(y.copy(), v_prev, o.copy(), command.copy())
+    return t + 1, hit, Transition(y.copy(), v_prev, o.copy(), command.copy()), p_prev
 
 
-# ---------------------------------------------------------------------------------------
-# Once-a-trial arithmetic of the agent, here with the other code kept fast: each helper is
-# the plain numpy expression it names, the same numbers bit for bit but the softmax's last bits
-# (its docstring says why no draw depends on them; tests/test_components.py)
-# ---------------------------------------------------------------------------------------
-
-def numpy_sum(values: list) -> float:
-    """``float(np.add.reduce(values))`` of a list of floats, bit for bit, in Python floats:
-    numpy's pairwise order (left to right below 8 values; eight running sums, added in pairs,
-    then the rest, up to 128 values), numpy itself beyond that (tests/test_components.py)."""
-    n = len(values)
-    if n < 8:
-        total = 0.0
-        for x in values:
-            total += x
-        return total
-    if n > 128:
-        return float(np.add.reduce(np.asarray(values, dtype=float)))
-    r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
-    whole = n - n % 8
-    for i in range(8, whole, 8):
-        r0 += values[i]
-        r1 += values[i + 1]
-        r2 += values[i + 2]
-        r3 += values[i + 3]
-        r4 += values[i + 4]
-        r5 += values[i + 5]
-        r6 += values[i + 6]
-        r7 += values[i + 7]
-    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    for i in range(whole, n):
-        total += values[i]
-    return total
-
-
-def softmax(values, tau: float) -> list[float]:
-    """Softmax of values / tau, computed stably (the max subtracted: tau = 0.01 overflows
-    exp), as a list: ``e = exp(z - max z); e / sum e`` for ``z = values / tau``, in Python
-    floats, the sum in numpy's order. math.exp (the C library's) differs from numpy's
-    vectorised exponential in the last bit of about one value in twenty; the selectors only
-    compare these numbers with a uniform draw and none is logged, so a draw changes only if
-    the uniform falls within about 1e-16 of a boundary (tests/test_components.py; no log
-    changed: docs/performance.md). Without numpy's three calls, 3-4 us less a trial."""
-    if isinstance(values, np.ndarray):
-        values = values.tolist()        # Python floats: numpy's scalars divide slower
-    z = [v / tau for v in values]
-    top = max(z)
-    e = [math.exp(x - top) for x in z]
-    total = numpy_sum(e)
-    return [x / total for x in e]
-
-
-def draw_index(rng: np.random.Generator, p: list[float]) -> int:
-    """The index ``rng.choice(len(p), p=p)`` draws, drawn as it draws it: one uniform
-    through the cumulative sum, so the same index and the same random stream (tested in
-    tests/test_components.py). Without Generator.choice's argument checks, which take
-    about 25 us: two draws per trial would add 4-8% to the protocol's time. The cumulative
-    sum of a few probabilities is summed in Python floats, in numpy's order (left to right),
-    and the count of its normalised values <= u (``searchsorted(u, side="right")``) is the
-    index of the first one above u, as they never decrease."""
-    total = 0.0
-    for x in p:
-        total += x
-    u = rng.random()
-    cumulative, index = 0.0, 0
-    for x in p:
-        cumulative += x
-        if cumulative / total > u:
-            break
-        index += 1
-    return index
-
-
-def mean(values: list) -> float:
-    """``float(np.mean(values))`` of a list of floats, bit for bit: :func:`numpy_sum` and the
-    division. 0.7 us for Delta C's 20 values instead of 1.5 (np.mean's reduction without its
-    wrapper), twice a trial."""
-    return numpy_sum(values) / len(values)
-
-
-def td_update(expert: Expert, step: Transition, reward: float, v_next: float, gamma: float,
+def td_update(expert, step: Transition, reward: float, v_next: float, gamma: float,
               lr_critic: float, lr_actor: float) -> float:
     """``actor_critic.td_update``, compiled: the same weights bit for bit (no fused
     multiply-add here), a few us instead of 15. The agent's last step of each trial."""
