@@ -184,12 +184,12 @@ def run_steps(expert: Expert, rbf, scene: Scene, phi, q, constants: StepConstant
     v, o = critic_value(y, expert.critic_w, expert.critic_b), actor_output(y, expert.actor_w,
                                                                            expert.actor_b)
     noise = np.zeros(kin.N_JOINTS)
-    for t in range(c.n_steps):                                        # Alg.1 L21
+    for t in range(c.n_steps):                                        # Alg.1 L8, L21
         noise = filtered_noise(noise, rng.standard_normal(4), c.noise_smoothing, c.noise_scale)
         sent = command(o, noise)                                      # Alg.1 L22
         q = kin.integrate(q, sent, c.max_speed, c.dt, lower, upper)   # Alg.1 L23
         scoop, before = kin.scoop_point(arm, q), scoop
-        touched = scene.contact(before, scoop, phi)                   # Alg.1 L23: the world
+        touched = scene.first_contact(before, scoop, phi)             # Alg.1 L23: the world
         postures.append(q)
         commands.append(sent)
         step = Transition(y, v, o, sent)

@@ -538,9 +538,9 @@ class Agent:
         if not learn:
             return
         c = self.config
-        self.engine.td_update(expert, attempt.last_step,                          # Alg.1 L26
-                              trial_reward(c, attempt.touched, gm), 0.0, c.gamma, c.lr_critic,
-                              c.lr_actor)
+        self.engine.td_update(expert, attempt.last_step,
+                              trial_reward(c, attempt.touched, gm), 0.0,          # Alg.1 L26
+                              c.gamma, c.lr_critic, c.lr_actor)
 
     def discover_goal(self, event: np.ndarray | None, touched: int, gm: int = 0) -> int:
         """GR-M: a novel event becomes a goal bound to the first free selector unit, with

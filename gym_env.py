@@ -1,9 +1,10 @@
 """The reaching scene as a goal-conditioned Gymnasium environment: ``CGrail/ICubReach-v0``.
 
 So that other agents (SAC with HER, PPO, other curricula) can be compared on the task of the
-paper. It runs the very same world step as the C-GRAIL agent's compiled loop
-(``scene._move_arm``: commands -> joint velocities -> integration within the limits -> Pinocchio
--checked FK -> swept contact) and the same reward rule (``cgrail.trial_reward``).
+paper. It runs the very same world step as the C-GRAIL agent's loop
+(``actor_critic.run_steps``: commands -> joint velocities -> integration within the limits
+(``kinematics.integrate``) -> Pinocchio's FK -> swept contact (``Scene.contact``)) and the
+same reward rule (``cgrail.trial_reward``).
 Needs the optional extra: ``pip install -e '.[gym]'``.
 
 - **Observation** (Dict): ``observation`` = the 4 joint angles of the arm in use followed by
@@ -31,7 +32,7 @@ import kinematics as kin
 from cgrail import Config, trial_reward
 import checks as check
 from scene import (FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene, SceneConfig,
-                   _move_arm, check_context)
+                   check_context)
 
 ENV_ID = "CGrail/ICubReach-v0"
 WORKSPACE = 1.0       # m, bound of the goal spaces (the scene fits in a 0.5 m cube)
@@ -54,8 +55,8 @@ class ICubReachEnv(gym.Env):
         self.rewards = Config()                  # the paper's reward numbers
         self.max_steps = self.rewards.max_steps if max_steps is None else \
             int(check.whole("max_steps", max_steps))
-        lower = np.minimum(*(kin.arm_chain(a).lower for a in kin.ARMS))
-        upper = np.maximum(*(kin.arm_chain(a).upper for a in kin.ARMS))
+        lower = np.minimum(*(kin.joint_limits(a)[0] for a in kin.ARMS))
+        upper = np.maximum(*(kin.joint_limits(a)[1] for a in kin.ARMS))
         goal_box = spaces.Box(-WORKSPACE, WORKSPACE, (3,), dtype=np.float64)
         self.observation_space = spaces.Dict({
             "observation": spaces.Box(np.concatenate([lower, np.zeros(N_OBSTACLES)]),
@@ -65,7 +66,6 @@ class ICubReachEnv(gym.Env):
             "desired_goal": goal_box,
         })
         self.action_space = spaces.Box(0.0, 1.0, (4,), dtype=np.float32)
-        self._points = np.empty((5, 3))
         self._p_prev = np.empty(3)
         self._achieved = np.empty(3)
 
@@ -86,12 +86,10 @@ class ICubReachEnv(gym.Env):
             context = self.scene.sample_context(self.np_random)
         self.context = context.copy()
         self.goal, self.arm = int(goal), arm
-        self.chain = kin.arm_chain(arm).arrays()      # as the compiled world step takes it
+        self.limits = kin.joint_limits(arm)
         self.q = self.scene.home.copy()
-        kin._arm_points(self.chain.rotations, self.chain.translations, self.chain.axes,
-                        self.chain.tip, self.q, self._points)
-        self._p_prev[:] = self._points[4]
-        self._achieved[:] = self._points[4]
+        self._p_prev[:] = kin.scoop_point(arm, self.q)
+        self._achieved[:] = self._p_prev
         self.t, self.touched = 0, NO_CONTACT
         return self._observation(), self._info()
 
@@ -105,12 +103,13 @@ class ICubReachEnv(gym.Env):
         command = np.clip(check.array("action", action, self.action_space.shape,
                                       "4 commands in [0, 1], 0.5 = rest"), 0.0, 1.0)
         start = self._p_prev.copy()
-        hit = _move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain,
-                        self.scene.objects, self.context, self._points, self._p_prev)
+        self.q = kin.integrate(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, *self.limits)
+        scoop = kin.scoop_point(self.arm, self.q)
+        hit = self.scene.first_contact(start, scoop, self.context)
+        self._p_prev[:] = scoop
         self.t += 1
         self.touched = int(hit)
-        self._achieved[:] = self._points[4] if hit == NO_CONTACT else \
-            self._entry_point(start, self._points[4], hit)
+        self._achieved[:] = scoop if hit == NO_CONTACT else self._entry_point(start, scoop, hit)
         terminated = hit != NO_CONTACT
         truncated = not terminated and self.t >= self.max_steps
         info = self._info(timed_out=truncated)

@@ -166,17 +166,27 @@ def arm_points(arm: str, q) -> np.ndarray:
     """Forward kinematics: the world positions of ``arm``'s 4 joints and its scoop point at
     joint angles ``q``, a (5, 3) array (Pinocchio's ``forwardKinematics``; the other arm's
     angles do not move this one)."""
-    model, data, slots, joints, scoop, configuration = _arm_model(ARMS[check_arm(arm)])
-    configuration = configuration.copy()
-    configuration[slots] = check_q(q)
-    pin.forwardKinematics(model, data, configuration)
-    pin.updateFramePlacement(model, data, scoop)
-    return np.array([data.oMi[j].translation for j in joints] + [data.oMf[scoop].translation])
+    model, data, scoop = _forward_kinematics(arm, q)
+    joints = _arm_model(ARMS[check_arm(arm)])[3]
+    return np.array([data.oMi[j].translation for j in joints]
+                    + [pin.updateFramePlacement(model, data, scoop).translation])
 
 
 def scoop_point(arm: str, q) -> np.ndarray:
-    """World position of ``arm``'s scoop point at joint angles ``q``."""
-    return arm_points(arm, q)[4]
+    """World position of ``arm``'s scoop point at joint angles ``q``: the one point that
+    touches objects."""
+    model, data, scoop = _forward_kinematics(arm, q)
+    return pin.updateFramePlacement(model, data, scoop).translation.copy()
+
+
+def _forward_kinematics(arm: str, q):
+    """Pinocchio's forward kinematics of the reduced model with ``arm`` at ``q`` (the other
+    arm at home): (model, data holding every joint's placement, the scoop's frame id)."""
+    model, data, slots, _, scoop, configuration = _arm_model(ARMS[check_arm(arm)])
+    configuration = configuration.copy()
+    configuration[slots] = check_q(q)
+    pin.forwardKinematics(model, data, configuration)
+    return model, data, scoop
 
 
 def both_arms_points(acting_arm: int, q, home=HOME) -> list[np.ndarray]:
@@ -209,4 +219,4 @@ def command_to_velocity(command, max_speed: float):
 def integrate(q, command, max_speed: float, dt: float, lower, upper) -> np.ndarray:
     """One Euler step of the joint angles under velocity commands, clipped to the limits:
     the new angles (Alg.1 L23)."""
-    return np.clip(q + command_to_velocity(command, max_speed) * dt, lower, upper)
+    return np.minimum(np.maximum(q + command_to_velocity(command, max_speed) * dt, lower), upper)

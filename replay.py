@@ -84,7 +84,7 @@ def _robot(viewer):
     """Pinocchio's MeshcatVisualizer of the whole iCub on ``viewer`` (collision meshes)."""
     import pinocchio as pin
     from pinocchio.visualize import MeshcatVisualizer
-    model, _ = kin._full_model()
+    model, _ = kin.full_model()
     urdf, _, package_dir = kin.icub_paths()
     geoms = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION, package_dirs=[package_dir])
     viz = MeshcatVisualizer(model, geoms, geoms)

@@ -149,6 +149,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
             state = ex.load_checkpoint(out, system, seed) if resumed else \
                 ex.fresh_state(exp, system, seed)
         agent, log = state["agent"], state["log"]
+        agent.engine = ex.ENGINES[exp.engine]      # a resumed agent runs on the engine asked
         start = agent.trial
         state["started_at"].append(start)          # 0, then each resume's checkpoint
         steps = 0
@@ -710,6 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "tcp://HOST:PORT or HOST:PORT; with ray, ray://HOST:PORT, HOST:PORT or auto "
                    "(default: start a local cluster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--engine", choices=tuple(ex.ENGINES),
+                   help="what runs the agent: compiled (numba, the default) or plain (the model "
+                   "as it reads, about 100x slower); the same results either way")
     return p
 
 
@@ -731,7 +735,8 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
         eval_trials=given("eval_trials", args.eval_trials),
         final_eval_trials=given("final_eval_trials", args.final_eval_trials, allow_zero=True),
         scene=parse_scene(args.scene or MAIN_SCENE),
-        overrides=tuple(parse_override(text) for text in args.set))
+        overrides=tuple(parse_override(text) for text in args.set),
+        engine=args.engine or "compiled")
     for system in exp.systems:           # every setting checked before anything runs
         try:
             exp.config(system)
@@ -772,7 +777,7 @@ def main(argv=None) -> int:
 
 # What --regenerate cannot honour: the folder's experiment.json says what was run.
 NOT_WITH_REGENERATE = ("trials", "checkpoint_every", "eval_every", "eval_trials",
-                       "final_eval_trials", "scene", "set", "out", "quick")
+                       "final_eval_trials", "scene", "set", "out", "quick", "engine")
 
 
 def regenerate_from_args(args) -> int:

@@ -264,9 +264,13 @@ class Scene:
         """Id of the first object the scoop point touches moving from p_from to p_to: a
         target 0..2, an obstacle FIRST_OBSTACLE_ID + k for a present obstacle k, or
         NO_CONTACT (-1). The segment is swept, so that a step never tunnels through a box."""
-        p = check.array("p_from", p_from, (3,), "x, y, z in metres").tolist()
-        q = check.array("p_to", p_to, (3,), "x, y, z in metres").tolist()
-        present = check_context(context)
+        return self.first_contact(check.array("p_from", p_from, (3,), "x, y, z in metres"),
+                                  check.array("p_to", p_to, (3,), "x, y, z in metres"),
+                                  check_context(context))
+
+    def first_contact(self, p_from: np.ndarray, p_to: np.ndarray, present: np.ndarray) -> int:
+        """:meth:`contact` of inputs already checked (the step loop's own arrays)."""
+        p, q = p_from.tolist(), p_to.tolist()
         first_t, first = 2.0, NO_CONTACT          # 2.0: beyond the segment's end
         for i, centre in enumerate(self._spheres):
             t = segment_hits_sphere(p, q, centre, self.target_radius)
@@ -315,6 +319,8 @@ class Scene:
         objects are anchored), so its map is empty and needs no frames
         (tests/test_scene.py checks this against rendering every step)."""
         touched = check.index("touched", touched, N_TARGETS, "a target id")
+        arms_before = check_arm_points("arms_before", arms_before)
+        arms_after = check_arm_points("arms_after", arms_after)
         lit = np.zeros(N_TARGETS, dtype=bool)
         lit[touched] = True
         return change_map(self.render(context, np.zeros(N_TARGETS, dtype=bool), arms_before),
@@ -325,6 +331,7 @@ class Scene:
         the joint angles ``q_before`` to ``q_after``, touched target ``touched``, the other
         arm at rest in the scene's start posture: the event the step loop observes."""
         arm = check.index("arm", arm, len(kin.ARMS), *kin.ARM_INDEX)
+        q_before, q_after = kin.check_q(q_before, "q_before"), kin.check_q(q_after, "q_after")
         return self.touch_event(context, touched, kin.both_arms_points(arm, q_before, self.home),
                                 kin.both_arms_points(arm, q_after, self.home))
 

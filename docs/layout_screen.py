@@ -27,7 +27,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import kinematics as kin  # noqa: E402
 from cgrail import Agent, Config  # noqa: E402
-from expert import Expert  # noqa: E402
+from actor_critic import Expert  # noqa: E402
+import compiled  # noqa: E402
 from harness import diagnosis  # noqa: E402
 from harness import reachability  # noqa: E402
 from scene import (SEALED_CENTRE_BOXES, SEALED_LEFT_BOXES, SEALED_TARGETS, Scene,  # noqa: E402
@@ -119,7 +120,7 @@ def nobox(elevations, target: int, attempts: int = 1500) -> None:
     scene = Scene(stacked_scene(elevations))
     empty = reachability.context_of(target, (0, 0, 0), 0)
     for seed in range(2):
-        agent = Agent(Config(), np.random.default_rng([seed, 17, target]), scene)
+        agent = Agent(Config(), np.random.default_rng([seed, 17, target]), scene, compiled.ENGINE)
         for arm in (0, 1):
             o = diagnosis.train_in_context(agent, Expert(arm, -1), target, empty, attempts).outcomes
             for lo in range(0, attempts, 300):
@@ -194,7 +195,7 @@ def usual(centre) -> None:
     else:
         scene, target = Scene(side_scene(centre)), 0
     for seed in range(2):
-        agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+        agent = Agent(Config(), np.random.default_rng([seed, 3]), scene, compiled.ENGINE)
         for arm in (0, 1):
             attempts = from_scratch(agent, arm, target)
             gms = [gm for _, gm in attempts]
@@ -238,7 +239,7 @@ def crossing(side, centre, seeds: int = 2) -> None:
     for target, name in ((0, "the side target"), (1, "the centre target")):
         for arm in (0, 1):
             for seed in range(seeds):
-                agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+                agent = Agent(Config(), np.random.default_rng([seed, 3]), scene, compiled.ENGINE)
                 last = np.array([a.touched for a, _ in from_scratch(agent, arm, target)[-200:]])
                 print(f"{name}, seed {seed}, {kin.ARMS[arm]} arm, last 200: the side target "
                       f"{np.sum(last == 0)}, the centre target {np.sum(last == 1)}, the other "
@@ -275,7 +276,7 @@ def home(angles) -> None:
         for arm in (0, 1):
             cells = []
             for seed in range(2):
-                agent = Agent(Config(), np.random.default_rng([seed, 3]), scene)
+                agent = Agent(Config(), np.random.default_rng([seed, 3]), scene, compiled.ENGINE)
                 attempts = from_scratch(agent, arm, target)
                 gms = [gm for _, gm in attempts]
                 last = np.array([a.touched for a, _ in attempts[-200:]])

@@ -31,8 +31,9 @@
 import tutorial_helpers   # this repository's modules first on the path (docs/tutorial_helpers.py)
 
 from cgrail import Agent, Config
-import numpy as np
-agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))   # the main scene
+import compiled, numpy as np
+agent = Agent(Config.preset("c_grail"), np.random.default_rng(0),   # the main scene, run by
+              engine=compiled.ENGINE)    # the compiled engine (cgrail.PLAIN: the model as it reads)
 records = [agent.run_trial() for _ in range(2_000)]                 # one TrialRecord each
 
 print(f"{len(agent.known_goals)} goals discovered; the last 500 trials reached their goal "
@@ -56,9 +57,9 @@ print(f"{len(agent.known_goals)} goals discovered; the last 500 trials reached t
 # | section | Algorithm 1 | code |
 # |---|---|---|
 # | 1. the scene and the camera | L10 | `scene.Scene`, `Scene.render`, `Scene.sample_context` |
-# | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `expert._run_steps` |
+# | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `compiled.step_loop._run_steps` |
 # | 3. goal discovery | L1-L4, L25 | `cgrail.normalised_event`, `is_new_goal`, `Agent.discover_goal`, `GM` |
-# | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `actor_critic.run_steps`, `expert._td_update_and_act` |
+# | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `actor_critic.run_steps`, `compiled.step_loop._td_update_and_act` |
 # | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs) | `cgrail.chi`, `competence_improvement`, `softmax` |
 # | 6. the smart context detector | L27-L31 | `Agent.smart_context_detector`, `Scene.image_distance` |
 # | 7. a split and the parent copy | L11-L15 (the copy: ours) | `Agent.new_context`, `cgrail.parent_context` |
@@ -83,7 +84,8 @@ import actor_critic as ac
 from harness import analysis
 import cgrail
 from harness import experiment as ex
-import expert as ek
+from compiled import step_loop as ek
+from actor_critic import Expert
 import kinematics as kin
 from harness import plots
 from cgrail import (CM, GM, SYSTEM_TITLES, SYSTEMS, Agent, Config, image_centroid,
@@ -92,6 +94,8 @@ from scene import N_OBSTACLES, SIDES, TARGET_NAMES, Scene, SceneConfig, change_m
 
 SEED = 0             # one seeded Generator per run (docs/design.md, "Determinism")
 TRIALS = 3000        # the main C-GRAIL run (sections 5-8) and each quick run (9, 10)
+ENGINE = compiled.ENGINE   # what runs the agents below; cgrail.PLAIN runs the model as it
+                           # reads, the same numbers (tests/test_engines.py), ~100x slower
 STARTED = time.perf_counter()
 
 
@@ -150,11 +154,11 @@ show(fig, "02_phi_bits.png")
 # A new agent knows no goal (Alg.1 L1: `known_goals = {}`), so `Agent.run_trial` makes an
 # *exploration* trial: a random arm's untrained expert moves, driven only by its filtered
 # noise (`Agent.exploration_trial`). The arms start at home (L7); the compiled loop
-# `expert._run_steps` runs up to T = `Config.max_steps` steps (L8, L21): command (L22), integrate (L23),
+# `compiled.step_loop._run_steps` runs up to T = `Config.max_steps` steps (L8, L21): command (L22), integrate (L23),
 # observe (L24), until the scoop touches an object or time is up.
 
 # %%
-explorer = Agent(Config.preset("c_grail"), np.random.default_rng(SEED), scene)
+explorer = Agent(Config.preset("c_grail"), np.random.default_rng(SEED), scene, ENGINE)
 (first_record,), kept = run_trials(explorer, 1, keep=lambda r: True)
 attempt = kept[first_record.trial]
 phi, arm = bits(first_record.context), kin.ARMS.index(first_record.arm)
@@ -247,7 +251,7 @@ show(fig, "04_goal_discovery.png")
 
 # %%
 learner = Agent(Config.preset("c_grail", max_goals=1), np.random.default_rng(SEED),
-                Scene(SceneConfig(obstacle_prob=0.0)))
+                Scene(SceneConfig(obstacle_prob=0.0)), ENGINE)
 learner.discover_goal(goal0.goal_map, goal0.target)
 t0 = time.perf_counter()
 one_goal, _ = run_trials(learner, 1000)
@@ -286,7 +290,7 @@ show(fig, "05_one_expert.png")
 # u += eta_c delta y and u^a_j += eta_a delta (o^n_j - o_j) o_j (1 - o_j) y.
 # This is a deliberate copy, to compare with the library's two versions:
 # `actor_critic.td_update` (the plain reference) and the compiled kernel of the step loop,
-# `expert._td_update_and_act` (which also computes the next step's V and o).
+# `compiled.step_loop._td_update_and_act` (which also computes the next step's V and o).
 
 # %%
 def plain_td_update(w, q, q_next, command, r, last, centres, inv_two_sigma2, c):
@@ -340,11 +344,11 @@ for name, t, r, last in (("mid-trial", mid, 0.0, False),
         np.testing.assert_allclose(attempt.last_step.v, step.v, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(attempt.last_step.o, step.o, rtol=1e-12, atol=1e-12)
     v_next = 0.0 if last else ac.critic_value(y_next, trained.critic_w, trained.critic_b)
-    reference = ek.Expert(trained.arm, -1)
+    reference = Expert(trained.arm, -1)
     reference.copy_policy_from(trained)
     d_reference = ac.td_update(reference, step, r, v_next, c.gamma, c.lr_critic, c.lr_actor)
     # 3. the compiled kernel: the same update, then V and o at y_next in the same pass
-    kernel = ek.Expert(trained.arm, -1)
+    kernel = Expert(trained.arm, -1)
     kernel.copy_policy_from(trained)
     v_after = ek._td_update_and_act(y, y_next, step.o.copy(), command, step.v, v_next, r,
                                     c.gamma, c.lr_critic, c.lr_actor,
@@ -370,19 +374,19 @@ for name, t, r, last in (("mid-trial", mid, 0.0, False),
 # for contact), the next state (L24) and its TD update with r = 0 (L26), until a contact or
 # the time-out. Its last transition waits for goal matching (L25). A trial that ends early
 # still draws the rest of its noise, so the next trial's draws do not depend on where this
-# one ended. The agent runs the same loop compiled (`expert._run_steps`); here one learning
+# one ended. The agent runs the same loop compiled (`compiled.step_loop._run_steps`); here one learning
 # trial of each, from copies of the trained expert and the same random draws:
 
 # %%
 twins = [copy.deepcopy(trained) for _ in range(2)]
-compiled = learner.act(twins[0], no_boxes, learn=True, rng=np.random.default_rng(7))
-steps, touched, _ = ac.run_steps(twins[1], learner.rbf[trained.arm], learner.scene, no_boxes,
-                                 kin.HOME_ANGLES.copy(), learner.step_constants(twins[1], True),
-                                 np.random.default_rng(7))
+fast = learner.act(twins[0], no_boxes, learn=True, rng=np.random.default_rng(7))
+plain_attempt = ac.run_steps(twins[1], learner.rbf[trained.arm], learner.scene, no_boxes,
+                             learner.scene.home.copy(), learner.step_constants(twins[1], True),
+                             np.random.default_rng(7))
 gap = max(np.abs(getattr(twins[0], k) - getattr(twins[1], k)).max() for k in WEIGHTS)
-print(f"compiled: {compiled.steps} steps, touched {compiled.touched}; plain: {steps} steps, "
-      f"touched {touched}; largest weight difference {gap:.1e}")
-assert (steps, touched) == (compiled.steps, compiled.touched) and gap < 1e-9
+print(f"compiled: {fast.steps} steps, touched {fast.touched}; plain: {plain_attempt.steps} "
+      f"steps, touched {plain_attempt.touched}; largest weight difference {gap:.1e}")
+assert (plain_attempt.steps, plain_attempt.touched) == (fast.steps, fast.touched) and gap < 1e-9
 
 # %% [markdown]
 # ## 5. Competence and the goal selector (Alg.1 L5, L19-L20, L33-L35; IV-B.4, IV-B.9)
@@ -410,7 +414,7 @@ assert (steps, touched) == (compiled.steps, compiled.touched) and gap < 1e-9
 
 # %%
 cfg = Config.preset("c_grail")
-agent = Agent(cfg, np.random.default_rng(SEED), Scene())
+agent = Agent(cfg, np.random.default_rng(SEED), Scene(), ENGINE)
 
 
 def worth_keeping(r):
@@ -447,7 +451,7 @@ for r in records:
 live = [text for text in attempts_at if dict(phi_of(text)).keys() == set(left.ucf)]
 practised = max(live, key=lambda text: len(attempts_at[text]))
 interesting = max((text for text in live if len(left.contexts[phi_of(text)].cp_history) == 2 * PT),
-                  key=lambda text: left.contexts[phi_of(text)].motivation)
+                  key=lambda text: left.contexts[phi_of(text)].goal_value)
 for text in (practised, interesting):
     rec = left.contexts[phi_of(text)]
     older, recent, delta_c = cgrail.competence_improvement(rec.cp_history, cfg.delta_c_window)
@@ -459,7 +463,7 @@ for text in (practised, interesting):
     print(f"  last PT outcomes (GM): {''.join(map(str, rec.outcomes))}")
     print(f"  chi = {sum(rec.outcomes)}/{PT} = {cgrail.chi(rec.outcomes, PT):.2f} (stored {rec.chi:.2f})")
     print(f"  CP windows: older mean {older:.3f}, recent mean {recent:.3f} -> Delta C = {delta_c:+.3f}")
-    print(f"  Q = {rec.motivation:.4f}; replayed from the log: {q_replayed:.4f}")
+    print(f"  Q = {rec.goal_value:.4f}; replayed from the log: {q_replayed:.4f}")
 
 fig, axes = plt.subplots(2, 2, figsize=(12, 6.6), sharex="row")
 for row, text, which in zip(axes, (practised, interesting), ("most practised", "largest Q now")):
@@ -492,7 +496,7 @@ show(fig, "06_competence.png")
 
 # %%
 phi = bits(records[-1].context)
-qs = [g.contexts[CM(phi, g.ucf)].motivation for g in agent.known_goals]
+qs = [g.contexts[CM(phi, g.ucf)].goal_value for g in agent.known_goals]
 print("phi =", records[-1].context)
 print("goal             (index)  its context phi_g        Q        p(tau=0.01)  p(tau=1)")
 for g, q, p1, p2 in zip(agent.known_goals, qs, softmax(qs, cfg.goal_tau), softmax(qs, 1.0)):
@@ -656,7 +660,7 @@ for arm, (a, b) in enumerate(zip(parent.experts, fresh.experts)):
         print(f"  {kin.ARMS[arm]} arm: same weights as the parent's:",
               all(np.array_equal(getattr(a, w), getattr(b, w)) for w in WEIGHTS),
               f"| d {b.noise_decrease:.3f} (parent {a.noise_decrease:.3f})")
-print(f"  chi {fresh.chi}, outcomes {list(fresh.outcomes)}, Q {fresh.motivation}")
+print(f"  chi {fresh.chi}, outcomes {list(fresh.outcomes)}, Q {fresh.goal_value}")
 
 summary = json.loads((ROOT / "results" / "sealed" / "summary.json").read_text())
 print(f"\nFull protocol ({len(summary['seeds'])} seeds x {summary['trials']:,} trials), "
@@ -738,7 +742,7 @@ for system in SYSTEMS:
         quick[system] = (agent, records)      # the run of sections 5-8
         continue
     t0 = time.perf_counter()
-    a = Agent(Config.preset(system), np.random.default_rng(SEED), Scene())
+    a = Agent(Config.preset(system), np.random.default_rng(SEED), Scene(), ENGINE)
     quick[system] = (a, [a.run_trial() for _ in range(TRIALS)])
     print(f"{SYSTEM_TITLES[system]}: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s")
 
@@ -862,7 +866,7 @@ print("C-GRAIL's held-out lead over the Bandit, per goal: "
 # %%
 t0 = time.perf_counter()
 no_rule = Agent(Config.preset("c_grail", detector_proximity_px=math.inf),
-                np.random.default_rng(SEED), Scene())
+                np.random.default_rng(SEED), Scene(), ENGINE)
 no_rule_records = [no_rule.run_trial() for _ in range(TRIALS)]
 print(f"C-GRAIL without the proximity rule: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
 print("goal            rule   ucf_g            boxes of other targets  live contexts  all contexts")
@@ -893,7 +897,8 @@ for label, a in ((f"with the rule (D = {D} px)", agent), ("without it (D = inf)"
 
 # %%
 t0 = time.perf_counter()
-bare = Agent(Config.preset("bandit"), np.random.default_rng(SEED), Scene(SceneConfig(obstacle_prob=0.0)))
+bare = Agent(Config.preset("bandit"), np.random.default_rng(SEED), Scene(SceneConfig(obstacle_prob=0.0)),
+             ENGINE)
 bare_records = [bare.run_trial() for _ in range(TRIALS)]
 print(f"Bandit, no boxes: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
 bare_numbers = final_numbers(bare, bare_records)

@@ -1,7 +1,7 @@
 """Speed of the project, measured (never asserted): ``python -m harness.bench`` (``--quick`` for less).
 
 Prints, as medians over repeats with their spread (min, max):
-- the compiled time-step loop (``expert._run_steps``) in us per step, and the very same source
+- the compiled time-step loop (``compiled.step_loop._run_steps``) in us per step, and the very same source
   run as plain Python (``NUMBA_DISABLE_JIT=1``, in a subprocess), interleaved in the same run,
   and their ratio;
 - per preset, end to end from a fresh agent (one process per core, all at once, so that the
@@ -37,9 +37,10 @@ import time
 
 import numpy as np
 
-import cgrail
+import compiled
+from actor_critic import Expert
 from cgrail import SYSTEMS, Agent, Config
-from expert import Expert
+from compiled import engine as compiled_engine
 from harness import ROOT
 from harness import experiment as ex
 from harness.experiment import PAPER_PROTOCOL
@@ -52,7 +53,7 @@ REFERENCE_SUMMARY = os.path.join(ROOT, "results", "sealed", "summary.json")
 def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
     """us per step of _run_steps on full-length learning trials (nothing reachable is touched)."""
     far = Scene(SceneConfig(target_centres=((5, 5, 5), (6, 6, 6), (7, 7, 7))))
-    agent = Agent(Config(max_steps=steps), np.random.default_rng(seed), far)
+    agent = Agent(Config(max_steps=steps), np.random.default_rng(seed), far, compiled.ENGINE)
     expert = Expert(1, 0)
     expert.actor_w[:] = np.random.default_rng(seed).normal(0, 0.5, expert.actor_w.shape)
     phi = np.zeros(9, np.uint8)
@@ -65,29 +66,30 @@ def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
 def preset_run(system: str, trials: int, seed: int = 0, skip: int = 0) -> dict:
     """One agent from scratch, timed over ``trials`` trials after ``skip`` untimed ones:
     rates, time outside the compiled loop, peak memory. The compiled loop is timed by
-    wrapping ``cgrail._run_steps`` for the duration (``loop_calls`` counts its calls)."""
-    warm = Agent(Config.preset(system), np.random.default_rng(10_000 + seed))
+    wrapping ``compiled.engine._run_steps`` for the duration (``loop_calls`` counts its calls)."""
+    warm = Agent(Config.preset(system), np.random.default_rng(10_000 + seed),
+                 engine=compiled.ENGINE)
     for _ in range(100):             # load every kernel from numba's cache before timing
         warm.run_trial()
     inside, calls = [0.0], [0]
-    compiled = cgrail._run_steps
+    kernel = compiled_engine._run_steps
 
     def timed(*args):
         t = time.perf_counter()
-        out = compiled(*args)
+        out = kernel(*args)
         inside[0] += time.perf_counter() - t
         calls[0] += 1
         return out
-    cgrail._run_steps = timed
+    compiled_engine._run_steps = timed
     try:
-        agent = Agent(Config.preset(system), np.random.default_rng(seed))
+        agent = Agent(Config.preset(system), np.random.default_rng(seed), engine=compiled.ENGINE)
         log = [ex.log_row(agent.run_trial()) for _ in range(max(1, skip))]
         inside[0], calls[0] = 0.0, 0
         start = time.perf_counter()
         records = [agent.run_trial() for _ in range(trials)]
         elapsed = time.perf_counter() - start
     finally:
-        cgrail._run_steps = compiled
+        compiled_engine._run_steps = kernel
     steps = sum(r.steps for r in records)
     t = time.perf_counter()
     log += [ex.log_row(r) for r in records]
@@ -131,7 +133,7 @@ def harness_costs(agent: Agent, log: list, seed: int, eval_trials: int = 20) -> 
 
 def all_experts_peak_mb() -> dict:
     """Peak memory of a process holding C-Transfer's worst case: 3 x 512 x 2 experts."""
-    agent = Agent(Config.preset("c_transfer"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_transfer"), np.random.default_rng(0), engine=compiled.ENGINE)
     for _ in range(50):
         agent.run_trial()
     experts = [Expert(arm, i) for i in range(3 * 512) for arm in range(2)]
@@ -190,8 +192,8 @@ def startup_costs() -> dict:
         subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
                        env=dict(os.environ, **(env or {})), capture_output=True)
         return time.perf_counter() - t
-    first = ("import numpy as np; from cgrail import Agent, Config; "
-             "Agent(Config(), np.random.default_rng(0)).run_trial()")
+    first = ("import numpy as np, compiled; from cgrail import Agent, Config; "
+             "Agent(Config(), np.random.default_rng(0), engine=compiled.ENGINE).run_trial()")
     with tempfile.TemporaryDirectory() as cache:
         cold = timed(first, {"NUMBA_CACHE_DIR": cache})
     return {"main_s": timed("import run_paper"), "worker_warm_s": timed(first),
@@ -420,7 +422,7 @@ def main(argv=None) -> int:
     repeats = args.repeats or (3 if args.quick else 5)
     trials = 600 if args.quick else 2000
 
-    print("== the compiled time-step loop (expert._run_steps) vs the same source un-jitted")
+    print("== the compiled time-step loop (compiled.step_loop._run_steps) vs the same source un-jitted")
     jit, plain = [], []
     for k in range(repeats):                       # interleaved, so both see the same machine
         jit.append(step_loop_us(20, 700, seed=k))

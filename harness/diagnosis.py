@@ -29,9 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import compiled
 import kinematics as kin
+from actor_critic import Expert
 from cgrail import SYSTEM_TITLES, Agent, Config, ContextRecord
-from expert import Expert
 from harness import analysis
 from harness.experiment import Experiment, load_run
 from harness.plots import GOAL_COLOURS, SYSTEM_COLOURS
@@ -103,7 +104,7 @@ def capacity(scene: Scene, target: int, arm: int, seed: int, attempts: int,
     scratch, from a copy of the no-box expert, and (two boxes) from a copy of each one-box
     expert. Returns {combination: {"scratch": Training, "none": Training, "<combo>": ...}}."""
     config = config or Config()
-    agent = Agent(config, np.random.default_rng([seed, target, 7]), scene)
+    agent = Agent(config, np.random.default_rng([seed, target, 7]), scene, compiled.ENGINE)
     bits = {own: context_of(target, own, 0) for own in COMBOS}
     base = Expert(arm, -1)
     base_training = train_in_context(agent, base, target, bits[(0, 0, 0)], parent_attempts)
@@ -139,7 +140,7 @@ def tested_capacity(scene: Scene, target: int, seed: int, attempts: int, parent_
     each two-box context from the best of those experts in a test of ``tests`` attempts
     there (the transfer test). Returns {arm: {combination: (Training, start, its test)}}."""
     config = config or Config()
-    agent = Agent(config, np.random.default_rng([seed, 17, target]), scene)
+    agent = Agent(config, np.random.default_rng([seed, 17, target]), scene, compiled.ENGINE)
     bits = {own: context_of(target, own, 0) for own in COMBOS}
     out = {}
     for arm in reaching_arms(scene, target):
@@ -214,7 +215,7 @@ def paths_figure(scene: Scene, target: int, seed: int, path: str, attempts: int 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     arm = reaching_arms(scene, target)[0]
-    agent = Agent(Config(), np.random.default_rng([seed, target, 7]), scene)
+    agent = Agent(Config(), np.random.default_rng([seed, target, 7]), scene, compiled.ENGINE)
     none = context_of(target, (0, 0, 0), 0)
     experts = {"no box": Expert(arm, -1)}
     train_in_context(agent, experts["no box"], target, none, attempts)

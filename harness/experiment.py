@@ -40,7 +40,8 @@ from typing import Iterator
 
 import numpy as np
 
-from cgrail import GM, SYSTEMS, Agent, Attempt, Config, Goal, TrialRecord
+import compiled
+from cgrail import GM, PLAIN, SYSTEMS, Agent, Attempt, Config, Goal, TrialRecord
 from harness import ROOT
 from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
@@ -48,7 +49,11 @@ FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of 
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
 # What the code hash covers: the simulation and the algorithm.
-CODE_FILES = ("cgrail.py", "actor_critic.py", "expert.py", "kinematics.py", "scene.py")
+CODE_FILES = ("cgrail.py", "actor_critic.py", "kinematics.py", "scene.py", "checks.py",
+              *(os.path.join("compiled", name) for name in
+                ("__init__.py", "cache.py", "chain.py", "world.py", "step_loop.py", "engine.py")))
+# What runs the agent (cgrail.Engine): the same results on either (tests/test_engines.py).
+ENGINES = {"compiled": compiled.ENGINE, "plain": PLAIN}
 TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 # The paper's protocol (section V-B), and a first look: C-GRAIL and the context-blind Bandit
@@ -86,6 +91,8 @@ class Experiment:
     # ("field", value) for every system's Config, ("system.field", value) for one system's,
     # ("scene.field", value) for the SceneConfig: run_paper's --set options.
     overrides: tuple = ()
+    # A name of ENGINES; not in the fingerprint: either engine gives the same results.
+    engine: str = "compiled"
 
     def config(self, system: str) -> Config:
         fields = {k: v for k, v in self.overrides if "." not in k}
@@ -317,7 +324,8 @@ def read_progress(out: str, system: str, seed: int) -> int:
 def fresh_state(exp: Experiment, system: str, seed: int) -> dict:
     """A run's state before its first trial: the agent (with the run's Generator), its log
     and its held-out evaluations so far, and the trial each invocation started it from."""
-    agent = Agent(exp.config(system), np.random.default_rng(seed), Scene(exp.scene_config()))
+    agent = Agent(exp.config(system), np.random.default_rng(seed), Scene(exp.scene_config()),
+                  ENGINES[exp.engine])
     return {"format_version": FORMAT_VERSION, "system": system, "seed": seed,
             "agent": agent, "log": [], "evaluation": [], "started_at": []}
 

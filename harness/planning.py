@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 import kinematics as kin
+from compiled import chain as fast   # the many postures of a search: the compiled FK
 from scene import NO_CONTACT, Scene
 
 EDGE_STEP = 0.02   # rad, resolution at which joint-space edges are checked
@@ -27,12 +28,12 @@ def solve_ik(arm: str, point, q_start=None, iters: int = 300, damping: float = 0
 
     Returns (q, residual distance in m); q stays within the joint limits.
     """
-    chain = kin.arm_chain(arm)
+    lower, upper = kin.joint_limits(arm)
     q = np.array(kin.HOME_ANGLES if q_start is None else q_start, dtype=float)
     point = np.asarray(point, float)
     eps = 1e-6
     for _ in range(iters):
-        p = kin.scoop_point(arm, q)
+        p = fast.scoop_point(arm, q)
         err = point - p
         if np.linalg.norm(err) < 1e-5:
             break
@@ -40,10 +41,10 @@ def solve_ik(arm: str, point, q_start=None, iters: int = 300, damping: float = 0
         for j in range(4):
             dq = q.copy()
             dq[j] += eps
-            jac[:, j] = (kin.scoop_point(arm, dq) - p) / eps
+            jac[:, j] = (fast.scoop_point(arm, dq) - p) / eps
         step = jac.T @ np.linalg.solve(jac @ jac.T + damping ** 2 * np.eye(3), err)
-        q = np.clip(q + np.clip(step, -0.1, 0.1), chain.lower, chain.upper)
-    return q, float(np.linalg.norm(point - kin.scoop_point(arm, q)))
+        q = np.clip(q + np.clip(step, -0.1, 0.1), lower, upper)
+    return q, float(np.linalg.norm(point - fast.scoop_point(arm, q)))
 
 
 def first_edge_contact(scene: Scene, arm: str, q_from, q_to, context) -> tuple[int, float]:
@@ -53,9 +54,9 @@ def first_edge_contact(scene: Scene, arm: str, q_from, q_to, context) -> tuple[i
     """
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
     n = max(1, int(np.ceil(np.abs(q_to - q_from).max() / EDGE_STEP)))
-    prev = kin.scoop_point(arm, q_from)
+    prev = fast.scoop_point(arm, q_from)
     for i in range(1, n + 1):
-        cur = kin.scoop_point(arm, q_from + (q_to - q_from) * i / n)
+        cur = fast.scoop_point(arm, q_from + (q_to - q_from) * i / n)
         hit = scene.contact(prev, cur, context)
         if hit != NO_CONTACT:
             return int(hit), i / n
@@ -78,7 +79,7 @@ def plan_reach(scene: Scene, arm: str, target: int, context, rng: np.random.Gene
     Returns the joint-space path (list of q) or None when ``max_nodes`` are exhausted.
     Goal samples are IK solutions of random points on the target's surface.
     """
-    chain = kin.arm_chain(arm)
+    lower, upper = kin.joint_limits(arm)
     nodes = [scene.home.copy()]
     parents = [-1]
     centre, radius = scene.target_centres[target], scene.target_radius
@@ -88,7 +89,7 @@ def plan_reach(scene: Scene, arm: str, target: int, context, rng: np.random.Gene
             sample, _ = solve_ik(arm, centre + 0.5 * radius * direction / np.linalg.norm(direction),
                                  q_start=nodes[rng.integers(len(nodes))], iters=60)
         else:
-            sample = chain.lower + rng.random(4) * (chain.upper - chain.lower)
+            sample = lower + rng.random(4) * (upper - lower)
         tree = np.array(nodes)
         near = int(np.argmin(np.linalg.norm(tree - sample, axis=1)))
         delta = sample - tree[near]

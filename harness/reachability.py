@@ -44,9 +44,11 @@ import numpy as np
 from numba import njit
 
 import kinematics as kin
+from compiled import chain as compiled_chain
+from compiled.world import _first_contact
 from harness import ROOT, planning
 from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_OBSTACLES, N_TARGETS, NO_CONTACT, SCENES, SIDES,
-                   TARGET_NAMES, Scene, SceneConfig, _first_contact)
+                   TARGET_NAMES, Scene, SceneConfig)
 
 GRID_STEP = 0.05        # rad, the flood fill's joint-space resolution (the agent's full-speed step)
 # The ceilings of every analysed scene, committed: a run of a named scene reads them there.
@@ -59,7 +61,7 @@ def joint_grid(arm: str, step: float = GRID_STEP, home: tuple = kin.HOME) -> tup
     """The grid's values per joint (home + k step within the limits; ``home`` the scene's
     start posture), the home node's index, and every node's scoop point, shape (n0 * n1 *
     n2 * n3, 3) in C order."""
-    chain = kin.arm_chain(arm)
+    chain = compiled_chain.chain_arrays(kin.check_arm(arm))
     values = []
     for start, lo, hi in zip(home, chain.lower, chain.upper):
         below = np.arange(start, lo - 1e-12, -step)[::-1]
@@ -73,7 +75,7 @@ def joint_grid(arm: str, step: float = GRID_STEP, home: tuple = kin.HOME) -> tup
 
 @njit(cache=True)
 def _grid_points(v0, v1, v2, v3, rotations, translations, axes, tip):
-    """The scoop point at every grid node: :func:`kinematics._arm_points`'s chain, with each
+    """The scoop point at every grid node: ``compiled.chain.arm_points_into``'s chain, with each
     joint's partial transform computed once per value of the joints before it."""
     out = np.empty((v0.size * v1.size * v2.size * v3.size, 3))
     rot = np.empty((5, 3, 3))            # rot[k]: orientation after joints 0..k-1
@@ -90,10 +92,10 @@ def _grid_points(v0, v1, v2, v3, rotations, translations, axes, tip):
             if level >= 0:
                 index[level] += 1
             continue
-        above = kin._entries(rot[level])
-        offset = kin._moved(above, translations[level])
-        turned = kin._times(kin._times(above, kin._entries(rotations[level])),
-                            kin._rotation_about(axes[level], values[level][index[level]]))
+        above = compiled_chain.entries(rot[level])
+        offset = compiled_chain.moved(above, translations[level])
+        turned = compiled_chain.times(compiled_chain.times(above, compiled_chain.entries(rotations[level])),
+                            compiled_chain.rotation_about(axes[level], values[level][index[level]]))
         for r in range(3):
             pos[level + 1, r] = pos[level, r] + offset[r]
             for c in range(3):

@@ -6,12 +6,13 @@ import sys
 
 import numpy as np
 
+import compiled
 from cgrail import Agent, Config
-from expert import Expert
+from actor_critic import Expert
 
 
 def probe(out_path, n_trials=3, max_steps=120):
-    agent = Agent(Config(max_steps=max_steps), np.random.default_rng(11))
+    agent = Agent(Config(max_steps=max_steps), np.random.default_rng(11), engine=compiled.ENGINE)
     phi = np.array([0, 1, 0, 0, 0, 0, 0, 1, 0], dtype=np.uint8)
     arrays = {}
     for arm in range(2):

@@ -10,6 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
+import compiled
 import kinematics as kin
 from actor_critic import Transition
 from cgrail import (CM, GM, Agent, Attempt, Config, ContextRecord, Goal, TrialRecord, image_centroid,
@@ -38,12 +39,12 @@ def algorithm_tags(*files):
 
 
 def test_every_line_of_algorithm_1_is_tagged():
-    tagged = algorithm_tags("cgrail.py", "expert.py")
+    tagged = algorithm_tags("cgrail.py", "actor_critic.py")
     missing = sorted(set(range(1, 36)) - HEADERS - tagged)
     assert not missing, f"Algorithm 1 lines without a '# Alg.1 L<n>' tag: {missing}"
-    # The time-step loop (lines 21-26) is tagged statement by statement in the compiled loop,
+    # The time-step loop (lines 21-26) is tagged statement by statement in the plain loop,
     # but for L25: goal matching needs the camera, and the agent has it (cgrail.py).
-    assert {21, 22, 23, 24, 26} <= algorithm_tags("expert.py")
+    assert {21, 22, 23, 24, 26} <= algorithm_tags("actor_critic.py")
 
 
 def test_the_trial_function_carries_the_tags():
@@ -81,7 +82,7 @@ def test_every_statement_of_run_trial_is_tagged_or_marked_outside_algorithm_1():
 
 def run(system, trials, seed=0, **overrides):
     scene = Scene(SceneConfig(**overrides.pop("scene", {})))
-    agent = Agent(Config.preset(system, **overrides), np.random.default_rng(seed), scene)
+    agent = Agent(Config.preset(system, **overrides), np.random.default_rng(seed), scene, engine=compiled.ENGINE)
     return agent, [agent.run_trial() for _ in range(trials)]
 
 
@@ -157,7 +158,8 @@ def hit_attempt(agent, obstacle, steps=30, arm=0, q=None):
     q = kin.HOME_ANGLES if q is None else np.asarray(q, float)
     return Attempt(arm=arm, steps=steps, touched=FIRST_OBSTACLE_ID + obstacle,
                    q_trajectory=np.array([kin.HOME_ANGLES, q]), commands=np.zeros((1, 4)),
-                   last_step=Transition(np.zeros(625), 0.0, np.zeros(4), np.zeros(4)), change=None)
+                   last_step=Transition(np.zeros(625), 0.0, np.zeros(4), np.zeros(4)), change=None,
+                   scoop=kin.scoop_point(kin.ARMS[arm], q))
 
 
 def goal_seen_at(agent, attempt, offset_px):
@@ -171,7 +173,7 @@ def goal_seen_at(agent, attempt, offset_px):
 
 
 def test_smart_context_detector_rule():
-    agent = Agent(Config.preset("smart_c_bandit"), np.random.default_rng(0))
+    agent = Agent(Config.preset("smart_c_bandit"), np.random.default_rng(0), engine=compiled.ENGINE)
     hit = hit_attempt(agent, 4)
     g = goal_seen_at(agent, hit, 3.0)
     assert agent.smart_context_detector(g, hit, prior_prob=0.3) == (-1, pytest.approx(3.0))  # not competent
@@ -186,7 +188,7 @@ def test_smart_context_detector_rule():
     assert agent.smart_context_detector(g, hit, prior_prob=0.45)[0] == -1   # already in
     assert agent.known_goals[g].ucf == [4]
     for system in ("bandit", "c_transfer"):
-        other = Agent(Config.preset(system), np.random.default_rng(0))
+        other = Agent(Config.preset(system), np.random.default_rng(0), engine=compiled.ENGINE)
         g = goal_seen_at(other, hit, 3.0)
         assert other.smart_context_detector(g, hit, prior_prob=0.9)[0] == -1
 
@@ -194,7 +196,7 @@ def test_smart_context_detector_rule():
 def test_smart_context_detector_adds_only_obstacles_hit_in_proximity_of_the_goal():
     """Section III: the features of "a contacted object in proximity of the target". The
     hit is placed by hand just inside and just outside D pixels of the goal's centroid."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0), engine=compiled.ENGINE)
     d = agent.config.detector_proximity_px
     q = kin.HOME_ANGLES + np.array([-0.6, 0.2, 0.1, 0.4])
     hit = hit_attempt(agent, 2, q=q, arm=1)
@@ -202,7 +204,7 @@ def test_smart_context_detector_adds_only_obstacles_hit_in_proximity_of_the_goal
     assert agent.smart_context_detector(far, hit, prior_prob=0.9) == (-1, pytest.approx(d + 0.2))
     assert agent.smart_context_detector(near, hit, prior_prob=0.9) == (2, pytest.approx(d - 0.2))
     assert agent.known_goals[near].ucf == [2] and agent.known_goals[far].ucf == []
-    literal = Agent(Config.preset("c_grail", detector_proximity_px=math.inf), np.random.default_rng(0))
+    literal = Agent(Config.preset("c_grail", detector_proximity_px=math.inf), np.random.default_rng(0), engine=compiled.ENGINE)
     g = goal_seen_at(literal, hit, 40.0)                  # without the rule: any distance
     assert literal.smart_context_detector(g, hit, prior_prob=0.9)[0] == 2
 
@@ -218,7 +220,7 @@ def test_the_goals_centroid_is_where_its_event_is_seen():
 
 def agent_with_competent_source(system="c_grail"):
     """One goal with a competent context (chi = 1) and a new one, hand-made."""
-    agent = Agent(Config.preset(system), np.random.default_rng(5))
+    agent = Agent(Config.preset(system), np.random.default_rng(5), engine=compiled.ENGINE)
     goal = Goal(0, np.zeros((60, 80)), target=0, ucf=[1])
     source, target = ContextRecord(), ContextRecord()
     goal.contexts = {((1, 0),): source, ((1, 1),): target}
@@ -287,7 +289,7 @@ def test_a_transfer_source_is_any_other_competent_context_and_strictly_above_07(
 
 
 def test_no_goal_is_discovered_beyond_the_goal_selectors_units():
-    agent = Agent(Config.preset("bandit", max_goals=2), np.random.default_rng(0))
+    agent = Agent(Config.preset("bandit", max_goals=2), np.random.default_rng(0), engine=compiled.ENGINE)
     events = []
     for k in range(3):
         e = np.zeros((60, 80))
@@ -300,7 +302,7 @@ def test_no_goal_is_discovered_beyond_the_goal_selectors_units():
 def test_an_event_that_matched_the_pursued_goal_is_that_goals_not_a_new_one():
     """discover_goal skips the maps' comparison when goal matching succeeded: the event then
     overlaps the pursued goal's map, which the comparison would have found."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0), engine=compiled.ENGINE)
     first = np.zeros((60, 80))
     first[10:13, 5:8] = 1 / 3
     assert agent.discover_goal(first, 0) == 0
@@ -380,7 +382,7 @@ def test_a_split_context_starts_from_its_parents_experts():
         assert created == 1 and context == ((1, 0), (4, 1))
         child = goal.contexts[context]
         assert parent_context(goal, context) is source
-        assert list(child.outcomes) == [] and child.motivation == 0.0 and not child.cp_history
+        assert list(child.outcomes) == [] and child.goal_value == 0.0 and not child.cp_history
         if not inherits:
             assert child.experts == [None, None] and not child.expert_values.any()
             continue

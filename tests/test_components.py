@@ -7,29 +7,29 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import expert
+import compiled
 import kinematics as kin
-from actor_critic import Transition, td_update
+from actor_critic import N_FEATURES, Expert, Transition, features, rbf_grid, td_update
 from cgrail import (CM, GM, Agent, Config, chi, competence_improvement, is_new_goal,
-                    normalised_event, softmax)
-from expert import N_FEATURES, Expert, draw_index, mean, numpy_sum, rbf_features, rbf_grid
+                    normalised_event, softmax, softmax_draw)
+from compiled.step_loop import rbf_features
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
-    c = kin.arm_chain("right")
-    centres, inv = rbf_grid(c.lower, c.upper)
+    lower, upper = kin.joint_limits("right")
+    centres, inv = rbf_grid(lower, upper)
     assert centres.shape == (4, 5)
-    np.testing.assert_allclose(centres[:, 0], c.lower)
-    np.testing.assert_allclose(centres[:, -1], c.upper)
+    np.testing.assert_allclose(centres[:, 0], lower)
+    np.testing.assert_allclose(centres[:, -1], upper)
     # Joint 0 midway between centres 1 and 2, the other joints on centres 0, 3, 4.
     q = np.array([0.5 * (centres[0, 1] + centres[0, 2]), centres[1, 0], centres[2, 3],
                   centres[3, 4]])
-    y = rbf_features(q, centres, inv, np.empty(N_FEATURES)).reshape(5, 5, 5, 5)
+    y = features(q, centres, inv).reshape(5, 5, 5, 5)
     assert y[1, 0, 3, 4] == pytest.approx(0.5)
     assert y[2, 0, 3, 4] == pytest.approx(0.5)
     assert y.max() == pytest.approx(0.5)
     # On a grid vertex: that unit is 1, a neighbour along one joint exp(-4 ln 2) = 1/16.
-    y = rbf_features(centres[:, 2], centres, inv, np.empty(N_FEATURES)).reshape(5, 5, 5, 5)
+    y = features(centres[:, 2], centres, inv).reshape(5, 5, 5, 5)
     assert y[2, 2, 2, 2] == pytest.approx(1.0)
     assert y[3, 2, 2, 2] == pytest.approx(1 / 16)
 
@@ -125,21 +125,6 @@ def test_a_normalised_event_is_the_change_map_over_the_root_of_its_pixels(seed, 
         assert event.dtype == np.float64 and np.array_equal(event, change / math.sqrt(n))
 
 
-@given(st.lists(st.floats(-1e3, 1e3) | st.sampled_from([0.0, 0.3, 1.0]), min_size=1, max_size=12),
-       st.sampled_from([0.01, 0.05, 1.0, 0.3]), st.integers(0, 2 ** 32))
-def test_the_softmax_helper_is_the_numpy_expression_and_draws_as_it_does(values, tau, seed):
-    """The selectors' draws read these numbers against a uniform: the helper (math.exp) is
-    the plain numpy expression to the last bits, and the index drawn through it is the one
-    drawn through numpy's numbers, draw for draw."""
-    z = np.asarray(values, dtype=float) / tau
-    e = np.exp(z - z.max())
-    reference = (e / e.sum()).tolist()
-    for p in (softmax(values, tau), softmax(np.array(values), tau)):
-        np.testing.assert_allclose(p, reference, rtol=1e-14, atol=1e-300)
-        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
-        assert [draw_index(a, p) for _ in range(20)] == [draw_index(b, reference) for _ in range(20)]
-
-
 def test_context_matching_filters_phi_through_ucf():
     phi = np.array([1, 0, 1, 1, 0, 0, 1, 0, 1], dtype=np.uint8)
     assert CM(phi, []) == ()
@@ -227,71 +212,23 @@ def test_presets_and_unknown_system():
         Config.preset("c_grail", temperature=3)
 
 
-def test_draw_index_is_the_draw_of_generator_choice():
-    for seed in range(200):
-        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
-        p = softmax(np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4), 0.01)
-        assert [int(a.choice(len(p), p=p)) for _ in range(30)] == [draw_index(b, p) for _ in range(30)]
-        assert a.bit_generator.state == b.bit_generator.state
-
-
-@given(st.lists(st.floats(-1e3, 1e3) | st.sampled_from([0.0, 1.0]), min_size=1, max_size=6),
-       st.integers(0, 2 ** 32))
-def test_draw_index_is_the_draw_of_generator_choice_with_zeros_in_p(values, seed):
-    """tau = 0.01 makes exact zeros (exp underflows): a zero is never drawn, as in choice."""
-    p = softmax(values, 0.01)
-    a, b = np.random.default_rng(seed), np.random.default_rng(seed)
-    assert [int(a.choice(len(p), p=p)) for _ in range(10)] == [draw_index(b, p) for _ in range(10)]
-
-
-@given(st.lists(st.floats(-1e6, 1e6) | st.floats(0, 1), min_size=1, max_size=200))
-def test_the_sum_helper_sums_in_numpys_order(values):
-    assert numpy_sum(values) == float(np.add.reduce(np.array(values)))
-
-
-@given(st.lists(st.sampled_from([k / 20 for k in range(21)]) | st.floats(0, 1)
-                | st.floats(-1e6, 1e6), min_size=1, max_size=200))
-def test_the_mean_helper_is_np_mean_bit_for_bit(values):
-    """Sums of many terms depend on their order: the helper must sum as numpy does (below 8
-    terms, to 128, and beyond)."""
-    assert mean(values) == float(np.mean(values))
-    assert mean(np.array(values)[:len(values) // 2 + 1]) == float(np.array(values)[:len(values) // 2 + 1].mean())
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_the_compiled_last_step_update_is_td_update_bit_for_bit(seed):
-    rng = np.random.default_rng(seed)
-    plain, compiled = Expert(0, 0), Expert(0, 1)
-    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
-        getattr(plain, name)[:] = rng.normal(0, 0.5, getattr(plain, name).shape)
-        getattr(compiled, name)[:] = getattr(plain, name)
-    step = Transition(rng.random(N_FEATURES), float(rng.normal()), rng.random(4), rng.random(4))
-    reward = float(rng.choice([1.0, -1.0, -0.5, 0.0]))
-    a = td_update(plain, step, reward, 0.0, 0.99, 0.02, 0.4)
-    b = expert.td_update(compiled, step, reward, 0.0, 0.99, 0.02, 0.4)
-    assert a == b
-    for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
-        np.testing.assert_array_equal(getattr(compiled, name), getattr(plain, name), err_msg=name)
-
-
 def test_the_goal_selector_averages_the_absolute_competence_change_by_default():
     """Q(g|phi_g) is an EMA of |Delta C| (docs/deviations.md: a goal whose competence fell
-    would otherwise never be chosen again); motivation_signal="signed" is eq. (4) read literally."""
+    would otherwise never be chosen again); motivation_signal="signed" is eq:EMA of eq:IMs read literally."""
     from cgrail import Agent, ContextRecord, Goal
     for signal, sign in (("absolute", 1.0), ("signed", -1.0)):
-        agent = Agent(Config.preset("c_grail", motivation_signal=signal), np.random.default_rng(0))
+        agent = Agent(Config.preset("c_grail", motivation_signal=signal), np.random.default_rng(0), engine=compiled.ENGINE)
         goal = Goal(0, np.zeros((60, 80)), target=0)
         goal.contexts[()] = record = ContextRecord()
         agent.known_goals.append(goal)
         for gm in [1] * 20 + [0] * 30:                      # competence rises, then falls
             _, delta_c = agent.update_competence(0, (), gm)
         assert delta_c < 0
-        assert np.sign(record.motivation) == sign
+        assert np.sign(record.goal_value) == sign
 
 
 def test_rbf_features_refuses_a_grid_or_output_of_another_size():
-    c = kin.arm_chain("left")
-    centres, inv = rbf_grid(c.lower, c.upper)
+    centres, inv = rbf_grid(*kin.joint_limits("left"))
     q = np.asarray(kin.HOME_ANGLES, float)
     for bad_centres, size in ((centres[:, :4], N_FEATURES), (np.hstack([centres, centres[:, :1]]),
                                                              N_FEATURES),
@@ -337,4 +274,17 @@ def test_an_agent_refuses_an_rng_that_is_not_a_generator_when_made(rng):
     """Refused by Agent(...), not later by the first trial's draw."""
     with pytest.raises(ValueError, match=r"rng must be the run's numpy.random.Generator .*got "
                                          r".*default_rng\(seed\)"):
-        Agent(Config.preset("c_grail"), rng)
+        Agent(Config.preset("c_grail"), rng, engine=compiled.ENGINE)
+
+
+def test_a_selector_draws_as_generator_choice_from_the_softmax():
+    """softmax_draw is Generator.choice's draw from softmax(values / tau), draw for draw:
+    an index of a zero probability (exp underflows at tau = 0.01) is never drawn."""
+    for seed in range(100):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        values = np.random.default_rng(seed + 999).normal(0, 0.05, 2 + seed % 4).tolist()
+        p = softmax(values, 0.01)
+        assert [softmax_draw(a, values, 0.01) for _ in range(10)] == [
+            int(b.choice(len(p), p=p)) for _ in range(10)]
+    a = np.random.default_rng(0)
+    assert {softmax_draw(a, [0.0, 10.0, -1e6], 0.01) for _ in range(50)} == {1}

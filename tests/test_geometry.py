@@ -71,8 +71,8 @@ def test_targets_need_joints_away_from_their_limits():
     for t in range(N_TARGETS):
         for arm in reaching_arms(t):
             q, _ = planning.solve_ik(arm, SCENE.target_centres[t])
-            c = kin.arm_chain(arm)
-            assert np.minimum(q - c.lower, c.upper - q).min() > 0.2
+            lower, upper = kin.joint_limits(arm)
+            assert np.minimum(q - lower, upper - q).min() > 0.2
 
 
 def test_swept_segment_follows_the_true_scoop_motion():
@@ -82,11 +82,11 @@ def test_swept_segment_follows_the_true_scoop_motion():
     rng = np.random.default_rng(2)
     worst_step, worst_gap = 0.0, 0.0
     for arm in kin.ARMS:
-        c = kin.arm_chain(arm)
+        lower, upper = kin.joint_limits(arm)
         for _ in range(1500):
-            q = c.lower + rng.random(4) * (c.upper - c.lower)
+            q = lower + rng.random(4) * (upper - lower)
             step = rng.choice([-1.0, 1.0], 4) * kin.MAX_JOINT_SPEED * kin.DT
-            nxt = np.clip(q + step, c.lower, c.upper)
+            nxt = np.clip(q + step, lower, upper)
             p0, p1 = kin.scoop_point(arm, q), kin.scoop_point(arm, nxt)
             chord = p1 - p0
             for s in np.linspace(0, 1, 11)[1:-1]:

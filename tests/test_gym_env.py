@@ -7,9 +7,10 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 
 import gym_env  # noqa: E402  (registers CGrail/ICubReach-v0)
+import compiled  # noqa: E402
 import kinematics as kin  # noqa: E402
 from cgrail import Agent, Config, trial_reward  # noqa: E402
-from expert import Expert  # noqa: E402
+from actor_critic import Expert  # noqa: E402
 from scene import FIRST_OBSTACLE_ID, NO_CONTACT, TARGET_ON, Scene, SceneConfig  # noqa: E402
 
 
@@ -68,7 +69,7 @@ def test_contacts_and_rewards_agree_with_the_agents_step_loop():
     """Replay the commands of the agent's compiled loop in the env: same postures, same
     contact, same step count, and the reward the agent's rule gives."""
     open_scene = SceneConfig.preset("open")     # random policies touch its targets often
-    agent = Agent(Config(), np.random.default_rng(3), Scene(open_scene))
+    agent = Agent(Config(), np.random.default_rng(3), Scene(open_scene), engine=compiled.ENGINE)
     env = gym_env.ICubReachEnv(scene_config=open_scene)
     rng = np.random.default_rng(4)
     seen = set()

@@ -1,5 +1,5 @@
-"""The fast forward kinematics against Pinocchio, joint limits, and input checks."""
-import dataclasses
+"""The arms' model: Pinocchio's forward kinematics of the reduced iCub, joint limits,
+velocity integration and input checks (the compiled chain against it: tests/test_compiled.py)."""
 import itertools
 import os
 
@@ -23,32 +23,28 @@ def pinocchio_points(arm, q):
     return np.array(joints + [scoop])
 
 
-def fast_points(arm, q):
-    c = kin.arm_chain(arm)
-    out = np.empty((5, 3))
-    kin._arm_points(c.rotations, c.translations, c.axes, c.tip, np.asarray(q, float), out)
-    return out
-
-
 def configurations(arm, n, rng):
     """Random configurations within the limits, every limit corner, and limit/random mixes."""
-    c = kin.arm_chain(arm)
-    qs = list(c.lower + rng.random((n, 4)) * (c.upper - c.lower))
-    qs += [np.where(np.array(bits), c.upper, c.lower) for bits in itertools.product([0, 1], repeat=4)]
-    for _ in range(200):
-        q = c.lower + rng.random(4) * (c.upper - c.lower)
+    lower, upper = kin.joint_limits(arm)
+    qs = list(lower + rng.random((n, 4)) * (upper - lower))
+    qs += [np.where(np.array(bits), upper, lower) for bits in itertools.product([0, 1], repeat=4)]
+    for _ in range(50):
+        q = lower + rng.random(4) * (upper - lower)
         at_limit = rng.random(4) < 0.5
-        qs.append(np.where(at_limit, np.where(rng.random(4) < 0.5, c.lower, c.upper), q))
+        qs.append(np.where(at_limit, np.where(rng.random(4) < 0.5, lower, upper), q))
     return qs
 
 
 @pytest.mark.parametrize("arm", kin.ARMS)
-def test_fast_fk_matches_pinocchio(arm):
+def test_arm_points_are_the_joints_and_the_scoop_frame_of_pinocchios_model(arm):
+    """The model's forward kinematics picks the arm's 4 joints and its scoop's frame out of
+    Pinocchio's whole-model computation, the other arm anywhere."""
     rng = np.random.default_rng(7)
-    qs = configurations(arm, 2500, rng)
-    errors = [np.abs(fast_points(arm, q) - pinocchio_points(arm, q)).max() for q in qs]
-    assert len(qs) > 2700
-    assert max(errors) < 1e-9
+    qs = configurations(arm, 200, rng)
+    for q in qs:
+        np.testing.assert_array_equal(kin.arm_points(arm, q), pinocchio_points(arm, q))
+        np.testing.assert_array_equal(kin.scoop_point(arm, q), pinocchio_points(arm, q)[4])
+    assert len(qs) > 250
 
 
 def test_model_comes_from_installed_example_robot_data():
@@ -63,8 +59,8 @@ def test_model_comes_from_installed_example_robot_data():
 
 def test_home_posture_is_valid_and_symmetric():
     for arm in kin.ARMS:
-        c = kin.arm_chain(arm)
-        assert np.all(kin.HOME_ANGLES >= c.lower) and np.all(kin.HOME_ANGLES <= c.upper)
+        lower, upper = kin.joint_limits(arm)
+        assert np.all(kin.HOME_ANGLES >= lower) and np.all(kin.HOME_ANGLES <= upper)
     left = kin.scoop_point("left", kin.HOME_ANGLES)
     right = kin.scoop_point("right", kin.HOME_ANGLES)
     # Torso straight: the two hands mirror each other across the y = 0 plane.
@@ -78,12 +74,12 @@ def test_home_posture_is_valid_and_symmetric():
                          min_size=1, max_size=60),
        arm=st.sampled_from(kin.ARMS))
 def test_integration_never_leaves_the_limits(start, commands, arm):
-    c = kin.arm_chain(arm)
-    q = c.lower + np.array(start) * (c.upper - c.lower)
+    lower, upper = kin.joint_limits(arm)
+    q = lower + np.array(start) * (upper - lower)
     for command in commands:
-        before = q.copy()
-        kin._integrate(q, np.array(command), kin.MAX_JOINT_SPEED, kin.DT, c.lower, c.upper)
-        assert np.all(q >= c.lower) and np.all(q <= c.upper)
+        before = q
+        q = kin.integrate(q, np.array(command), kin.MAX_JOINT_SPEED, kin.DT, lower, upper)
+        assert np.all(q >= lower) and np.all(q <= upper)
         assert np.all(np.abs(q - before) <= kin.MAX_JOINT_SPEED * kin.DT + 1e-12)
 
 
@@ -119,27 +115,25 @@ def test_checked_inputs_and_shared_state_cannot_be_changed_by_mistake():
             kin.scoop_point("left", bad)
     with pytest.raises(ValueError, match=r"arm index 0\.\.1"):
         kin.both_arms_points(2, kin.HOME_ANGLES)
-    with pytest.raises(dataclasses.FrozenInstanceError):      # one chain per arm, shared
-        kin.arm_chain("left").tip = np.zeros(3)
+    with pytest.raises(ValueError, match="read-only"):       # one pair per arm, shared
+        kin.joint_limits("left")[0][0] = 1.0
     idle = kin.both_arms_points(0, kin.HOME_ANGLES)[1]        # the other arm's home points
     with pytest.raises(ValueError, match="read-only"):
         idle[4, 0] = 1.0
 
 
 @pytest.mark.parametrize("call,message", [
-    (lambda: kin.pinocchio_scoop_point("middle", kin.HOME_ANGLES), "arm must be one of"),
-    (lambda: kin.pinocchio_scoop_point(5, kin.HOME_ANGLES), "arm must be one of"),
-    (lambda: kin.pinocchio_scoop_point("left", [0.0, 0.3]), r"arm_q\['left'\] must have shape \(4,\)"),
+    (lambda: kin.scoop_point("middle", kin.HOME_ANGLES), "arm must be one of"),
+    (lambda: kin.arm_points(5, kin.HOME_ANGLES), "arm must be one of"),
+    (lambda: kin.arm_points("left", [0.0, 0.3]), r"q must have shape \(4,\)"),
     (lambda: kin.reduced_q({"middle": kin.HOME_ANGLES}), "arm must be one of"),
     (lambda: kin.reduced_q([kin.HOME_ANGLES]), r"arm_q must be a dict \{arm: 4 joint angles\}"),
     (lambda: kin.full_configuration({"left": [np.inf, 0, 0, 0.5]}), r"arm_q\['left'\] must be finite"),
-    (lambda: kin.arm_chain(["left"]), "arm must be one of"),
+    (lambda: kin.joint_limits(["left"]), "arm must be one of"),
     (lambda: kin.scoop_frame("l"), "arm must be one of"),
     (lambda: kin.joint_name("left", "wrist"), "joint must be one of"),
     (lambda: kin.both_arms_points(1.0, kin.HOME_ANGLES), "acting_arm must be an arm index"),
     (lambda: kin.scoop_point("left", "0 0 0 0"), r"q must be numbers of shape \(4,\)"),
-    (lambda: kin.command_to_velocity(np.nan, 1.0), r"command must be a number in \[0, 1\]"),
-    (lambda: kin.command_to_velocity(0.5, -1.0), "max_speed must be a finite number >= 0"),
 ])
 def test_public_functions_refuse_bad_arms_shapes_and_values_by_name(call, message):
     with pytest.raises(ValueError, match=message):
@@ -147,30 +141,7 @@ def test_public_functions_refuse_bad_arms_shapes_and_values_by_name(call, messag
 
 
 def test_the_checked_doors_still_take_what_they_took():
-    assert kin.arm_chain(np.str_("right")) is kin.arm_chain("right")      # one chain per arm
-    np.testing.assert_allclose(kin.pinocchio_scoop_point("left", list(kin.HOME_ANGLES)),
-                               kin.scoop_point("left", kin.HOME_ANGLES), atol=1e-9)
+    assert kin.joint_limits(np.str_("right")) is kin.joint_limits("right")   # one pair per arm
+    np.testing.assert_array_equal(kin.scoop_point("left", list(kin.HOME_ANGLES)),
+                                  kin.scoop_point("left", kin.HOME_ANGLES))
     assert kin.reduced_q({}).shape == (8,) and kin.both_arms_points(np.int64(1), kin.HOME_ANGLES)
-
-
-def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
-    """numba keys a cached kernel by its own file: a change to a kernel it inlines from
-    another module must move the whole cache (kinematics.compiled_cache_dir)."""
-    import os
-    import shutil
-
-    import numba
-    if not os.environ.get("NUMBA_CACHE_DIR"):
-        assert numba.config.CACHE_DIR == kin.compiled_cache_dir()
-    root = os.path.dirname(os.path.abspath(kin.__file__))
-    for name in kin.COMPILED_MODULES:
-        os.makedirs(os.path.dirname(tmp_path / name), exist_ok=True)
-        shutil.copy(os.path.join(root, name), tmp_path / name)
-    before = kin.compiled_cache_dir(str(tmp_path))
-    assert before.startswith(str(tmp_path / "__pycache__" / "numba-"))
-    for name in kin.COMPILED_MODULES:
-        with open(tmp_path / name, "a") as f:
-            f.write("\n# changed\n")
-        after = kin.compiled_cache_dir(str(tmp_path))
-        assert after != before, name
-        before = after

@@ -26,8 +26,7 @@ def test_the_grid_is_home_aligned_and_its_points_are_the_forward_kinematics():
     values, home, points = R.joint_grid("right")
     dims = [v.size for v in values]
     np.testing.assert_allclose([v[i] for v, i in zip(values, home)], kin.HOME_ANGLES, atol=1e-12)
-    chain = kin.arm_chain("right")
-    for v, lo, hi in zip(values, chain.lower, chain.upper):
+    for v, lo, hi in zip(values, *kin.joint_limits("right")):
         assert lo - 1e-12 <= v.min() < lo + R.GRID_STEP and hi - R.GRID_STEP < v.max() <= hi + 1e-12
         np.testing.assert_allclose(np.diff(v), R.GRID_STEP)
     rng = np.random.default_rng(0)

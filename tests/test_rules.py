@@ -15,10 +15,11 @@ import pytest
 from test_agent import goal_seen_at, hit_attempt
 
 import actor_critic as ac
+import compiled
 import kinematics as kin
 from actor_critic import Transition
 from cgrail import Agent, Attempt, Config, ContextRecord, Goal, trial_reward
-from expert import N_FEATURES
+from actor_critic import N_FEATURES
 from harness import experiment, planning
 from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, Scene, SceneConfig, change_map, is_blue
 
@@ -50,7 +51,7 @@ LOW, HIGH, NEW = ((1, 0), (2, 1)), ((1, 1), (2, 0)), ((1, 1), (2, 1))
 def test_rule_the_transfer_source_is_drawn_uniformly_not_the_most_competent():
     """Section IV-B.7: one of the competent contexts, drawn uniformly (here chi 0.8 and 1.0,
     each one feature away from the new context)."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0), engine=compiled.ENGINE)
     goal = goal_with_contexts(agent, {LOW: 16, HIGH: 20, NEW: 0})
     threshold = agent.config.transfer_threshold
     assert {phi_g for phi_g, r in goal.contexts.items() if r.chi > threshold} == {LOW, HIGH}
@@ -64,7 +65,7 @@ def transfer_trial():
     selected goal's context new, transfer certain): (agent, the source expert before the
     trial, the source expert, the trial's record)."""
     scene = Scene(SceneConfig(obstacle_prob=1.0))                    # phi = 9 ones: NEW
-    agent = Agent(Config.preset("c_grail", transfer_prob=1.0), np.random.default_rng(3), scene)
+    agent = Agent(Config.preset("c_grail", transfer_prob=1.0), np.random.default_rng(3), scene, engine=compiled.ENGINE)
     goal = goal_with_contexts(agent, {LOW: 20, NEW: 0})
     source = goal.contexts[LOW].experts[1]
     source.noise_decrease = 0.3                      # so that an update of d would show
@@ -92,7 +93,7 @@ def test_rule_a_transfer_trial_leaves_the_source_experts_noise_state_d():
 def test_rule_the_final_evaluation_tables_a_goal_by_its_own_targets_boxes():
     """Goal 0 is the right target's (2): its table is keyed by bits 6-8, not 0-2."""
     agent = Agent(Config.preset("c_grail"), np.random.default_rng(0),
-                  Scene(SceneConfig(obstacle_prob=0.5)))
+                  Scene(SceneConfig(obstacle_prob=0.5)), engine=compiled.ENGINE)
     agent.known_goals.append(Goal(0, np.zeros((60, 80)), target=2))
     (table,) = experiment.held_out_evaluation(agent, np.random.default_rng(7), 40,
                                               by_context=True)
@@ -104,7 +105,7 @@ def test_rule_the_final_evaluation_tables_a_goal_by_its_own_targets_boxes():
 
 
 def test_rule_held_out_trials_discover_no_goal():
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0), engine=compiled.ENGINE)
     while not agent.known_goals:
         agent.run_trial()
     known = [goal.target for goal in agent.known_goals]
@@ -119,7 +120,7 @@ def test_rule_held_out_trials_leave_the_experts_weights_untouched():
     """Learning off in every held-out trial: the experts that act (the selector's best, in a
     context the agent has met: no boxes in this scene) keep their weights and their d."""
     agent = Agent(Config.preset("c_grail"), np.random.default_rng(0),
-                  Scene(SceneConfig(obstacle_prob=0.0)))
+                  Scene(SceneConfig(obstacle_prob=0.0)), engine=compiled.ENGINE)
     while not (agent.known_goals and agent.known_goals[0].contexts):
         agent.run_trial()
     experts = [e for goal in agent.known_goals for record in goal.contexts.values()
@@ -137,7 +138,7 @@ def test_rule_held_out_trials_leave_the_experts_weights_untouched():
 def test_rule_the_detector_compares_prior_prob_with_the_competence_threshold():
     """Not the learning threshold: both are 0.4 by default, so they are set apart here."""
     config = Config.preset("smart_c_bandit", competence_threshold=0.6, learning_threshold=0.2)
-    agent = Agent(config, np.random.default_rng(0))
+    agent = Agent(config, np.random.default_rng(0), engine=compiled.ENGINE)
     hit = hit_attempt(agent, 4)
     g = goal_seen_at(agent, hit, 3.0)
     assert agent.smart_context_detector(g, hit, prior_prob=0.5)[0] == -1     # 0.2 < 0.5 < 0.6
@@ -149,10 +150,10 @@ def test_rule_the_goal_selector_draws_with_the_goal_temperature():
     """P(goal 1) = softmax([0, 0.01] / goal_tau): e / (1 + e) at tau 0.01, e^0.5 / (1 +
     e^0.5) at 0.02 (the expert selector's 0.05 would give 0.55)."""
     for tau, p in ((0.01, np.e / (1 + np.e)), (0.02, np.exp(0.5) / (1 + np.exp(0.5)))):
-        agent = Agent(Config.preset("c_grail", goal_tau=tau), np.random.default_rng(0))
+        agent = Agent(Config.preset("c_grail", goal_tau=tau), np.random.default_rng(0), engine=compiled.ENGINE)
         for index, q in enumerate((0.0, 0.01)):
             goal = Goal(index, np.zeros((60, 80)), target=index)
-            goal.contexts[()] = ContextRecord(motivation=q)
+            goal.contexts[()] = ContextRecord(goal_value=q)
             agent.known_goals.append(goal)
         draws = [agent.select_goal([(), ()]) for _ in range(4000)]
         assert np.mean(draws) == pytest.approx(p, abs=0.03)
@@ -162,7 +163,7 @@ def test_rule_the_goal_selector_draws_with_the_goal_temperature():
 def test_rule_the_expert_selector_draws_at_its_temperature_not_the_greedy_arm():
     """IV-B.5: P(arm) = softmax(expert_values / expert_tau); here [0.5, 0.55] at tau 0.05
     gives the right arm 1 / (1 + e^-1) = 0.73 of the draws, where argmax gives it all."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0), engine=compiled.ENGINE)
     record = ContextRecord()
     record.expert_values[:] = [0.5, 0.55]
     arms = [agent.select_expert(record).arm for _ in range(4000)]
@@ -171,17 +172,17 @@ def test_rule_the_expert_selector_draws_at_its_temperature_not_the_greedy_arm():
 
 # --------------------------------------------------------------------------- the step loop
 def test_rule_the_compiled_loop_learns_each_step_by_the_plain_td_update():
-    """Every step but the last of a compiled trial (expert._run_steps) changes the weights as
+    """Every step but the last of a compiled trial (compiled.step_loop._run_steps) changes the weights as
     actor_critic.td_update does, delta = 0 + gamma V_t - V_{t-1} with its sign: the trial
     replayed through the plain equations, from the same random weights."""
-    agent = Agent(Config.preset("c_grail", max_steps=6), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail", max_steps=6), np.random.default_rng(0), engine=compiled.ENGINE)
     rng = np.random.default_rng(5)
-    compiled = agent._new_expert(0)
+    fast = agent._new_expert(0)
     for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
-        getattr(compiled, name)[:] = rng.normal(0, 0.3, getattr(compiled, name).shape)
+        getattr(fast, name)[:] = rng.normal(0, 0.3, getattr(fast, name).shape)
     plain = agent._new_expert(0)
-    plain.copy_policy_from(compiled)
-    attempt = agent.act(compiled, NONE, learn=True, rng=np.random.default_rng(6))
+    plain.copy_policy_from(fast)
+    attempt = agent.act(fast, NONE, learn=True, rng=np.random.default_rng(6))
     assert attempt.steps == 6                             # five steps learnt from, the last not
     c, (centres, inv) = agent.config, agent.rbf[0]
     for t in range(attempt.steps - 1):
@@ -193,7 +194,7 @@ def test_rule_the_compiled_loop_learns_each_step_by_the_plain_td_update():
                              c.gamma, c.lr_critic, c.lr_actor)
         assert abs(delta) > 1e-3                          # a step that moves the weights
     for name in ("actor_w", "actor_b", "critic_w", "critic_b"):
-        np.testing.assert_allclose(getattr(compiled, name), getattr(plain, name),
+        np.testing.assert_allclose(getattr(fast, name), getattr(plain, name),
                                    rtol=1e-9, atol=1e-12, err_msg=name)
     assert attempt.last_step.v == pytest.approx(ac.critic_value(
         ac.features(attempt.q_trajectory[-2], centres, inv), plain.critic_w, plain.critic_b),
@@ -204,14 +205,14 @@ def test_rule_the_compiled_loop_learns_each_step_by_the_plain_td_update():
 def last_step(v_last: float, gm: int):
     """One call of learn_last_step on a hand-made final transition: (config, the expert's
     critic bias and actor bias changes, the TD error expected with V_t = 0)."""
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(0), engine=compiled.ENGINE)
     expert = agent._new_expert(0)
     y = np.zeros(N_FEATURES)
     y[7] = 1.0
     o, command = np.full(4, 0.5), np.full(4, 0.9)
     attempt = Attempt(arm=0, steps=5, touched=0, q_trajectory=np.zeros((6, 4)),
                       commands=np.zeros((5, 4)), last_step=Transition(y, v_last, o, command),
-                      change=None)
+                      change=None, scoop=np.zeros(3))
     agent.learn_last_step(expert, attempt, gm, learn=True)
     c = agent.config
     delta = trial_reward(c, 0, bool(gm)) + c.gamma * 0.0 - v_last
@@ -237,7 +238,7 @@ def test_rule_the_exploration_noise_is_scaled_by_1_minus_d():
     under sd = 0.5, draw for draw."""
     moves = []
     for sd, d in ((2.0, 0.75), (0.5, 0.0)):
-        agent = Agent(Config.preset("c_grail", noise_sd=sd), np.random.default_rng(0))
+        agent = Agent(Config.preset("c_grail", noise_sd=sd), np.random.default_rng(0), engine=compiled.ENGINE)
         expert = agent._new_expert(1)
         expert.noise_decrease = d
         attempt = agent.act(expert, NONE, learn=False, rng=np.random.default_rng(11))
@@ -272,7 +273,7 @@ def test_rule_the_step_loop_sees_a_touch_with_the_arm_in_its_last_two_postures()
     touches = 0
     for name in ("sealed", "open"):
         scene = Scene(SceneConfig.preset(name))
-        agent = Agent(Config(max_steps=200), np.random.default_rng(0), scene)
+        agent = Agent(Config(max_steps=200), np.random.default_rng(0), scene, engine=compiled.ENGINE)
         rng = np.random.default_rng(1)
         for i in range(150):
             expert = agent._new_expert(i % 2)
@@ -296,7 +297,7 @@ def test_rule_the_step_loop_sees_a_touch_with_the_arm_in_its_last_two_postures()
 def test_rule_contact_is_swept_from_the_previous_scoop_point():
     """A plate 1 mm thick across the scoop's first step, both ends of the step outside it:
     only the swept test sees the hit, on step 1."""
-    agent = Agent(Config.preset("c_grail", noise_sd=0.0), np.random.default_rng(0))
+    agent = Agent(Config.preset("c_grail", noise_sd=0.0), np.random.default_rng(0), engine=compiled.ENGINE)
     expert = agent._new_expert(1)
     expert.actor_b[:] = 10.0                                # o = 1: full speed on each joint
     start = kin.scoop_point("right", kin.HOME_ANGLES)
@@ -321,11 +322,12 @@ def test_rule_goal_matching_is_against_the_selected_goal_only():
     home = kin.both_arms_points(0, kin.HOME_ANGLES)
     touch_1 = Attempt(arm=0, steps=3, touched=1, q_trajectory=np.array([kin.HOME_ANGLES] * 4),
                       commands=np.zeros((3, 4)), last_step=NO_STEP,
-                      change=Scene().arm_touch_event(NONE, 1, 0, kin.HOME_ANGLES, kin.HOME_ANGLES))
+                      change=Scene().arm_touch_event(NONE, 1, 0, kin.HOME_ANGLES, kin.HOME_ANGLES),
+                      scoop=kin.scoop_point("left", kin.HOME_ANGLES))
     outcomes = []
     for selected in (0, 1):
         agent = Agent(Config.preset("c_grail", noise_sd=0.0), np.random.default_rng(0),
-                      Scene(SceneConfig(obstacle_prob=0.0)))
+                      Scene(SceneConfig(obstacle_prob=0.0)), engine=compiled.ENGINE)
         for target in (0, 1):
             event = agent.scene.touch_event(NONE, target, home, home)
             agent.known_goals.append(Goal(target, event / np.sqrt(event.sum()), target=target))

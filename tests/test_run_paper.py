@@ -427,16 +427,17 @@ def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     import shutil
     here = experiment.ROOT
     for name in experiment.CODE_FILES:
+        os.makedirs(os.path.dirname(tmp_path / name), exist_ok=True)
         shutil.copy(os.path.join(here, name), tmp_path / name)
     original = experiment.code_hash(str(tmp_path))
     assert original == experiment.code_hash()
-    source = (tmp_path / "expert.py").read_text()
-    edited = source.replace('"""Actor-critic experts', '"""Edited. Actor-critic experts', 1)
-    edited = edited.replace("\nN_JOINTS = 4\n", "\n# a comment\nN_JOINTS = 4\n", 1)
+    source = (tmp_path / "actor_critic.py").read_text()
+    edited = source.replace('"""An expert\'s equations', '"""Edited. An expert\'s equations', 1)
+    edited = edited.replace("\nRBF_PER_DIM = 5 ", "\n# a comment\nRBF_PER_DIM = 5 ", 1)
     assert edited != source
-    (tmp_path / "expert.py").write_text(edited)
+    (tmp_path / "actor_critic.py").write_text(edited)
     assert experiment.code_hash(str(tmp_path)) == original
-    (tmp_path / "expert.py").write_text(source.replace("RBF_PER_DIM = 5", "RBF_PER_DIM = 6", 1))
+    (tmp_path / "actor_critic.py").write_text(source.replace("RBF_PER_DIM = 5 ", "RBF_PER_DIM = 6 ", 1))
     assert experiment.code_hash(str(tmp_path)) != original
 
 

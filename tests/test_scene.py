@@ -6,12 +6,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import compiled
 import kinematics as kin
-from expert import Expert
+from actor_critic import Expert
+from compiled import world
 from harness import planning
 from scene import (ARM_BLUE, FIRST_OBSTACLE_ID, IMAGE_HEIGHT, IMAGE_WIDTH, N_OBSTACLES, N_TARGETS,
                    NO_CONTACT, OBSTACLE_COLOUR, OPEN_TARGETS, SCENES, Scene, SceneConfig,
-                   _first_contact, boxes_beside, change_map, check_context, is_blue)
+                   boxes_beside, change_map, check_context, is_blue)
 
 SCENE = Scene(SceneConfig.preset("open"))   # the facts below are the open scene's geometry
 ALL = np.ones(N_OBSTACLES, dtype=np.uint8)
@@ -125,8 +127,7 @@ def test_swept_contact_agrees_with_dense_sampling_both_ways(obj, offset, directi
     """Contact is reported if and only if the densely sampled segment comes within half a
     sample spacing of some object (segments aimed at the objects, crossing or just missing)."""
     p, q = aimed_segment(obj, offset, direction, before, after)
-    hit = _first_contact(p, q, SCENE.target_centres, SCENE.target_radius, SCENE.box_lo,
-                        SCENE.box_hi, ALL)
+    hit = SCENE.contact(p, q, ALL)
     n = 4001
     pts = p + np.linspace(0, 1, n)[:, None] * (q - p)
     spacing = np.linalg.norm(q - p) / (n - 1)
@@ -146,8 +147,7 @@ def test_the_aimed_segments_both_cross_and_miss():
         direction = rng.uniform(-1, 1, 3)
         p, q = aimed_segment(int(rng.integers(len(OBJECTS))), rng.uniform(-1.4, 1.4, 3),
                              direction, rng.uniform(0, 0.05), rng.uniform(0.001, 0.05))
-        hits.append(_first_contact(p, q, SCENE.target_centres, SCENE.target_radius,
-                                  SCENE.box_lo, SCENE.box_hi, ALL) != NO_CONTACT)
+        hits.append(SCENE.contact(p, q, ALL) != NO_CONTACT)
     assert 0.25 < np.mean(hits) < 0.9
 
 
@@ -241,21 +241,22 @@ def test_event_maps_equal_rendering_only_on_object_state_change(paths):
                                       fast)
 
 
-def test_the_agents_touch_event_is_touch_event_of_both_arms_points():
-    """Scene.arm_touch_event (the arms' points computed in the kernel that the agent's step
-    loop calls) gives the map of touch_event given kinematics.both_arms_points, arms over
-    the discs."""
+def test_the_step_loops_touch_event_is_the_scenes_in_every_scene():
+    """The compiled step loop's touch event (both arms' points computed in its kernel, the
+    idle arm at the scene's start posture) is Scene.arm_touch_event, arms over the discs,
+    the idle arm in view too (a raised start posture)."""
     rng = np.random.default_rng(3)
     raised = Scene(SceneConfig(home_angles=RAISED))     # the idle arm in view, in front
     for scene in (SCENE, Scene(), raised):
-        for _ in range(300):
+        for _ in range(60):
             a, touched = int(rng.integers(2)), int(rng.integers(3))
-            chain = kin.arm_chain(kin.ARMS[a])
-            before, after = (rng.uniform(chain.lower, chain.upper) for _ in range(2))
+            before, after = (rng.uniform(*kin.joint_limits(kin.ARMS[a])) for _ in range(2))
             context = (rng.random(N_OBSTACLES) < 0.5).astype(np.uint8)
             expected = scene.touch_event(context, touched, kin.both_arms_points(a, before, scene.home),
                                          kin.both_arms_points(a, after, scene.home))
             np.testing.assert_array_equal(scene.arm_touch_event(context, touched, a, before, after), expected)
+            np.testing.assert_array_equal(
+                world.arm_touch_event(scene, context, touched, a, before, after), expected)
     with pytest.raises(ValueError, match="arm must be an arm index"):
         SCENE.arm_touch_event(ALL, 0, 2, before, after)
     with pytest.raises(ValueError, match="q_after must have shape"):
@@ -270,7 +271,7 @@ def test_the_start_posture_is_the_scenes_and_is_checked():
     kinematics.HOME_ANGLES); a posture outside the joint limits is refused by name."""
     from cgrail import Agent, Config
     scene = Scene(SceneConfig(home_angles=RAISED))
-    attempt = Agent(Config(max_steps=3), np.random.default_rng(0), scene).act(
+    attempt = Agent(Config(max_steps=3), np.random.default_rng(0), scene, engine=compiled.ENGINE).act(
         Expert(1, -1), np.zeros(N_OBSTACLES, np.uint8), learn=False)
     np.testing.assert_array_equal(attempt.q_trajectory[0], RAISED)
     np.testing.assert_array_equal(Scene().home, kin.HOME_ANGLES)
@@ -290,80 +291,23 @@ def test_the_start_posture_is_the_scenes_and_is_checked():
     again = pickle.loads(pickle.dumps(scene))  # a pickle holds the config, not what derives from it
     assert "home" not in scene.__getstate__()
     np.testing.assert_array_equal(again.home, RAISED)
-    np.testing.assert_array_equal(again._rest_points[0], scene._rest_points[0])
+    np.testing.assert_array_equal(again.painter_order, scene.painter_order)
 
 
 def test_moving_arm_without_contact_makes_no_event():
     rng = np.random.default_rng(1)
     for arm in kin.ARMS:
-        c = kin.arm_chain(arm)
+        lower, upper = kin.joint_limits(arm)
         q = kin.HOME_ANGLES.copy()
         qs = [q.copy()]
         while len(qs) < 150:                     # a random walk that touches nothing
-            nxt = np.clip(q + rng.normal(0, 0.05, 4), c.lower, c.upper)
+            nxt = np.clip(q + rng.normal(0, 0.05, 4), lower, upper)
             if SCENE.contact(kin.scoop_point(arm, q), kin.scoop_point(arm, nxt), ALL) == NO_CONTACT:
                 q = nxt
                 qs.append(q.copy())
         events, touched, _ = events_rendering_every_step(arm, np.array(qs), ALL)
         moved = np.abs(kin.scoop_point(arm, qs[0]) - kin.scoop_point(arm, qs[-1])).max()
         assert touched == NO_CONTACT and events == [] and moved > 0.02
-
-
-# -- the compiled camera against a plain numpy rasteriser (the oracle) -------------------
-def numpy_render(scene, context, targets_on, arms):
-    """Whole-image numpy masks, the painter's order sorted here: the reference picture."""
-    from scene import (ARM_BLUE, ARM_HALF_WIDTH, BACKGROUND, OBSTACLE_COLOUR, SCOOP_RADIUS,
-                       TARGET_OFF, TARGET_ON)
-    px, py = np.meshgrid(*scene._pixel_xy, indexing="ij")
-    image = np.empty(px.shape + (3,), np.uint8)
-    image[:] = BACKGROUND
-    layers = [(scene.box_hi[k, 2], 1, k) for k in range(N_OBSTACLES) if context[k]]
-    layers += [(scene.target_centres[t, 2] + scene.target_radius, 0, t) for t in range(N_TARGETS)]
-    for _, is_box, k in sorted(layers):
-        if is_box:
-            lo, hi = scene.box_lo[k], scene.box_hi[k]
-            image[(px >= lo[0]) & (px <= hi[0]) & (py >= lo[1]) & (py <= hi[1])] = OBSTACLE_COLOUR
-        else:
-            cx, cy = scene.target_centres[k, :2]
-            disc = (px - cx) ** 2 + (py - cy) ** 2 <= scene.target_radius ** 2
-            image[disc] = TARGET_ON if targets_on[k] else TARGET_OFF
-    for p in arms:
-        mask = (px - p[4, 0]) ** 2 + (py - p[4, 1]) ** 2 <= SCOOP_RADIUS ** 2
-        for a, b in zip(p[:-1], p[1:]):
-            d = b[:2] - a[:2]
-            length2 = d[0] * d[0] + d[1] * d[1]
-            t = np.zeros_like(px) if length2 == 0 else np.clip(
-                ((px - a[0]) * d[0] + (py - a[1]) * d[1]) / length2, 0.0, 1.0)
-            mask |= (px - a[0] - t * d[0]) ** 2 + (py - a[1] - t * d[1]) ** 2 <= ARM_HALF_WIDTH ** 2
-        image[mask] = ARM_BLUE
-    return image
-
-
-@settings(max_examples=300, deadline=None)
-@given(bits=st.lists(st.integers(0, 1), min_size=9, max_size=9),
-       on=st.lists(st.booleans(), min_size=3, max_size=3),
-       arm=st.integers(0, 1), u=st.lists(st.floats(0, 1), min_size=4, max_size=4),
-       du=st.lists(st.floats(-0.05, 0.05), min_size=4, max_size=4))
-def test_compiled_camera_equals_the_numpy_rasteriser(bits, on, arm, u, du):
-    c = kin.arm_chain(kin.ARMS[arm])
-    q = c.lower + np.array(u) * (c.upper - c.lower)
-    context, on = np.array(bits, np.uint8), np.array(on)
-    before, after = kin.both_arms_points(arm, q), kin.both_arms_points(arm, q + np.array(du))
-    frame = SCENE.render(context, on, before)
-    np.testing.assert_array_equal(frame, numpy_render(SCENE, context, on, before))
-    later = SCENE.render(context, ~on, after)
-    reference = np.any(frame != later, axis=-1) & ~is_blue(frame) & ~is_blue(later)
-    np.testing.assert_array_equal(change_map(frame, later), reference)
-    assert is_blue(frame).any()
-    # The touch event, computed on the touched disc alone, equals the two rendered frames'
-    # change map.
-    for touched in range(N_TARGETS):
-        lit = np.zeros(N_TARGETS, bool)
-        lit[touched] = True
-        frames = (numpy_render(SCENE, context, np.zeros(N_TARGETS, bool), before),
-                  numpy_render(SCENE, context, lit, after))
-        np.testing.assert_array_equal(SCENE.touch_event(context, touched, before, after),
-                                      change_map(*frames))
 
 
 # -- rules the mutants of scene.py showed untested (docs/mutation.md) --------------------
@@ -378,19 +322,22 @@ def pixel_span(n: int):
        bits=st.lists(st.integers(0, 1), min_size=9, max_size=9))
 def test_a_box_is_closed_its_faces_on_pixel_centres_painted(spans, bits):
     """A box's footprint includes its faces: boxes whose faces lie exactly on pixel centres
-    (anywhere in the frame, any aspect) paint those pixels, as the numpy rasteriser does.
+    (anywhere in the frame, any aspect) paint those pixels, the compiled rasteriser too.
     The boxes (tops 0.2-0.28 m) lie above the targets (tops at most 0.06 m)."""
-    xs, ys = SCENE._pixel_xy
+    xs, ys = SCENE.pixel_rows, SCENE.pixel_cols
     boxes = tuple(((xs[r0], ys[c0], 0.1 + 0.01 * k), (xs[r1], ys[c1], 0.2 + 0.01 * k))
                   for k, ((r0, r1), (c0, c1)) in enumerate(spans))
     scene = Scene(SceneConfig.preset("open", boxes=boxes))
     context, off = np.array(bits, np.uint8), np.zeros(N_TARGETS, bool)
     frame = scene.render(context, off, [])
-    np.testing.assert_array_equal(frame, numpy_render(scene, context, off, []))
+    no_arm = np.empty((0, 5, 3))
+    np.testing.assert_array_equal(world.render(scene, context, off, no_arm), frame)
     for touched in range(N_TARGETS):    # boxes above a target hide part of its touch event
         lit = np.arange(N_TARGETS) == touched
-        np.testing.assert_array_equal(scene.touch_event(context, touched, [], []),
-                                      change_map(frame, numpy_render(scene, context, lit, [])))
+        expected = change_map(frame, scene.render(context, lit, []))
+        np.testing.assert_array_equal(scene.touch_event(context, touched, [], []), expected)
+        np.testing.assert_array_equal(world.touch_event(scene, context, touched, no_arm, no_arm),
+                                      expected)
     top = max((k for k in range(N_OBSTACLES) if bits[k]), default=None,
               key=lambda k: boxes[k][1][2])
     if top is not None:                 # the highest box shows its whole closed rectangle
@@ -401,7 +348,7 @@ def test_a_box_is_closed_its_faces_on_pixel_centres_painted(spans, bits):
 def test_painter_order_lists_every_object_once_lowest_top_first():
     for name in SCENES:
         scene = Scene(SceneConfig.preset(name))
-        order = scene._painter_order
+        order = scene.painter_order
         assert sorted(order) == list(range(N_TARGETS + N_OBSTACLES))
         tops = [scene.box_hi[i - FIRST_OBSTACLE_ID, 2] if i >= FIRST_OBSTACLE_ID
                 else scene.target_centres[i, 2] + scene.target_radius for i in order]

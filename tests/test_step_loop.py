@@ -1,7 +1,7 @@
 """The compiled step loop agrees with its own source run as plain Python (NUMBA_DISABLE_JIT=1).
 
 The compiled 625-term sums are reassociated into vector lanes and their multiply-adds fused
-(``expert.SUMS``), the plain ones run in feature order, rounding twice: steps and contacts must agree exactly, angles, values and weights
+(``compiled.step_loop.SUMS``), the plain ones run in feature order, rounding twice: steps and contacts must agree exactly, angles, values and weights
 to the last few bits.
 """
 import os
@@ -11,13 +11,14 @@ import sys
 import numpy as np
 from step_loop_probe import probe
 
-import expert
+import compiled
+from compiled import step_loop
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def test_jitted_and_plain_python_step_loop_agree_on_contacts_trajectories_and_weights(tmp_path):
-    assert hasattr(expert._run_steps, "py_func")          # it really is compiled here
+    assert hasattr(step_loop._run_steps, "py_func")       # it really is compiled here
     jitted, plain = tmp_path / "jit.npz", tmp_path / "plain.npz"
     probe(jitted)
     env = dict(os.environ, NUMBA_DISABLE_JIT="1",
@@ -41,7 +42,7 @@ def test_every_trial_draws_its_full_noise_budget_as_numpy_would():
     from cgrail import Agent, Config
     from scene import NO_CONTACT
     config = Config(max_steps=300)
-    agent = Agent(config, np.random.default_rng(3))
+    agent = Agent(config, np.random.default_rng(3), engine=compiled.ENGINE)
     phi = np.zeros(9, dtype=np.uint8)
     lengths = set()
     for trial in range(6):
@@ -68,8 +69,8 @@ def test_a_trial_starts_at_home_and_only_the_scoop_touches():
     far = ((5.0, 5.0, 5.0), (5.01, 5.01, 5.01))
     scene = Scene(SceneConfig(target_centres=((5, 5, 5), (6, 6, 6), (7, 7, 7)),
                               boxes=(box,) + (far,) * 8))
-    agent = Agent(Config(max_steps=5), np.random.default_rng(0), scene)
-    agent._buffers.q_log[:] = np.nan
+    agent = Agent(Config(max_steps=5), np.random.default_rng(0), scene, compiled.ENGINE)
+    compiled.engine.step_buffers(5).q_log[:] = np.nan
     still = agent.explorers[0]
     still.noise_decrease = 1.0                  # no noise: the untrained arm stays at rest
     attempt = agent.act(still, np.ones(9, np.uint8), learn=False)

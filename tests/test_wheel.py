@@ -23,16 +23,22 @@ def top_level_modules() -> list[str]:
     return sorted(name[:-3] for name in os.listdir(ROOT) if name.endswith(".py"))
 
 
+PACKAGES = ("compiled", "harness")
+
+
 def project_modules() -> list[str]:
-    """Every module of the checkout, the harness package's included: what the wheel holds."""
-    harness = sorted(f"harness.{name[:-3]}" for name in os.listdir(os.path.join(ROOT, "harness"))
-                     if name.endswith(".py") and name != "__init__.py")
-    return top_level_modules() + ["harness"] + harness
+    """Every module of the checkout, the packages' included: what the wheel holds."""
+    modules = top_level_modules()
+    for package in PACKAGES:
+        modules += [package] + sorted(
+            f"{package}.{name[:-3]}" for name in os.listdir(os.path.join(ROOT, package))
+            if name.endswith(".py") and name != "__init__.py")
+    return modules
 
 
 def module_file(name: str) -> str:
     """A module's file relative to the checkout (or to site-packages)."""
-    return os.path.join("harness", "__init__.py") if name == "harness" else \
+    return os.path.join(name, "__init__.py") if name in PACKAGES else \
         name.replace(".", os.sep) + ".py"
 
 
@@ -77,7 +83,7 @@ def test_the_wheel_lists_every_module_of_the_checkout():
     with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
         listed = tomllib.load(f)["tool"]["setuptools"]
     assert sorted(listed["py-modules"]) == top_level_modules()
-    assert listed["packages"] == ["harness"]
+    assert listed["packages"] == list(PACKAGES)
 
 
 def test_every_module_imports_from_the_installed_wheel(installed):
