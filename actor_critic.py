@@ -141,7 +141,7 @@ def filtered_noise(noise, draws, smoothing: float, scale: float) -> np.ndarray:
 
 def command(o, noise) -> np.ndarray:
     """o^n = clip(o + n, 0, 1): what the arm is sent."""
-    return np.clip(o + noise, 0.0, 1.0)
+    return np.minimum(np.maximum(o + noise, 0.0), 1.0)
 
 
 def td_update(expert, step: Transition, reward: float, v_next: float, gamma: float,

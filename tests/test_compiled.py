@@ -302,3 +302,29 @@ def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
         after = cache.compiled_cache_dir(str(tmp_path))
         assert after != before, name
         before = after
+
+
+def test_an_unreadable_cache_entry_is_discarded_in_one_line_and_the_kernel_compiled_afresh(tmp_path):
+    """A truncated .nbi and .nbc of the step loop (a full disk, a copy cut short): the run
+    goes on with one line saying so, and its trials are the ones the intact cache gives."""
+    import subprocess
+    import sys
+    if os.environ.get("NUMBA_CACHE_DIR") or numba.config.DISABLE_JIT:
+        pytest.skip("needs the project's own numba cache folder")
+    code = ("import numpy as np, compiled; from cgrail import Agent, Config; "
+            "a = Agent(Config(max_steps=50), np.random.default_rng(4), engine=compiled.ENGINE); "
+            "print([(r.steps, r.outcome) for r in (a.run_trial() for _ in range(3))])")
+    expected = subprocess.run([sys.executable, "-c", code], cwd=cache.ROOT, check=True,
+                              capture_output=True, text=True).stdout   # warms the cache
+    shutil.copytree(numba.config.CACHE_DIR, tmp_path / "cache")
+    damaged = [p for p in (tmp_path / "cache").rglob("step_loop._run_steps-*")]
+    assert {p.suffix for p in damaged} == {".nbi", ".nbc"}
+    for path in damaged:
+        path.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
+    run = subprocess.run([sys.executable, "-c", code], cwd=cache.ROOT, capture_output=True,
+                         text=True, env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache")))
+    assert run.returncode == 0, run.stderr
+    assert run.stdout == expected
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "could not be read" in lines[0] and "_run_steps" in lines[0], lines
+    assert "Traceback" not in run.stderr
