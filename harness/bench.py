@@ -39,7 +39,7 @@ import numpy as np
 
 import compiled
 from actor_critic import Expert
-from cgrail import SYSTEMS, Agent, Config
+from cgrail import PLAIN, SYSTEMS, Agent, Config
 from compiled import engine as compiled_engine
 from harness import ROOT
 from harness import experiment as ex
@@ -50,10 +50,11 @@ from scene import N_TARGETS, Scene, SceneConfig
 REFERENCE_SUMMARY = os.path.join(ROOT, "results", "sealed", "summary.json")
 
 
-def step_loop_us(n_trials: int, steps: int, seed: int = 0) -> float:
-    """us per step of _run_steps on full-length learning trials (nothing reachable is touched)."""
+def step_loop_us(n_trials: int, steps: int, seed: int = 0, engine=compiled.ENGINE) -> float:
+    """us per step of an engine's time-step loop on full-length learning trials (nothing
+    reachable is touched): the compiled one by default, or the plain model's (cgrail.PLAIN)."""
     far = Scene(SceneConfig(target_centres=((5, 5, 5), (6, 6, 6), (7, 7, 7))))
-    agent = Agent(Config(max_steps=steps), np.random.default_rng(seed), far, compiled.ENGINE)
+    agent = Agent(Config(max_steps=steps), np.random.default_rng(seed), far, engine)
     expert = Expert(1, 0)
     expert.actor_w[:] = np.random.default_rng(seed).normal(0, 0.5, expert.actor_w.shape)
     phi = np.zeros(9, np.uint8)
@@ -431,6 +432,9 @@ def main(argv=None) -> int:
     print("compiled step loop      us/step", median_spread(jit))
     print("plain Python (no JIT)   us/step", median_spread(plain))
     print("speed-up (per repeat)          ", median_spread(ratios, "8.1f"), "x")
+    model = [step_loop_us(1, 300, seed=k, engine=PLAIN) for k in range(repeats)]
+    print("the model (cgrail.PLAIN) us/step", median_spread(model),
+          "(numpy and Pinocchio: actor_critic.run_steps)")
 
     skip = 2400 if args.quick else 8000
     cores = os.cpu_count() or 1

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Mutation testing of the algorithm and the world, on demand (not in CI; about an hour for
-# cgrail and expert on 2 cores). cosmic-ray mutates one module at a time, each mutant in a
+# cgrail and the step loop on 2 cores). cosmic-ray mutates one module at a time, each mutant in a
 # worker's own clone of the committed checkout, and runs the tests that cover it
 # (mutation/<module>.toml); docs/mutation.md records the score and every surviving mutant.
 #
-#   pip install cosmic-ray gitpython && mutation/run.sh [cgrail expert scene kinematics]
+#   pip install cosmic-ray gitpython && mutation/run.sh [cgrail actor_critic step_loop scene kinematics]
 #
 # Sessions (resumable: run again to finish one) and reports go to $MUTATION_WORK.
 # MUTATION_SAMPLE=N keeps a seeded random N of a new session's mutants (mutation/sample.py):
@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${MUTATION_WORK:-/tmp/cgrail-mutation}
-modules=${*:-cgrail actor_critic expert}
+modules=${*:-cgrail actor_critic step_loop}
 mkdir -p "$work"
 # Two workers (ports 9871, 9872, as in the configs), each in its own clone of HEAD.
 cr-http-workers mutation/cgrail.toml "$(pwd)" > "$work/workers.log" 2>&1 &
