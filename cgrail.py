@@ -210,7 +210,12 @@ def chi(outcomes, pt: int) -> float:
     return float(sum(outcomes)) / pt
 
 
-def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
+def mean(values) -> float:
+    """The arithmetic mean as numpy computes it (its pairwise sum), of a window of CP."""
+    return float(np.mean(values))
+
+
+def competence_improvement(cp_history, pt: int, mean=mean) -> tuple[float, float, float]:
     """Delta C, the Appendix's CB-IM equation (eq:IMs): (older mean, recent mean, recent -
     older) of the competence predictions CP in two windows of PT attempts.
 
@@ -226,7 +231,7 @@ def competence_improvement(cp_history, pt: int) -> tuple[float, float, float]:
     if half == 0:
         return 0.0, 0.0, 0.0
     window = list(cp_history)[-2 * half:]
-    older, recent = float(np.mean(window[:half])), float(np.mean(window[half:]))
+    older, recent = mean(window[:half]), mean(window[half:])
     return older, recent, recent - older
 
 
@@ -356,16 +361,18 @@ def softmax_draw(rng: np.random.Generator, values, tau: float) -> int:
 @dataclass(frozen=True)
 class Engine:
     """What runs the agent's hot paths, the one seam between the model and its compiled
-    engine: the time-step loop of a trial, the last step's TD update and the selectors'
-    softmax draw. :data:`PLAIN` is the model itself; ``compiled.ENGINE`` runs the same
-    three fast, tested equal to these (tests/test_engines.py: the same per-trial log)."""
+    engine: the time-step loop of a trial, the last step's TD update, the selectors'
+    softmax draw and the mean of a window of CP. :data:`PLAIN` is the model itself;
+    ``compiled.ENGINE`` runs the same four fast, tested equal to these
+    (tests/test_engines.py: the same per-trial log)."""
     name: str
     run_steps: Callable      # actor_critic.run_steps's arguments, an Attempt back
     td_update: Callable      # actor_critic.td_update's
     softmax_draw: Callable   # softmax_draw's
+    mean: Callable           # mean's
 
 
-PLAIN = Engine("plain", actor_critic.run_steps, actor_critic.td_update, softmax_draw)
+PLAIN = Engine("plain", actor_critic.run_steps, actor_critic.td_update, softmax_draw, mean)
 
 
 class Agent:
@@ -410,7 +417,7 @@ class Agent:
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
         event = self.camera_event(attempt)                            # Alg.1 L25: the camera
         gm = GM(event, goal.goal_map)                                 # Alg.1 L25
-        self.learn_last_step(acting, attempt, gm, learn=True)  # Alg.1 L26: last step
+        self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26: last step
         new_goal = self.discover_goal(event, attempt.touched, gm)     # not in Alg.1: IV-B.2
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
         done = self.transfer(phi_k, source, record, gm)               # Alg.1 L17, moved: IV-B.7
@@ -622,7 +629,8 @@ class Agent:
         record.cp_history.append(posterior_prob)
         if len(record.cp_history) > 2 * c.delta_c_window:
             record.cp_history.popleft()
-        _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window)  # Alg.1 L35
+        _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window,  # Alg.1 L35
+                                               self.engine.mean)
         # Alg.1 L35 departs: Delta C is the Appendix's change between two windows of CP
         # (eq:IMs, its window order read reversed: docs/design.md), not posterior_prob -
         # prior_prob. Not in Alg.1: Q(g|phi_g) follows by the Appendix's EMA (eq:EMA), of

@@ -3,7 +3,7 @@
 The model (``cgrail.py``, ``actor_critic.py``, ``kinematics.py``, ``scene.py``) is plain
 Python, numpy and Pinocchio, and runs as it is: ``Agent(config, rng)``. This package runs
 the same model fast: ``Agent(config, rng, engine=compiled.ENGINE)`` (``run_paper.py
---engine``, compiled by default). What it replaces is the three fields of ``cgrail.Engine``
+--engine``, compiled by default). What it replaces is the four fields of ``cgrail.Engine``
 (``compiled/engine.py``); tests/test_engines.py holds the two engines equal, per-trial log
 for log, for the four systems, and tests/test_compiled.py each kernel against the plain
 function it replaces. A reader of the algorithm can skip this package.

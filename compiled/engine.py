@@ -6,7 +6,10 @@ plain model's hot paths, behind ``cgrail.Engine``'s three fields.
 - ``td_update``: ``actor_critic.td_update`` compiled, the same weights bit for bit (the
   last step's update, once goal matching has given its reward);
 - ``softmax_draw``: ``cgrail.softmax_draw`` in Python floats, without numpy's calls and
-  ``Generator.choice``'s argument checks (about 25 us): the same index from the same uniform.
+  ``Generator.choice``'s argument checks (about 25 us): the same index from the same uniform;
+- ``mean``: ``cgrail.mean`` (``np.mean``) bit for bit in Python floats, numpy's pairwise order
+  written out: 0.7 us for a window of 20 instead of 5-15 (``np.mean`` converts the list first),
+  twice a trial.
 
 tests/test_engines.py holds the two engines equal, per-trial log for log, for every system.
 """
@@ -102,4 +105,39 @@ def softmax_draw(rng: np.random.Generator, values, tau: float) -> int:
     return draw_index(rng, softmax(values, tau))
 
 
-ENGINE = Engine("compiled", run_steps, td_update, softmax_draw)
+def numpy_sum(values: list) -> float:
+    """``float(np.add.reduce(values))`` of a list of floats, bit for bit, in Python floats:
+    numpy's pairwise order (left to right below 8 values; eight running sums, added in pairs,
+    then the rest, up to 128 values), numpy itself beyond that (tests/test_compiled.py)."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for x in values:
+            total += x
+        return total
+    if n > 128:
+        return float(np.add.reduce(np.asarray(values, dtype=float)))
+    r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
+    whole = n - n % 8
+    for i in range(8, whole, 8):
+        r0 += values[i]
+        r1 += values[i + 1]
+        r2 += values[i + 2]
+        r3 += values[i + 3]
+        r4 += values[i + 4]
+        r5 += values[i + 5]
+        r6 += values[i + 6]
+        r7 += values[i + 7]
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(whole, n):
+        total += values[i]
+    return total
+
+
+def mean(values: list) -> float:
+    """``cgrail.mean``, ``float(np.mean(values))``, bit for bit: :func:`numpy_sum` and the
+    division."""
+    return numpy_sum(values) / len(values)
+
+
+ENGINE = Engine("compiled", run_steps, td_update, softmax_draw, mean)

@@ -53,7 +53,8 @@ def paired_engine(agent_of, tally: Tally) -> Engine:
             tally.largest_posture_gap = max(tally.largest_posture_gap, gap)
         return attempt
 
-    return Engine("paired", run_steps, compiled.ENGINE.td_update, compiled.ENGINE.softmax_draw)
+    return Engine("paired", run_steps, compiled.ENGINE.td_update, compiled.ENGINE.softmax_draw,
+                  compiled.ENGINE.mean)
 
 
 def main(argv=None) -> int:

@@ -285,6 +285,20 @@ def test_draw_index_is_generator_choice_with_exact_zeros_in_p(values, seed):
     assert a.random() == b.random()
 
 
+@given(st.lists(st.floats(-1e6, 1e6) | st.floats(0, 1), min_size=1, max_size=200))
+def test_the_sum_helper_sums_in_numpys_order(values):
+    assert engine.numpy_sum(values) == float(np.add.reduce(np.array(values)))
+
+
+@given(st.lists(st.sampled_from([k / 20 for k in range(21)]) | st.floats(0, 1)
+                | st.floats(-1e6, 1e6), min_size=1, max_size=200))
+def test_the_compiled_mean_is_the_plain_one_bit_for_bit(values):
+    """Sums of many terms depend on their order: the helper must sum as numpy does (below 8
+    terms, to 128, and beyond); Delta C is logged."""
+    from cgrail import mean
+    assert compiled.ENGINE.mean(values) == PLAIN.mean(values) == mean(values) == float(np.mean(values))
+
+
 # -- numba's cache ------------------------------------------------------------------------
 def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
     """numba keys a cached kernel by its own file: a change to a kernel it inlines from

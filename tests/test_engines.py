@@ -95,3 +95,26 @@ def test_held_out_trials_give_the_same_outcomes_on_both_engines(stretch):
     assert plain == fast
     assert len(plain) == 10 * len(agents["plain"].known_goals) == 30
     assert 0 < sum(gm for *_, gm, _ in plain) < len(plain)       # successes and failures
+
+
+def test_run_paper_runs_the_plain_model_end_to_end_to_the_compiled_engines_results(tmp_path):
+    """``run_paper.py --engine plain``: a whole run (training, held-out evaluations, the
+    final evaluation, the figures) on the model itself, its final.json the compiled run's,
+    the log's sha256 included."""
+    import json
+    import os
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    finals = {}
+    for engine in ("plain", "compiled"):
+        out = tmp_path / engine
+        subprocess.run([sys.executable, "run_paper.py", "--systems", "c_grail", "--seeds", "1",
+                        "--trials", "40", "--checkpoint-every", "20", "--eval-every", "20",
+                        "--eval-trials", "2", "--final-eval-trials", "3", "--jobs", "1",
+                        "--no-progress", "--engine", engine, "--out", str(out)],
+                       cwd=root, check=True, capture_output=True, timeout=600)
+        with open(out / "runs" / "c_grail-seed0" / "final.json") as f:
+            finals[engine] = json.load(f)
+    assert finals["plain"] == finals["compiled"]
+    assert len(finals["plain"]["evaluation"]) == 2 and finals["plain"]["log_sha256"]
