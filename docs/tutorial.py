@@ -43,28 +43,40 @@ print(f"{len(agent.known_goals)} goals discovered; the last 500 trials reached t
 # An afternoon with the paper beside you: Santucci, Montella, da Silva, Baldassarre,
 # *Autonomous learning of multiple, context-dependent tasks*. Every section names the lines of
 # the paper's **Algorithm 1** it shows ("Alg.1 L25") and the code that implements them
-# (`module.function`). Every number printed below is computed here, in this run.
+# (`module.function`).
+#
+# **What is computed here, and what is read.** Sections 1-8, the quick comparison of
+# section 9 and the exercises compute every number they print, in this run, from seed 0.
+# Three things are read from committed files instead, and say so where they are printed:
+# the full protocol's numbers (4 systems x 10 seeds x 50,000 trials: the lines and the
+# figure marked "full protocol" in sections 7, 8 and 9, from `results/sealed/summary.json`),
+# the paper's-text row of section 9 (C-GRAIL with our three additions off, from the
+# ablation table of `docs/results.md`), and the few numbers the prose quotes from
+# `docs/results.md` and `docs/experiments.md`. The tutorial checks that those files are
+# there before it starts.
 #
 # **Run it.** As a script: `python docs/tutorial.py`. As a notebook:
 # `jupytext --to ipynb docs/tutorial.py`, then open `docs/tutorial.ipynb`.
 # **Render it** (this file executed as a notebook into `docs/tutorial.md`, the figures into
 # `docs/tutorial_files/`): `python docs/render_tutorial.py` (jupytext, nbclient, nbconvert;
 # `pip install -e '.[test]'` installs them).
-# The figures go to the folder named by the environment variable `TUTORIAL_FIGURES`
-# (default `docs/tutorial_files/`); the small helpers that save and show them, and run the
-# agent's trials keeping the arm's path, are in `docs/tutorial_helpers.py`.
+# The figures go to the folder named by the environment variable `TUTORIAL_FIGURES`;
+# without it, to a new temporary folder (named at the end), so that running the tutorial
+# never rewrites the committed `docs/tutorial_files/` (only `docs/render_tutorial.py`
+# does). The small helpers that save and show them, and run the agent's trials keeping
+# the arm's path, are in `docs/tutorial_helpers.py`.
 #
 # | section | Algorithm 1 | code |
 # |---|---|---|
 # | 1. the scene and the camera | L10 | `scene.Scene`, `Scene.render`, `Scene.sample_context` |
-# | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `compiled.step_loop._run_steps` |
+# | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `actor_critic.run_steps` (compiled: `compiled/step_loop.py`) |
 # | 3. goal discovery | L1-L4, L25 | `cgrail.normalised_event`, `is_new_goal`, `Agent.discover_goal`, `GM` |
 # | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `actor_critic.run_steps`, `compiled.step_loop._td_update_and_act` |
-# | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs) | `cgrail.chi`, `competence_improvement`, `softmax` |
+# | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs); the Appendix's `eq:IMs`, `eq:EMA`, `eq:softmax` | `cgrail.chi`, `competence_improvement`, `softmax` |
 # | 6. the smart context detector | L27-L31 | `Agent.smart_context_detector`, `Scene.image_distance` |
 # | 7. a split and the parent copy | L11-L15 (the copy: ours) | `Agent.new_context`, `cgrail.parent_context` |
 # | 8. transfer | L16-L17, moved (IV-B.7) | `Agent.transfer_source`, `Agent.transfer` |
-# | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json` |
+# | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json`, `docs/results.md` |
 # | 10. exercises | | |
 
 
@@ -77,8 +89,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tutorial_helpers import (FIG_DIR, ROOT, as_run, bits, context_in_words, goal_label,
-                              performance_panel, phi_of, plt, run_trials, show, show_file)
+from tutorial_helpers import (COMMITTED_SUMMARY, FIG_DIR, ROOT, as_run, bits, context_in_words,
+                              goal_label, performance_panel, phi_of, plt, results_md_row,
+                              run_trials, show, show_file)
 
 import actor_critic as ac
 from harness import analysis
@@ -94,9 +107,12 @@ from scene import N_OBSTACLES, SIDES, TARGET_NAMES, Scene, SceneConfig, change_m
 
 SEED = 0             # one seeded Generator per run (docs/design.md, "Determinism")
 TRIALS = 3000        # the main C-GRAIL run (sections 5-8) and each quick run (9, 10)
-ENGINE = compiled.ENGINE   # what runs the agents below; cgrail.PLAIN runs the model as it
-                           # reads, the same numbers (tests/test_engines.py), ~100x slower
+ENGINE = compiled.ENGINE   # what runs the agents below; cgrail.PLAIN (an Agent's default)
+                           # runs the model as it reads, the same numbers
+                           # (tests/test_engines.py), ~100x slower
 STARTED = time.perf_counter()
+# Read, not computed: the committed full protocol (sections 7-9; docs/results.md)
+summary = json.loads((ROOT / COMMITTED_SUMMARY).read_text())
 
 
 # %% [markdown]
@@ -106,9 +122,22 @@ STARTED = time.perf_counter()
 # centre, right; the paper's goal 1 is the left one) and nine boxes, three per target. At the
 # start of each trial every box is present with probability p, independently: the 9
 # presence bits are the **contextual features phi** (Alg.1 L10, `Scene.sample_context`).
-# Bit k is the box `3 * target + side`, side 0/1/2 = left/middle/right of that target.
-# The camera (`Scene.render`) is a top-down 80x60 image; the arms are drawn blue.
-# The 3-D view and the all-boxes camera frame come from `plots.scene_figures`.
+# Bit k is the box `3 * target + side`, side 0/1/2 named left/middle/right (`scene.SIDES`).
+# The names are the code's, not places you can read off the image: in the sealed scene
+# each box covers a part of its target that an arm reaches (`scene.SEALED_LEFT_BOXES`,
+# docs/scenes.md). A side target is reached on its far side (away from the robot) by the
+# arm of its own side, and on its inner side (towards the robot and the midline) by the
+# other arm, across the body. So the left target's *left* box (bit 0) is the outer strip of
+# its far side, its *middle* box (bit 1) the inner part of its far side, its *right* box
+# (bit 2) its inner side; the right target mirrors it (bit 8 its far side's outer strip, 7
+# the far side's inner part, 6 its inner side). The centre target's left, middle and right
+# boxes (bits 3-5) cover, from left to right as the robot sees them, the part only the left
+# arm reaches, the band both arms reach and the part only the right arm reaches. Figure 02
+# below labels each box with its bit; "left box", "middle box", "right box" below always
+# mean these boxes of the goal's own target.
+# The camera (`Scene.render`) is a top-down 80x60 image, the front at the top; the arms
+# are drawn blue. The 3-D view and the all-boxes camera frame come from
+# `plots.scene_figures`.
 
 # %%
 scene = Scene()                       # SceneConfig() is the main scene, "sealed"
@@ -125,11 +154,22 @@ for path, name in zip(plots.scene_figures(str(FIG_DIR), scene, "sealed"),
 # Which bit is which box, and one context drawn as a trial draws it (the run's Generator).
 
 # %%
+# Where each box is in the sealed scene (scene.py's SEALED_*_BOXES, docs/scenes.md)
+BOX_PLACES = ("far side, outer strip", "far side, inner part", "inner side",      # left target
+              "the left arm's part", "the band both arms reach", "the right arm's part",
+              "inner side", "far side, inner part", "far side, outer strip")     # right target
+
+
+def box_name(k):
+    """Box k in words: "box 0 (the left target's left box: far side, outer strip)"."""
+    return f"box {k} (the {TARGET_NAMES[k // 3]} target's {SIDES[k % 3]} box: {BOX_PLACES[k]})"
+
+
 rng = np.random.default_rng(SEED)
 phi = scene.sample_context(rng)
-print("bit  box                   present in this phi")
+print("bit  box                    where, in the sealed scene      present in this phi")
 for k in range(N_OBSTACLES):
-    print(f"{k:>3}  {TARGET_NAMES[k // 3]:>6} target, {SIDES[k % 3]:<6}  {phi[k]}")
+    print(f"{k:>3}  {TARGET_NAMES[k // 3]:>6} target, {SIDES[k % 3]:<6}   {BOX_PLACES[k]:<30}  {phi[k]}")
 print("phi =", cgrail.bits_to_str(phi))
 
 home = kin.both_arms_points(0, kin.HOME_ANGLES)      # both arms at home
@@ -153,9 +193,12 @@ show(fig, "02_phi_bits.png")
 #
 # A new agent knows no goal (Alg.1 L1: `known_goals = {}`), so `Agent.run_trial` makes an
 # *exploration* trial: a random arm's untrained expert moves, driven only by its filtered
-# noise (`Agent.exploration_trial`). The arms start at home (L7); the compiled loop
-# `compiled.step_loop._run_steps` runs up to T = `Config.max_steps` steps (L8, L21): command (L22), integrate (L23),
-# observe (L24), until the scoop touches an object or time is up.
+# noise (`Agent.exploration_trial`). The arms start at home (L7); the agent's engine runs
+# the time-step loop, up to T = `Config.max_steps` steps (L8, L21): command (L22),
+# integrate (L23), observe (L24), until the scoop touches an object or time is up. An
+# `Agent` runs the plain model by default (`cgrail.PLAIN`: `actor_critic.run_steps`, as it
+# reads); the tutorial's agents are given `ENGINE = compiled.ENGINE`, the same loop
+# compiled (`compiled/step_loop.py`), for speed.
 
 # %%
 explorer = Agent(Config.preset("c_grail"), np.random.default_rng(SEED), scene, ENGINE)
@@ -198,7 +241,8 @@ show(fig, "03_untrained_trial.png")
 # goal matching `GM` (L25) says 1 when an event overlaps the selected goal's map.
 #
 # We run the explorer's trials until one discovers a goal, then redo its event by hand
-# from the last two frames.
+# from the last two frames. (`discovered` is that goal, whichever target it is; goals are
+# named by the paper's numbers, goal 1, 2, 3 for the left, centre and right targets.)
 
 # %%
 record, kept = first_record, {first_record.trial: attempt}
@@ -215,27 +259,27 @@ before = scene.render(phi, [False] * 3, kin.both_arms_points(arm, attempt.q_traj
 after = scene.render(phi, on, kin.both_arms_points(arm, attempt.q_trajectory[-1]))
 change = change_map(before, after)
 event = normalised_event(change)
-goal0 = explorer.known_goals[record.new_goal]
+discovered = explorer.known_goals[record.new_goal]
 print(f"changed pixels: {int(change.sum())}; event norm {np.linalg.norm(event):.3f}")
 print("the agent's event (Agent.camera_event, computed on the disc only) equals the frames':",
       np.array_equal(explorer.camera_event(attempt), event))
-print("the stored goal map is that event:", np.array_equal(goal0.goal_map, event))
+print("the stored goal map is that event:", np.array_equal(discovered.goal_map, event))
 print("new against no stored map:", is_new_goal(event, []),
-      "| new against the stored one:", is_new_goal(event, [goal0.goal_map]))
-print("GM(event, goal map) =", GM(event, goal0.goal_map), "| GM(no event) =", GM(None, goal0.goal_map))
-print(f"ucf_g = {goal0.ucf}, Phi_g = {list(goal0.contexts)}; "
-      f"centroid (row, col) = ({goal0.centroid[0]:.2f}, {goal0.centroid[1]:.2f}) = image_centroid:",
-      image_centroid(goal0.goal_map) == goal0.centroid)
+      "| new against the stored one:", is_new_goal(event, [discovered.goal_map]))
+print("GM(event, goal map) =", GM(event, discovered.goal_map), "| GM(no event) =", GM(None, discovered.goal_map))
+print(f"ucf_g = {discovered.ucf}, Phi_g = {list(discovered.contexts)}; "
+      f"centroid (row, col) = ({discovered.centroid[0]:.2f}, {discovered.centroid[1]:.2f}) = image_centroid:",
+      image_centroid(discovered.goal_map) == discovered.centroid)
 
 fig, axes = plt.subplots(1, 4, figsize=(14, 3.2))
-for ax, image, title in zip(axes, (before, after, change, goal0.goal_map),
+for ax, image, title in zip(axes, (before, after, change, discovered.goal_map),
                             ("frame before the touch", "frame after", "changed pixels",
                              "stored goal map (x: centroid)")):
     ax.imshow(image, cmap="gray_r" if image.ndim == 2 else None, interpolation="nearest")
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("image column (px)")
     ax.set_ylabel("image row (px)")
-axes[3].plot(goal0.centroid[1], goal0.centroid[0], "rx", ms=10)
+axes[3].plot(discovered.centroid[1], discovered.centroid[0], "rx", ms=10)
 fig.tight_layout()
 show(fig, "04_goal_discovery.png")
 
@@ -252,10 +296,10 @@ show(fig, "04_goal_discovery.png")
 # %%
 learner = Agent(Config.preset("c_grail", max_goals=1), np.random.default_rng(SEED),
                 Scene(SceneConfig(obstacle_prob=0.0)), ENGINE)
-learner.discover_goal(goal0.goal_map, goal0.target)
+learner.discover_goal(discovered.goal_map, discovered.target)
 t0 = time.perf_counter()
 one_goal, _ = run_trials(learner, 1000)
-print(f"1,000 trials of {goal_label(goal0.target)} in {time.perf_counter() - t0:.1f} s")
+print(f"1,000 trials of {goal_label(discovered.target)} in {time.perf_counter() - t0:.1f} s")
 gm = np.array([r.gm for r in one_goal])
 for lo in range(0, len(gm), 200):
     print(f"trials {lo + 1:>4}-{lo + 200}: success {gm[lo:lo + 200].mean():.0%}, "
@@ -264,7 +308,7 @@ only = learner.known_goals[0].contexts[()]
 print("expert selector values (left, right arm):", np.round(only.expert_values, 3),
       "| noise state d:", [None if e is None else round(e.noise_decrease, 3) for e in only.experts])
 
-colour = plots.GOAL_COLOURS[goal0.target]
+colour = plots.GOAL_COLOURS[discovered.target]
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
 axes[0].plot(np.arange(50, gm.size + 1), analysis.moving_mean(gm, 50)[49:], color=colour)
 axes[0].set_ylim(0, 1.02)
@@ -277,7 +321,7 @@ axes[1].set_title("trial length (a time-out: 700 steps)", fontsize=10)
 for ax in axes:
     ax.set_xlabel("trial")
     ax.grid(alpha=0.3)
-fig.suptitle(f"one expert learns {goal_label(goal0.target)}, no boxes")
+fig.suptitle(f"one expert learns {goal_label(discovered.target)}, no boxes")
 fig.tight_layout()
 show(fig, "05_one_expert.png")
 
@@ -374,8 +418,9 @@ for name, t, r, last in (("mid-trial", mid, 0.0, False),
 # for contact), the next state (L24) and its TD update with r = 0 (L26), until a contact or
 # the time-out. Its last transition waits for goal matching (L25). A trial that ends early
 # still draws the rest of its noise, so the next trial's draws do not depend on where this
-# one ended. The agent runs the same loop compiled (`compiled.step_loop._run_steps`); here one learning
-# trial of each, from copies of the trained expert and the same random draws:
+# one ended. It is what an `Agent` runs by default; the tutorial's agents (`ENGINE`) run
+# the same loop compiled (`compiled.step_loop._run_steps`). Here one learning trial of
+# each, from copies of the trained expert and the same random draws:
 
 # %%
 twins = [copy.deepcopy(trained) for _ in range(2)]
@@ -395,22 +440,28 @@ assert (plain_attempt.steps, plain_attempt.touched) == (fast.steps, fast.touched
 # the scene's p, for `TRIALS` trials. Sections 5-8 read this one run.
 #
 # For each goal g in its context phi_g, a `ContextRecord` keeps:
-# - **chi(g|phi_g)** (L20, L33): the success rate of the last PT = 20 attempts, attempts not
-#   yet made counting as failures (`cgrail.chi`). `prior_prob` is chi before a trial,
-#   `posterior_prob` after it.
-# - **Delta C** (eq. 4): the mean of the last PT predictions of chi minus the mean of the PT
-#   before them (`cgrail.competence_improvement`).
-# - **Q(g|phi_g)** (L5, L35): the intrinsic motivation, Q += 0.3 (|Delta C| - Q).
+# - **chi(g|phi_g)** (L20, L33): the success rate of the last 20 attempts, attempts not yet
+#   made counting as failures (`cgrail.chi`). The paper gives chi no window; 20
+#   (`Config.chi_window`) is ours, PT's length. `prior_prob` is chi before a trial (L20),
+#   `posterior_prob` chi after it (L34).
+# - **Delta C**, the Appendix's CB-IM equation (`eq:IMs`): the mean of the last PT = 20
+#   predictions of chi (CP) minus the mean of the PT before them
+#   (`cgrail.competence_improvement`, `Config.delta_c_window`). PT is Delta C's window.
+# - **Q(g|phi_g)** (`ContextRecord.goal_value`; the TrialRecord and the log call it
+#   `motivation`): the goal's value, which L5 names and the goal selector reads; it follows
+#   the Appendix's EMA (`eq:EMA`), Q += 0.3 (|Delta C| - Q), not a line of Algorithm 1.
 #
-# Here the code departs from Algorithm 1 twice, at L35. Algorithm 1 sets Delta C =
-# posterior_prob - prior_prob, one trial's change of chi; the code takes eq. (4)'s change
-# between two windows of predictions, with the Appendix's window order read reversed (as
-# printed, motivation would be negative while competence grows: docs/design.md). And Q
-# averages |Delta C|, not Delta C: with the signed change, a goal whose competence fell
-# would never be chosen again (`Config.motivation_signal`, docs/deviations.md).
+# Here the code departs from Algorithm 1 at L35. Algorithm 1 sets Delta C =
+# posterior_prob - prior_prob, one trial's change of chi; the code takes the Appendix's
+# Delta C equation (`eq:IMs`), the change between two windows of predictions, with its
+# window order read reversed (as printed, the motivation would be negative while
+# competence grows: docs/design.md). And Q averages |Delta C|, not Delta C: with the signed
+# change, a goal whose competence fell would never be chosen again
+# (`Config.motivation_signal`, docs/deviations.md).
 #
-# The goal selector (L19) draws g from softmax(Q / tau), tau = 0.01, over the known goals,
-# each in its current context (`Agent.select_goal`, `cgrail.softmax`).
+# The goal selector (L19) draws g by the Appendix's softmax (`eq:softmax`) of Q / tau,
+# tau = 0.01, over the known goals, each in its current context (`Agent.select_goal`,
+# `cgrail.softmax`).
 
 # %%
 cfg = Config.preset("c_grail")
@@ -437,13 +488,14 @@ for g in agent.known_goals:
 # log's `goal` column) is the order of discovery, and its `goal_target` column the sphere.
 #
 # The paper's goal 1 (the left target) in two of its live contexts (those of the final
-# `ucf_g`): the most practised one, and the one with the largest Q now (full CP windows).
+# `ucf_g`): the most practised one, and the one with the largest Q now (both CP windows
+# full).
 # For each, the record's numbers, recomputed from its fields and, for Q, replayed from the
 # log.
 
 # %%
 left = next(g for g in agent.known_goals if g.target == 0)
-PT = cfg.chi_window
+CHI_WINDOW, PT = cfg.chi_window, cfg.delta_c_window     # chi's window (ours), Delta C's PT
 attempts_at = {}                       # phi_g string -> the TrialRecords of goal 1 there
 for r in records:
     if r.goal == left.index:
@@ -456,13 +508,15 @@ for text in (practised, interesting):
     rec = left.contexts[phi_of(text)]
     older, recent, delta_c = cgrail.competence_improvement(rec.cp_history, cfg.delta_c_window)
     q_replayed = 0.0
-    for r in attempts_at[text]:    # L35 on the logged Delta C, attempt by attempt
+    for r in attempts_at[text]:    # eq:EMA on the logged Delta C, attempt by attempt
         q_replayed += cfg.goal_value_smoothing * (abs(r.delta_c) - q_replayed)
     print(f"{goal_label(left.target)}, {context_in_words(text, left.target)} "
           f"(phi_g = {text}; {len(attempts_at[text])} attempts)")
-    print(f"  last PT outcomes (GM): {''.join(map(str, rec.outcomes))}")
-    print(f"  chi = {sum(rec.outcomes)}/{PT} = {cgrail.chi(rec.outcomes, PT):.2f} (stored {rec.chi:.2f})")
-    print(f"  CP windows: older mean {older:.3f}, recent mean {recent:.3f} -> Delta C = {delta_c:+.3f}")
+    print(f"  chi's window, the last {CHI_WINDOW} outcomes (GM): {''.join(map(str, rec.outcomes))}")
+    print(f"  chi = {sum(rec.outcomes)}/{CHI_WINDOW} = {cgrail.chi(rec.outcomes, CHI_WINDOW):.2f} "
+          f"(stored {rec.chi:.2f})")
+    print(f"  CP windows of PT = {PT}: older mean {older:.3f}, recent mean {recent:.3f} "
+          f"-> Delta C = {delta_c:+.3f}")
     print(f"  Q = {rec.goal_value:.4f}; replayed from the log: {q_replayed:.4f}")
 
 fig, axes = plt.subplots(2, 2, figsize=(12, 6.6), sharex="row")
@@ -479,7 +533,8 @@ for row, text, which in zip(axes, (practised, interesting), ("most practised", "
     row[0].set_ylabel("chi, success")
     row[0].set_title(f"competence, {which}: {words}", fontsize=9)
     row[1].plot(n, [r.delta_c for r in here], lw=0.8, color="0.45", label="Delta C")
-    row[1].plot(n, [r.motivation for r in here], color=plots.Q_COLOUR, label="Q (goal selector)")
+    row[1].plot(n, [r.motivation for r in here], color=plots.Q_COLOUR,   # the log's name of Q
+                label="Q (goal selector)")
     row[1].axhline(0, color="k", lw=0.5)
     row[1].set_ylabel("Delta C, Q")
     row[1].set_title(f"motivation, {which}: {words}", fontsize=9)
@@ -525,8 +580,7 @@ far = [r for r in records if worth_keeping(r) and r.hit_px > D]
 print(f"D = {D} px; features added in this run: {len(fired)}; "
       f"competent box hits: {sum(map(worth_keeping, records))}, of which beyond D: {len(far)}")
 for r in fired:
-    print(f"  trial {r.trial:>4}: {goal_label(r.goal_target)}, box {r.feature_added} "
-          f"({TARGET_NAMES[r.feature_added // 3]} target's {SIDES[r.feature_added % 3]}), "
+    print(f"  trial {r.trial:>4}: {goal_label(r.goal_target)}, {box_name(r.feature_added)}, "
           f"prior {r.prior:.2f}, hit at {r.hit_px:.2f} px")
 own = sum(r.feature_added // 3 == r.goal_target for r in fired)
 print(f"boxes of the goal's own target among them: {own} of {len(fired)} (which box a hit "
@@ -534,8 +588,16 @@ print(f"boxes of the goal's own target among them: {own} of {len(fired)} (which 
       "goal the camera sees the hit)")
 
 
+def box_outline(ax, k, **style):
+    """Box k's outline in the camera image, drawn over everything (an arm may hide the box)."""
+    (row0, col0), (row1, col1) = (scene.image_position(corner)
+                                  for corner in (scene.box_lo[k], scene.box_hi[k]))
+    ax.add_patch(plt.Rectangle((col0, row0), col1 - col0, row1 - row0, fill=False, **style))
+
+
 def hit_picture(ax, r):
-    """The camera at the trial's last step, the hit point, the goal's centroid and D."""
+    """The camera at the trial's last step, the hit box outlined over the arm, the hit
+    point, the goal's centroid and D."""
     attempt, goal = hits[r.trial], agent.known_goals[r.goal]
     arm = kin.ARMS.index(r.arm)
     scoop = kin.scoop_point(r.arm, attempt.q_trajectory[-1])
@@ -543,12 +605,14 @@ def hit_picture(ax, r):
     assert round(scene.image_distance(scoop, goal.centroid), 3) == r.hit_px
     ax.imshow(scene.render(bits(r.context), [False] * 3,
                            kin.both_arms_points(arm, attempt.q_trajectory[-1])))
+    k_hit = int(r.outcome.split(":")[1])                   # the box the scoop touched
+    verdict = "added to ucf_g" if r.feature_added >= 0 else "not added"
+    box_outline(ax, k_hit, color="yellow", lw=2, label=f"box {k_hit} (hit, {verdict})")
     ax.plot(hit[1], hit[0], "y*", ms=14, mec="k", label="hit")
     ax.plot(goal.centroid[1], goal.centroid[0], "wX", ms=11, mec="k", label="goal centroid")
     ax.add_patch(plt.Circle((goal.centroid[1], goal.centroid[0]), D, fill=False, color="w", ls="--"))
-    verdict = f"box {r.feature_added} added" if r.feature_added >= 0 else "not added"
-    ax.set_title(f"trial {r.trial}, {goal_label(r.goal_target)}: {r.hit_px:.1f} px, "
-                 f"{verdict}", fontsize=10)
+    ax.set_title(f"trial {r.trial}, {goal_label(r.goal_target)}: box {k_hit} hit "
+                 f"{r.hit_px:.1f} px away, {verdict}", fontsize=10)
     ax.set_xlabel("image column (px)")
     ax.set_ylabel("image row (px)")
     ax.legend(fontsize=7, loc="lower right")
@@ -585,36 +649,64 @@ show(fig, "07_detector.png")
 # Algorithm 1's: section III starts a new context from "the context most similar", while
 # L16-L17, read literally, copy only a policy already above the transfer threshold, which a
 # context just split off almost never has (`Config.inherit_at_split`, docs/deviations.md).
-# We follow the split whose parent context had the most attempts; each later context of
-# that goal is counted in the child it refines (its bits of the features known right after
-# the split).
+#
+# The paper's claim for C-GRAIL (section V-C, its Fig. 8: goal 1's performance averaged
+# over all its contexts) is that "thanks to transfer learning, the system has no drop in
+# performance when new contexts are identified", where Smart C-Bandit drops. So we look at
+# every split of this run at the level of its goal (all its attempts, whatever the
+# context), and at each child of the split parent: the context where the new box is
+# absent and the one where it is present. Then we draw the run's last split, where the
+# goal is competent by then, so that a drop would show.
 
 # %%
-def parent_attempts(r):
-    return sum(x.goal == r.goal and x.phi_g == r.phi_g and x.trial <= r.trial for x in records)
+def children(split):
+    """The attempts after ``split`` in each child of its parent context: the contexts that
+    agree with the parent on its bits, grouped by their bits of the features known right
+    after the split (later features refine a child further; they are counted in it)."""
+    parent = dict(phi_of(split.phi_g))
+    known = set(parent) | {split.feature_added}               # ucf_g right after the split
+    out = {}
+    for r in records:
+        bits_now = dict(phi_of(r.phi_g))
+        if (r.goal == split.goal and r.trial > split.trial
+                and all(bits_now.get(k) == b for k, b in parent.items())):
+            child = cgrail.phi_to_str(tuple((k, b) for k, b in phi_of(r.phi_g) if k in known))
+            out.setdefault(child, []).append(r)
+    return out
 
 
-split = max(fired, key=parent_attempts)
+def success(group, n=50):
+    return np.mean([r.gm for r in group[:n]]) if group else math.nan
+
+
+print("the run's splits; success of the goal's 50 attempts before / after it (all contexts),\n"
+      "of the parent's last 50 and of each child's first 50 (new box absent / present):")
+for s_ in fired:
+    goal_attempts = [r for r in records if r.goal == s_.goal]
+    before_goal = [r for r in goal_attempts if r.trial <= s_.trial][-50:]
+    after_goal = [r for r in goal_attempts if r.trial > s_.trial]
+    parent_before = [r for r in goal_attempts if r.trial <= s_.trial and r.phi_g == s_.phi_g]
+    kids = children(s_)
+    absent, present = ([r for child, group in kids.items()
+                        if dict(phi_of(child))[s_.feature_added] == bit for r in group]
+                       for bit in (0, 1))
+    absent.sort(key=lambda r: r.trial)
+    present.sort(key=lambda r: r.trial)
+    print(f"  trial {s_.trial:>4}, {goal_label(s_.goal_target)}, box {s_.feature_added} "
+          f"({SIDES[s_.feature_added % 3]}): goal {success(before_goal):.0%} -> "
+          f"{success(after_goal):.0%}; parent {success(parent_before[-50:]):.0%} "
+          f"({len(parent_before)} attempts) -> children {success(absent):.0%} / "
+          f"{success(present):.0%} (first {min(50, len(present))} with the box)")
+
+split = fired[-1]                                      # the run's last split
 k_new = split.feature_added
-known = set(dict(phi_of(split.phi_g))) | {k_new}       # ucf_g right after the split
 attempts = [r for r in records if r.goal == split.goal]
 before = [r for r in attempts if r.trial <= split.trial and r.phi_g == split.phi_g]
-after = {}                                             # child -> its attempts after the split
-for r in attempts:
-    if r.trial > split.trial:
-        child = cgrail.phi_to_str(tuple((k, b) for k, b in phi_of(r.phi_g) if k in known))
-        after.setdefault(child, []).append(r)
-print(f"trial {split.trial}: the {SIDES[k_new % 3]} box (bit {k_new}) added to the ucf of "
+after = children(split)
+print(f"\ndrawn: trial {split.trial}, {box_name(k_new)} added to the ucf of "
       f"{goal_label(split.goal_target)}; parent context: "
       f"{context_in_words(split.phi_g, split.goal_target)}")
-print(f"parent: {len(before)} attempts before the split, the last 50: "
-      f"{np.mean([r.gm for r in before[-50:]]):.0%}")
-for child, group in sorted(after.items()):
-    first = [r.gm for r in group[:50]]
-    print(f"child, {context_in_words(child, split.goal_target)}: {len(group)} attempts after "
-          f"the split, the first {len(first)}: {np.mean(first):.0%}")
-pooled = sorted((r for group in after.values() for r in group), key=lambda r: r.trial)[:50]
-print(f"all children, the first 50 attempts after the split: {np.mean([r.gm for r in pooled]):.0%}")
+
 
 def from_full_window(group, n=20):
     """(trials, success of the last n attempts), from the n-th attempt on."""
@@ -623,24 +715,42 @@ def from_full_window(group, n=20):
 
 
 fig, ax = plt.subplots(figsize=(11, 3.8))
+ax.plot(*from_full_window(attempts, 50), color=plots.GOAL_COLOURS[split.goal_target], lw=2.5,
+        label=f"{goal_label(split.goal_target)}, all contexts (last 50 attempts)")
 ax.plot(*from_full_window(before), color="k",
         label=f"parent: {context_in_words(split.phi_g, split.goal_target)}")
 for (child, group), style in zip(sorted(after.items()), ("--", "-.", ":", (0, (1, 3)))):
     ax.plot(*from_full_window(group), color="0.35", ls=style,
             label=f"child: {context_in_words(child, split.goal_target)}")
-ax.axvline(split.trial, color="0.3", ls=":",
-           label=f"the {SIDES[k_new % 3]} box (bit {k_new}) added to ucf_g")
+ax.axvline(split.trial, color="0.3", ls=":", label=f"box {k_new} added to ucf_g")
 ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
 ax.set_ylim(0, 1.02)
 ax.set_xlabel("trial")
 ax.set_ylabel("success (last 20 attempts there)")
-ax.set_title(f"{goal_label(split.goal_target)} around a split")
-ax.legend(fontsize=8, loc="center right")
+ax.set_title(f"{goal_label(split.goal_target)} around its split at trial {split.trial}: "
+             f"the {SIDES[k_new % 3]} box ({BOX_PLACES[k_new]}) becomes part of its context",
+             fontsize=10)
+ax.legend(fontsize=7, loc="lower right")
 ax.grid(alpha=0.3)
 fig.tight_layout()
 show(fig, "08_split.png")
 
 # %% [markdown]
+# **What the table and the figure show** (the lines above give this run's numbers): at the
+# level of the goal, the paper's measure, success does not drop at a split: in 6 of this
+# run's 7 splits the goal's 50 attempts after it succeed more often than the 50 before
+# (the other, trial 449, is two points lower). Per child it is not the same: the child
+# where the new box is absent goes on at the parent's level or above, but the child where
+# it is present usually starts well below its parent. That box is the one that made the
+# parent's expert fail, and the child starts from a copy of that expert, which has learnt
+# a path the box blocks; it has to learn a new route, or get one by transfer (section 8).
+# The drawn split, the run's last, is the exception: the child with the box (the centre
+# target's left box, over the part only the left arm reaches) starts at 80%. In the full
+# protocol (the lines above, read from `summary.json`) C-GRAIL's goals rise across their
+# splits, where Smart C-Bandit's side goals stay level; without the parent copy (ours)
+# C-GRAIL's goal 1 goes 48% -> 47%, and with all three additions off 50% -> 50%
+# (docs/results.md): no drop either way, and the rise is the copy's.
+#
 # The copy itself, on a copy of the agent (so that the run above stays as it is): what
 # `Agent.new_context` makes, now, for a context of the left target's goal that refines its
 # newest feature. Its experts are its parent's, weight for weight; chi, CP and Q start empty.
@@ -662,14 +772,17 @@ for arm, (a, b) in enumerate(zip(parent.experts, fresh.experts)):
               f"| d {b.noise_decrease:.3f} (parent {a.noise_decrease:.3f})")
 print(f"  chi {fresh.chi}, outcomes {list(fresh.outcomes)}, Q {fresh.goal_value}")
 
-summary = json.loads((ROOT / "results" / "sealed" / "summary.json").read_text())
-print(f"\nFull protocol ({len(summary['seeds'])} seeds x {summary['trials']:,} trials), "
-      f"success of the {analysis.SPLIT_WINDOW} attempts before / after each split:")
+print(f"\nFull protocol (read from {COMMITTED_SUMMARY}: {len(summary['seeds'])} seeds x "
+      f"{summary['trials']:,} trials), success of the goal's {analysis.SPLIT_WINDOW} attempts "
+      "before / after each split:")
 for system in ("smart_c_bandit", "c_grail"):
     for name, goal_summary in summary["systems"][system]["goals"].items():
         s = goal_summary["split"]
         print(f"  {SYSTEM_TITLES[system]:<15} {name:<15} {s['splits']:>2} splits: "
               f"{s['before']:.0%} -> {s['after']:.0%}")
+paper_text = results_md_row("all three off")
+print(f"  C-GRAIL with our three additions off (the paper's text; read from docs/results.md), "
+      f"goal 1 (left): {paper_text['splits']} (before -> after (splits))")
 
 # %% [markdown]
 # ## 8. Transfer (Alg.1 L16-L17, moved; section IV-B.7)
@@ -687,53 +800,126 @@ for system in ("smart_c_bandit", "c_grail"):
 tried = [r for r in records if r.transfer_attempted]
 done = [r for r in records if r.transfer_done]
 print(f"transfer trials: {len(tried)}; copies made: {len(done)}")
-shown = (done or tried)[0]
-goal = agent.known_goals[shown.goal]
-tests = goal.contexts[phi_of(shown.phi_g)].source_tests
-print(f"trial {shown.trial}: {goal_label(shown.goal_target)}, "
-      f"{context_in_words(shown.phi_g, shown.goal_target)}; source: "
-      f"{context_in_words(shown.transfer_from, shown.goal_target)}; copied: {shown.transfer_done}")
-print("test outcomes in phi_g, per source tried:", {k: v for k, v in tests.items()})
-here = [r for r in records if r.goal == shown.goal and r.phi_g == shown.phi_g]
-before_copy = [r.gm for r in here if r.trial <= shown.trial]
-next_20 = [r.gm for r in here if r.trial > shown.trial][:20]
-print(f"success in phi_g: {np.mean(before_copy):.0%} of its {len(before_copy)} attempts up to "
-      f"trial {shown.trial} (tests included); {np.mean(next_20):.0%} of the {len(next_20)} after")
+assert done, "no copy in this run: choose another seed or more trials"
+shown = done[0]
+goal, phi_g = agent.known_goals[shown.goal], phi_of(shown.phi_g)
+target = shown.goal_target
+print(f"trial {shown.trial}: {goal_label(target)}, in phi_g = "
+      f"{context_in_words(shown.phi_g, target)}; copied from phi_k = "
+      f"{context_in_words(shown.transfer_from, target)}")
+print("the transfer test in phi_g (by the run's end), per source context drawn: "
+      "its GM in each of its trials there")
+for phi_k, outcomes in goal.contexts[phi_g].source_tests.items():
+    if len(outcomes) < cfg.transfer_tests:
+        verdict = f"still under test ({len(outcomes)} of {cfg.transfer_tests})"
+    elif sum(outcomes) >= cfg.transfer_threshold * len(outcomes):
+        verdict = "copied"
+    else:
+        verdict = "not copied, and not drawn again here"
+    print(f"  from {context_in_words(cgrail.phi_to_str(phi_k), target)}: "
+          f"{' '.join(map(str, outcomes))} = {sum(outcomes)} of {len(outcomes)}: {verdict}")
 for system in ("c_transfer", "c_grail"):
     per_goal = [sum(g["transfers_per_seed"]) for g in summary["systems"][system]["goals"].values()]
-    print(f"full protocol, {SYSTEM_TITLES[system]}: copies per goal, summed over seeds: {per_goal}")
+    print(f"full protocol (read from {COMMITTED_SUMMARY}), {SYSTEM_TITLES[system]}: copies per "
+          f"goal, summed over its {len(summary['seeds'])} seeds: {per_goal}")
 
-fig, ax = plt.subplots(figsize=(11, 3.5))
+# %% [markdown]
+# What the copy does: it overwrites phi_g's expert of the source's arm with the source's
+# actor, critic and noise state d (`Expert.copy_policy_from`). To see it, we run the same
+# seed again up to the trial before the copy (the same TrialRecords, asserted: one seed,
+# one log), keep a copy of that agent, and run the copy trial. Then phi_g's expert of that
+# arm, before and after, acts 20 times in the copy trial's context, learning off, on the
+# same 20 noise streams.
+
+# %%
+replay = Agent(cfg, np.random.default_rng(SEED), Scene(), ENGINE)
+assert [replay.run_trial() for _ in range(shown.trial - 1)] == records[:shown.trial - 1]
+at_the_copy = copy.deepcopy(replay)                   # the agent before the copy trial
+assert replay.run_trial() == shown                    # the copy trial, again
+arm = kin.ARMS.index(shown.arm)                       # the arm that acted: the source's
+source = replay.known_goals[shown.goal].contexts[phi_of(shown.transfer_from)]
+copied = replay.known_goals[shown.goal].contexts[phi_g].experts[arm]
+old = at_the_copy.known_goals[shown.goal].contexts[phi_g].experts[arm]
+print(f"phi_g's {shown.arm}-arm expert before the copy: "
+      + ("none yet (an untrained one acts)" if old is None else
+         f"trained there, d {old.noise_decrease:.3f}"))
+if old is None:
+    old = Expert(arm, -1)
+print(f"after: the source's {shown.arm}-arm expert, weight for weight:",
+      all(np.array_equal(getattr(copied, w), getattr(source.experts[arm], w)) for w in WEIGHTS),
+      f"| d {copied.noise_decrease:.3f} (the source's {source.experts[arm].noise_decrease:.3f})")
+phi = bits(shown.context)
+tries = {}
+for label, expert in (("before the copy", old), ("after the copy", copied)):
+    tries[label] = [replay.act(expert, phi, learn=False, rng=np.random.default_rng([SEED, i]))
+                    for i in range(20)]
+    gms = [GM(replay.camera_event(a), goal.goal_map) for a in tries[label]]
+    print(f"{label}: the goal reached in {sum(gms)} of 20 attempts (learning off)")
+here = [r for r in records if r.goal == shown.goal and r.phi_g == shown.phi_g]
+before_gm = [r.gm for r in here if r.trial < shown.trial]
+after_gm = [r.gm for r in here if r.trial > shown.trial][:50]
+print(f"in the run: success in phi_g {np.mean(before_gm):.0%} of its {len(before_gm)} attempts "
+      f"before the copy trial (tests included), {np.mean(after_gm):.0%} of the {len(after_gm)} "
+      "after it")
+
+fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), gridspec_kw={"width_ratios": [1, 1, 1.6]})
+home = kin.both_arms_points(0, kin.HOME_ANGLES)
+for ax, (label, attempts_made) in zip(axes[:2], tries.items()):
+    ax.imshow(scene.render(phi, [False] * 3, home))
+    for a in attempts_made:
+        gm_a = GM(replay.camera_event(a), goal.goal_map)
+        path_px = np.array([scene.image_position(kin.scoop_point(shown.arm, q))
+                            for q in a.q_trajectory])
+        ax.plot(path_px[:, 1], path_px[:, 0], color="limegreen" if gm_a else "yellow",
+                lw=0.8, alpha=0.8)
+    ax.set_xlim(-0.5, 79.5)
+    ax.set_ylim(59.5, -0.5)
+    n_ok = sum(GM(replay.camera_event(a), goal.goal_map) for a in attempts_made)
+    ax.set_title(f"{shown.arm}-arm expert of phi_g, {label}:\n{n_ok} of 20 reach the goal "
+                 "(green), learning off", fontsize=9)
+    ax.set_xlabel("image column (px)")
+    ax.set_ylabel("image row (px)")
 trials = np.array([r.trial for r in here])
 gms = np.array([r.gm for r in here])
 borrowed = np.array([r.transfer_attempted for r in here])
-ax.plot(*from_full_window(here), color=plots.GOAL_COLOURS[shown.goal_target],
-        label="success, last 20 attempts")
+ax = axes[2]
+ax.plot(*from_full_window(here), color=plots.GOAL_COLOURS[target], label="success, last 20 attempts")
 ax.plot(trials[~borrowed], gms[~borrowed] * 1.04 - 0.02, "|", color="0.6", label="own expert (GM)")
 ax.plot(trials[borrowed], gms[borrowed] * 1.04 - 0.02, "|", color="tab:purple", ms=12,
-        label="borrowed expert (GM)")
-ax.axvline(shown.trial, color="tab:purple", ls=":",
-           label="copied" if shown.transfer_done else "last test")
+        label="a source under test (GM)")
+ax.axvline(shown.trial, color="tab:purple", ls=":", label="copied")
 ax.set_ylim(-0.05, 1.05)
 ax.set_xlabel("trial")
 ax.set_ylabel("success, GM")
-ax.set_title(f"{goal_label(shown.goal_target)}, {context_in_words(shown.phi_g, shown.goal_target)}: "
-             f"transfer from {context_in_words(shown.transfer_from, shown.goal_target)}", fontsize=10)
-ax.legend(fontsize=8, loc="center right")
+ax.set_title(f"every attempt in phi_g", fontsize=9)
+ax.legend(fontsize=7, loc="center right")
 ax.grid(alpha=0.3)
+fig.suptitle(f"{goal_label(target)} in phi_g = {context_in_words(shown.phi_g, target)}: "
+             f"a copy from {context_in_words(shown.transfer_from, target)}", fontsize=10)
 fig.tight_layout()
 show(fig, "09_transfer.png")
+
+# %% [markdown]
+# **What the figure shows** (numbers above): before the copy, phi_g's own expert of that
+# arm mostly misses (4 of 20), its paths (yellow) wandering; after it, the same slot
+# holds the source's policy and noise state, and most of its paths (green, 15 of 20) go to
+# the target. In the run, the context's success climbs after the copy (right panel), from
+# the copied expert's start rather than from scratch. The candidate that failed its test
+# was not copied and is not drawn again in this context.
 
 # %% [markdown]
 # ## 9. The four systems (section V-B)
 #
 # One agent, four presets (`cgrail.PRESETS`): Bandit (one context per goal, no transfer),
 # C-Transfer (all 9 bits from the start, transfer), Smart C-Bandit (the smart detector,
-# no transfer), C-GRAIL (detector, transfer, parent copy). First a quick look, one seed
-# and `TRIALS` trials each (C-GRAIL's is the run above): the paper's training performance
-# (success of the last 50 attempts at a goal, `analysis.performance_curve`) and a held-out
-# test of the final agent (`experiment.held_out_evaluation`: 100 attempts per goal in
-# random contexts, learning off, from its own stream).
+# no transfer), C-GRAIL (the detector and transfer, plus three additions of ours: the
+# parent copy at a split, `inherit_at_split`; the transfer test, `transfer_test`; the
+# copied noise state, `transfer_noise`; docs/deviations.md). First a quick look, one seed
+# and `TRIALS` trials each (C-GRAIL's is the run above), computed here: the training
+# performance, as the paper's Fig. 3 plots it (success of the last 50 attempts at a goal,
+# `analysis.performance_curve`; the window of 50 is ours, the paper gives none) and a
+# held-out test of the final agent (`experiment.held_out_evaluation`: 100 attempts per
+# goal in random contexts, learning off, from its own stream).
 
 # %%
 quick = {}
@@ -781,39 +967,47 @@ show(fig, "10_quick_comparison.png")
 # it. The Bandit's one expert per goal learns one path in every context at once, while
 # C-GRAIL is still splitting its goals' contexts and training an expert for each; a
 # context that blocks the Bandit's path costs it only the trials where that box is present.
-# The paper's picture, C-GRAIL above the Bandit on every goal, needs longer runs here: in
-# the committed protocol below, C-GRAIL's held-out success, averaged over five evaluations,
-# stays above the Bandit's on every goal from trial 26,000 (docs/experiments.md, section 7).
-# `python run_paper.py --quick` runs just those two systems, 4 seeds x 30,000 trials in
-# under a minute, and shows it: held-out 87 / 97 / 88% against the Bandit's 85 / 86 / 85%.
+# The paper's picture, C-GRAIL above the Bandit on every goal, needs longer runs here
+# (quoted, not computed here): in the committed protocol below, C-GRAIL's held-out
+# success, averaged over five evaluations, stays above the Bandit's on every goal from
+# trial 26,000 (docs/experiments.md, section 7). `python run_paper.py --quick` runs just
+# those two systems, 4 seeds x 30,000 trials in under a minute, and shows it (the README):
+# held-out 87 / 97 / 88% against the Bandit's 85 / 86 / 85%.
 #
-# A few thousand trials are the start of a run. The committed full protocol,
-# `results/sealed/summary.json`: 4 systems x 10 seeds x 50,000 trials
-# (`python run_paper.py`). Per system and goal it holds the performance curve
+# A few thousand trials are the start of a run. The rest of this section is read, not
+# computed: the committed full protocol, `results/sealed/summary.json`, 4 systems x 10
+# seeds x 50,000 trials (`python run_paper.py`). Per system and goal it holds the performance curve
 # (`performance_mean`, `performance_ci95`), its final value (`final_performance`, the
 # mean of the last tenth), the final agents' held-out test (`held_out_final`: mean, 95%
 # bootstrap interval over seeds, by box combination), contexts, transfers and the splits;
 # `ceilings` gives what one context-blind path, and a context-aware learner, can reach
-# (`reachability.py`).
+# (`reachability.py`). Beside it, from the ablation table of `docs/results.md` (same
+# protocol, C-GRAIL only, its numbers committed there), C-GRAIL with our three additions
+# off: Algorithm 1 as the paper's text reads, which differs from Smart C-Bandit by the
+# paper's transfer alone.
 
 # %%
 print("summary.json:", list(summary), "| per goal:", list(summary["systems"]["c_grail"]["goals"]["goal 1 (left)"]))
-print(f"\n{summary['trials']:,} trials x {len(summary['seeds'])} seeds; training / held-out [95%]")
+print(f"\nfull protocol (read from {COMMITTED_SUMMARY}): {summary['trials']:,} trials x "
+      f"{len(summary['seeds'])} seeds; training / held-out [95%]")
 print(" " * 16 + "".join(f"  {name:<30}" for name in analysis.PAPER_GOAL_NAMES))
 for system, entry in summary["systems"].items():
     print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
         f"  {g['final_performance']:.1%} / {g['held_out_final']['mean']:.1%} "
         f"[{g['held_out_final']['ci95'][0]:.1%}, {g['held_out_final']['ci95'][1]:.1%}]"
         for g in entry["goals"].values()))
+print("C-GRAIL with our three additions off, the paper's text (read from docs/results.md): "
+      f"training {' / '.join(f'{v:.0%}' for v in paper_text['training'])}, held-out "
+      f"{' / '.join(f'{v:.1%}' for v in paper_text['held_out'])}")
 print("ceilings, context-blind / context-aware:",
       [f"{c['context_blind']:.1%} / {c['context_aware']:.1%}" for c in summary["ceilings"]])
 
 fig, axes = plt.subplots(1, 2, figsize=(13, 4.4), sharey=True)
-width = 0.2
+width = 0.16
 for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "held-out, final agents"))):
     for i, system in enumerate(summary["systems"]):
         goals = list(summary["systems"][system]["goals"].values())
-        x = np.arange(3) + (i - 1.5) * width
+        x = np.arange(3) + (i - 2) * width
         if panel == 0:
             ax.bar(x, [g["final_performance"] for g in goals], width, label=SYSTEM_TITLES[system],
                    color=plots.SYSTEM_COLOURS[system])
@@ -822,6 +1016,9 @@ for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "h
             ci = np.array([g["held_out_final"]["ci95"] for g in goals])
             ax.bar(x, mean, width, yerr=[mean - ci[:, 0], ci[:, 1] - mean], capsize=3,
                    label=SYSTEM_TITLES[system], color=plots.SYSTEM_COLOURS[system])
+    ax.bar(np.arange(3) + 2 * width, paper_text["training" if panel == 0 else "held_out"], width,
+           color="white", edgecolor=plots.SYSTEM_COLOURS["c_grail"], hatch="///",
+           label="C-GRAIL, the paper's text (our additions off; docs/results.md)")
     for t, ceiling in enumerate(summary["ceilings"]):
         ax.hlines(ceiling["context_blind"], t - 0.45, t + 0.45, colors="k", linestyles=":")
         ax.hlines(ceiling["context_aware"], t - 0.45, t + 0.45, colors="k", linestyles="--")
@@ -831,23 +1028,37 @@ for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "h
     ax.set_title(f"{what}; dotted: context-blind ceiling, dashed: context-aware", fontsize=9)
     ax.grid(alpha=0.3, axis="y")
 axes[0].set_ylabel(f"success, from 50% ({len(summary['seeds'])} seeds x {summary['trials']:,} trials)")
-fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=9)
+fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8)
 fig.tight_layout(rect=(0, 0.07, 1, 1))
 show(fig, "11_full_protocol.png")
-lead = [summary["systems"]["c_grail"]["goals"][name]["held_out_final"]["mean"]
-        - summary["systems"]["bandit"]["goals"][name]["held_out_final"]["mean"]
-        for name in analysis.PAPER_GOAL_NAMES]
-print("C-GRAIL's held-out lead over the Bandit, per goal: "
-      + ", ".join(f"{name} {d:+.1%}" for name, d in zip(analysis.PAPER_GOAL_NAMES, lead)))
+goals_of = {system: list(entry["goals"].values()) for system, entry in summary["systems"].items()}
+as_committed = {"training": [g["final_performance"] for g in goals_of["c_grail"]],
+                "held_out": [g["held_out_final"]["mean"] for g in goals_of["c_grail"]]}
+print("C-GRAIL's lead, per goal 1 / 2 / 3 (points; training, then held-out):")
+for other in ("bandit", "smart_c_bandit"):
+    theirs = {"training": [g["final_performance"] for g in goals_of[other]],
+              "held_out": [g["held_out_final"]["mean"] for g in goals_of[other]]}
+    for label, ours in (("as committed", as_committed), ("the paper's text", paper_text)):
+        print(f"  over {SYSTEM_TITLES[other]:<15} {label:<17}" + "; ".join(
+            " / ".join(f"{100 * (a - b):+.0f}" if measure == "training" else f"{100 * (a - b):+.1f}"
+                       for a, b in zip(ours[measure], theirs[measure]))
+            for measure in ("training", "held_out")))
 
 # %% [markdown]
-# **What this figure shows** (the line above gives the numbers): over whole runs, C-GRAIL's
-# final agents beat the context-blind Bandit on every goal, the Bandit held at its dotted
-# 85% ceiling. The lead is largest on the centre goal, whose contexts C-GRAIL masters
-# (close to the dashed context-aware ceiling); on the side goals some two-box contexts stay
-# closed (docs/diagnosis.md), and by training performance (left) the side goals are only
-# a few points above the Bandit. C-Transfer, which splits every combination of the nine
-# boxes, is last: its goals' contexts are too many to practise.
+# **What this figure shows** (the lines above give the numbers): over whole runs,
+# C-GRAIL as committed beats the other three systems on every goal, the Bandit held at its
+# dotted 85% ceiling. The lead is largest on the centre goal, whose contexts C-GRAIL
+# masters (close to the dashed context-aware ceiling); on the side goals some two-box
+# contexts stay closed (docs/diagnosis.md), and by training performance (left) the side
+# goals are only a few points above the Bandit. C-Transfer, which splits every combination
+# of the nine boxes, is last: its goals' contexts are too many to practise.
+#
+# **That verdict rests on our three additions.** The hatched bars are C-GRAIL as the
+# paper's text reads (all three off): on the centre goal it still leads, but on both side
+# goals its training performance is below Smart C-Bandit's and the Bandit's, and its
+# held-out success is below Smart C-Bandit's on goal 1 (the "paper's text" lines above). Its
+# splits go 50% -> 50% on goal 1 (section 7's last line), where the parent copy makes them
+# rise. docs/results.md, "Ablations", says what each addition is worth.
 
 # %% [markdown]
 # ## 10. Exercises
@@ -903,7 +1114,7 @@ bare_records = [bare.run_trial() for _ in range(TRIALS)]
 print(f"Bandit, no boxes: {TRIALS:,} trials in {time.perf_counter() - t0:.1f} s\n")
 bare_numbers = final_numbers(bare, bare_records)
 print(f"goal             p = {sc.obstacle_prob} (training / held-out)   p = 0 (training / held-out)   "
-      f"context-blind ceiling at p = {sc.obstacle_prob}")
+      f"context-blind ceiling at p = {sc.obstacle_prob} (read from summary.json)")
 for t in range(3):
     print(f"{goal_label(t):<16} {quick_numbers['bandit'][t][0]:>4.0%} / {quick_numbers['bandit'][t][1]:<18.0%}"
           f"{bare_numbers[t][0]:>8.0%} / {bare_numbers[t][1]:<18.0%}"

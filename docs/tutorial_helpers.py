@@ -1,21 +1,46 @@
 """The tutorial's helpers (docs/tutorial.py), kept out of what a student reads.
 
-Importing this module puts the repository's own modules first on the path (whether the
-tutorial runs as a script, as a notebook in docs/ or in the tests: an installed copy of the
-package elsewhere must not be picked up instead), makes matplotlib draw into files, and
-names the figures' folder (the environment variable TUTORIAL_FIGURES, by default
-docs/tutorial_files/). Then: figures saved under stable names and shown; the agent's trials
-run with the arm's path kept where a section draws it; log fields parsed back.
+Importing this module first checks that the committed files the tutorial reads are there
+(results/sealed/summary.json, docs/results.md: one line naming what is missing and how to
+get it, before anything is computed or written), puts the repository's own modules first on
+the path (whether the tutorial runs as a script, as a notebook in docs/ or in the tests: an
+installed copy of the package elsewhere must not be picked up instead), makes matplotlib
+draw into files, and names the figures' folder: the one the environment variable
+TUTORIAL_FIGURES names (docs/render_tutorial.py names docs/tutorial_files/, the tests a
+temporary folder), else a new temporary folder, so that running the tutorial never rewrites
+the committed figures. Then: figures saved under stable names and shown; the agent's trials
+run with the arm's path kept where a section draws it; log fields parsed back; the
+ablation row of docs/results.md read.
 """
 from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
-import matplotlib
-
 ROOT = Path(__file__).resolve().parent.parent          # docs/.. : the repository
+# What the tutorial reads and does not compute: the committed reference run (sections 7-9)
+# and the ablation table of docs/results.md (section 9).
+COMMITTED_SUMMARY = Path("results") / "sealed" / "summary.json"
+RESULTS_MD = Path("docs") / "results.md"
+
+
+def check_inputs(root: Path = ROOT) -> None:
+    """Stop with one line (SystemExit) if a committed file the tutorial reads is missing."""
+    how = {COMMITTED_SUMMARY: "restore it with `git checkout -- results/sealed`, or recompute "
+                              "it with `python run_paper.py --out results/sealed`",
+           RESULTS_MD: "restore it with `git checkout -- docs/results.md`"}
+    missing = [path for path in how if not (root / path).is_file()]
+    if missing:
+        raise SystemExit("docs/tutorial.py reads committed files that are missing here: "
+                         + "; ".join(f"{path} ({how[path]})" for path in missing))
+
+
+check_inputs()                   # before anything is computed or written
+
+import matplotlib  # noqa: E402  (after the check)
+
 sys.path.insert(0, str(ROOT))
 matplotlib.use("Agg")            # figures are files first; the notebook shows the saved file
 
@@ -28,7 +53,9 @@ from harness import analysis  # noqa: E402  (after the path: the repository's ow
 from harness import plots  # noqa: E402
 
 assert Path(cgrail.__file__).resolve().parent == ROOT, cgrail.__file__
-FIG_DIR = Path(os.environ.get("TUTORIAL_FIGURES", ROOT / "docs" / "tutorial_files"))
+FIGURES_ASKED = bool(os.environ.get("TUTORIAL_FIGURES"))   # a folder was named for them
+FIG_DIR = (Path(os.environ["TUTORIAL_FIGURES"]) if FIGURES_ASKED
+           else Path(tempfile.mkdtemp(prefix="cgrail-tutorial-figures-")))
 FIG_DIR.mkdir(parents=True, exist_ok=True)
 
 
@@ -41,13 +68,17 @@ def in_notebook() -> bool:
 
 
 def show_file(path: Path) -> None:
-    """Show a saved figure: in a notebook as a markdown link to the file, relative to the
-    notebook's folder (so that the rendered markdown links the PNG instead of embedding
-    it); as a script, by its path."""
+    """Show a saved figure: in a notebook rendered into a named folder (TUTORIAL_FIGURES),
+    as a markdown link to the file, relative to the notebook's folder (so that the rendered
+    markdown links the PNG instead of embedding it); in a notebook otherwise, the image
+    itself; as a script, by its path."""
     if in_notebook():
-        from IPython.display import Markdown, display
-        link = os.path.relpath(path, Path.cwd()).replace(os.sep, "/")
-        display(Markdown(f"![{path.stem}]({link})"))
+        from IPython.display import Image, Markdown, display
+        if FIGURES_ASKED:
+            link = os.path.relpath(path, Path.cwd()).replace(os.sep, "/")
+            display(Markdown(f"![{path.stem}]({link})"))
+        else:
+            display(Image(filename=str(path)))
     else:
         print(f"[figure] {path}")
 
@@ -99,8 +130,9 @@ def phi_of(text: str) -> tuple:
 
 
 def performance_panel(ax, records, title: str) -> None:
-    """The paper's performance (Fig. 3) of each goal over one run's TrialRecords, drawn from
-    its 50th attempt on."""
+    """Training performance of each goal over one run's TrialRecords, as the paper's Fig. 3
+    plots it (its window is ours, the paper gives none: the last 50 attempts at the goal),
+    drawn from its 50th attempt on."""
     run = as_run(records)
     for t in range(3):
         ax.plot(analysis.reading_trials(len(records)),
@@ -130,3 +162,17 @@ def context_in_words(text: str, target: int) -> str:
         box = f"{side} box" if owner == target else f"{side} box of goal {owner + 1}"
         words.append(f"{box} {'present' if bit else 'absent'}")
     return ", ".join(words) or "the blank context (no box read yet)"
+
+
+def results_md_row(first_cell: str) -> dict:
+    """The row of docs/results.md's ablation table whose first cell starts with
+    ``first_cell``, as {"held_out": [3 fractions], "training": [3 fractions], "splits": the
+    goal-1 text ("50% -> 50% (15)")}: the committed numbers, read, not computed here."""
+    for line in (ROOT / RESULTS_MD).read_text().splitlines():
+        cells = [cell.strip() for cell in line.strip().strip("|").split("|")]
+        if len(cells) == 6 and cells[0].startswith(first_cell):
+            def triple(text):
+                return [float(v) / 100 for v in text.rstrip("%").split("/")]
+            return {"held_out": triple(cells[1]), "training": triple(cells[2]),
+                    "splits": cells[4]}
+    raise ValueError(f"{RESULTS_MD} has no ablation row starting {first_cell!r}")
