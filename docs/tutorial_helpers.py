@@ -27,14 +27,16 @@ RESULTS_MD = Path("docs") / "results.md"
 
 
 def check_inputs(root: Path = ROOT) -> None:
-    """Stop with one line (SystemExit) if a committed file the tutorial reads is missing."""
+    """Stop with one line on stderr and exit status 2 (the project's rule for an input that
+    cannot be used) if a committed file the tutorial reads is missing."""
     how = {COMMITTED_SUMMARY: "restore it with `git checkout -- results/sealed`, or recompute "
                               "it with `python run_paper.py --out results/sealed`",
            RESULTS_MD: "restore it with `git checkout -- docs/results.md`"}
     missing = [path for path in how if not (root / path).is_file()]
     if missing:
-        raise SystemExit("docs/tutorial.py reads committed files that are missing here: "
-                         + "; ".join(f"{path} ({how[path]})" for path in missing))
+        print("docs/tutorial.py reads committed files that are missing here: "
+              + "; ".join(f"{path} ({how[path]})" for path in missing), file=sys.stderr)
+        raise SystemExit(2)
 
 
 check_inputs()                   # before anything is computed or written

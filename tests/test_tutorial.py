@@ -5,11 +5,17 @@ notebook, nbclient runs it in ipykernel's "python3" kernel, nbconvert writes the
 with its figures in a temporary folder, and compared with the committed ones in
 docs/tutorial_files/. After a change to the tutorial, render it again and commit the
 result: ``python docs/render_tutorial.py`` rewrites docs/tutorial.md and docs/tutorial_files/.
-About a minute.
+About a minute. Running the tutorial rewrites no committed file, and it says in one line
+which committed file it lacks before it computes or writes anything (issue 36).
 """
+import hashlib
 import importlib.util
+import os
 import re
+import shutil
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
@@ -38,10 +44,18 @@ def test_the_committed_markdown_links_every_committed_figure():
     assert sorted(Path(link).name for link in linked) == sorted(p.name for p in COMMITTED.glob("*.png"))
 
 
+def committed_bytes() -> dict:
+    """sha256 of every committed file the tutorial could write: its figures and markdown."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in [*COMMITTED.glob("*"), DOCS / "tutorial.md"]}
+
+
 def test_the_tutorial_runs_and_its_figures_keep_their_names_and_sizes(tmp_path):
     render = render_module()
     figures = tmp_path / "figures"
+    untouched = committed_bytes()
     notebook = render.execute(figures)                 # raises if a cell fails
+    assert committed_bytes() == untouched, "the tutorial wrote into docs/tutorial_files/"
     made = {p.name: png_size(p) for p in figures.glob("*.png")}
     committed = {p.name: png_size(p) for p in COMMITTED.glob("*.png")}
     assert made == committed, ("the tutorial's figures differ from docs/tutorial_files/ "
@@ -49,3 +63,42 @@ def test_the_tutorial_runs_and_its_figures_keep_their_names_and_sizes(tmp_path):
                                "python docs/render_tutorial.py")
     linked = IMAGE_LINK.findall(render.markdown(notebook))
     assert sorted(Path(link).name for link in linked) == sorted(committed)
+
+
+def helpers_in_a_subprocess(code: str, tmp_path: Path, **env_changes) -> subprocess.CompletedProcess:
+    """``code`` run after ``import tutorial_helpers`` in a fresh interpreter from docs/, as
+    ``python docs/tutorial.py`` imports it, TUTORIAL_FIGURES unset unless given."""
+    env = {k: v for k, v in os.environ.items() if k != "TUTORIAL_FIGURES"}
+    env.update(env_changes)
+    return subprocess.run([sys.executable, "-c", "import tutorial_helpers as h\n" + code],
+                          cwd=DOCS, env=env, capture_output=True, text=True, timeout=120)
+
+
+def test_without_a_named_folder_the_figures_go_to_a_new_temporary_one(tmp_path):
+    done = helpers_in_a_subprocess("print(h.FIG_DIR, h.FIGURES_ASKED)", tmp_path)
+    assert done.returncode == 0, done.stderr
+    folder, asked = done.stdout.split()
+    try:
+        assert asked == "False" and Path(folder).is_dir()
+        assert DOCS not in Path(folder).resolve().parents, folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    named = helpers_in_a_subprocess("print(h.FIG_DIR)", tmp_path, TUTORIAL_FIGURES=str(tmp_path / "f"))
+    assert named.stdout.strip() == str(tmp_path / "f")
+
+
+def test_a_missing_committed_file_is_named_in_one_line_before_anything_runs(tmp_path):
+    """check_inputs on a root without results/sealed/summary.json and docs/results.md: what
+    ``python docs/tutorial.py`` says in a tree without them (it runs at import, first)."""
+    done = helpers_in_a_subprocess(f"h.check_inputs(__import__('pathlib').Path({str(tmp_path)!r}))",
+                                   tmp_path, TUTORIAL_FIGURES=str(tmp_path / "f"))
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    line, = done.stderr.strip().splitlines()
+    for words in ("results/sealed/summary.json", "git checkout -- results/sealed",
+                  "python run_paper.py --out results/sealed", "docs/results.md"):
+        assert words in line, line
+    source = (DOCS / "tutorial_helpers.py").read_text()
+    assert source.index("\ncheck_inputs()") < source.index("FIG_DIR ="), "checked before the figures' folder"
+    first_code = next(line for line in (DOCS / "tutorial.py").read_text().splitlines()
+                      if line and not line.startswith("#"))
+    assert first_code.startswith("import tutorial_helpers"), first_code
