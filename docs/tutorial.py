@@ -726,7 +726,7 @@ ax.axvline(split.trial, color="0.3", ls=":", label=f"box {k_new} added to ucf_g"
 ax.set_xlim(max(0, split.trial - 800), min(TRIALS, split.trial + 800))
 ax.set_ylim(0, 1.02)
 ax.set_xlabel("trial")
-ax.set_ylabel("success (last 20 attempts there)")
+ax.set_ylabel("success (a context: last 20\nattempts; the goal: last 50)", fontsize=9)
 ax.set_title(f"{goal_label(split.goal_target)} around its split at trial {split.trial}: "
              f"the {SIDES[k_new % 3]} box ({BOX_PLACES[k_new]}) becomes part of its context",
              fontsize=10)
@@ -737,19 +737,20 @@ show(fig, "08_split.png")
 
 # %% [markdown]
 # **What the table and the figure show** (the lines above give this run's numbers): at the
-# level of the goal, the paper's measure, success does not drop at a split: in 6 of this
-# run's 7 splits the goal's 50 attempts after it succeed more often than the 50 before
-# (the other, trial 449, is two points lower). Per child it is not the same: the child
-# where the new box is absent goes on at the parent's level or above, but the child where
-# it is present usually starts well below its parent. That box is the one that made the
-# parent's expert fail, and the child starts from a copy of that expert, which has learnt
-# a path the box blocks; it has to learn a new route, or get one by transfer (section 8).
-# The drawn split, the run's last, is the exception: the child with the box (the centre
-# target's left box, over the part only the left arm reaches) starts at 80%. In the full
-# protocol (the lines above, read from `summary.json`) C-GRAIL's goals rise across their
-# splits, where Smart C-Bandit's side goals stay level; without the parent copy (ours)
-# C-GRAIL's goal 1 goes 48% -> 47%, and with all three additions off 50% -> 50%
-# (docs/results.md): no drop either way, and the rise is the copy's.
+# level of the goal, as the paper's claim reads it (its Fig. 8), success does not drop at
+# a split: in 6 of this run's 7 splits the goal's 50 attempts after it succeed more often
+# than the 50 before (the other, trial 449, is two points lower). Per child it is not the
+# same. The child where the new box is absent starts at its parent's level or above (in 6
+# of 7), but the child where the box is present starts below its parent in 5 of 7 (level
+# in one). That box is the one that made the parent's expert fail, and the child starts
+# from a copy of that expert, which has learnt a path the box may block; it has to learn
+# a new route, or get one by transfer (section 8). The drawn split, the run's last, is the
+# exception: the child with the box (the centre target's left box, over the part only the
+# left arm reaches) starts at 80%, its parent's level. In the full protocol (the lines
+# above, read from `summary.json`) C-GRAIL's goals rise across their splits, where Smart
+# C-Bandit's side goals stay level; without the parent copy (ours) C-GRAIL's goal 1 goes
+# 48% -> 47%, and with all three additions off 50% -> 50% (docs/results.md): no drop
+# either way, and the rise is the copy's.
 #
 # The copy itself, on a copy of the agent (so that the run above stays as it is): what
 # `Agent.new_context` makes, now, for a context of the left target's goal that refines its
@@ -782,7 +783,7 @@ for system in ("smart_c_bandit", "c_grail"):
               f"{s['before']:.0%} -> {s['after']:.0%}")
 paper_text = results_md_row("all three off")
 print(f"  C-GRAIL with our three additions off (the paper's text; read from docs/results.md), "
-      f"goal 1 (left): {paper_text['splits']} (before -> after (splits))")
+      f"goal 1 (left): {paper_text['splits'].replace(')', ' splits)')}")
 
 # %% [markdown]
 # ## 8. Transfer (Alg.1 L16-L17, moved; section IV-B.7)
