@@ -448,8 +448,10 @@ assert (plain_attempt.steps, plain_attempt.touched) == (fast.steps, fast.touched
 #   predictions of chi (CP) minus the mean of the PT before them
 #   (`cgrail.competence_improvement`, `Config.delta_c_window`). PT is Delta C's window.
 # - **Q(g|phi_g)** (`ContextRecord.goal_value`; the TrialRecord and the log call it
-#   `motivation`): the goal's value, which L5 names and the goal selector reads; it follows
-#   the Appendix's EMA (`eq:EMA`), Q += 0.3 (|Delta C| - Q), not a line of Algorithm 1.
+#   `motivation`): what the goal selector reads. Algorithm 1 names Delta C the intrinsic
+#   motivation (L5) and selects on it (L19); the Appendix's softmax reads Q, which follows
+#   Delta C by the Appendix's EMA (`eq:EMA`), Q += 0.3 (|Delta C| - Q): not a line of
+#   Algorithm 1.
 #
 # Here the code departs from Algorithm 1 at L35. Algorithm 1 sets Delta C =
 # posterior_prob - prior_prob, one trial's change of chi; the code takes the Appendix's
@@ -569,8 +571,11 @@ print("goals the selector chose in the last 500 trials:",
 # A trial for g that ends on a box (before T), while `prior_prob > 0.4` (L27), names the box
 # at the scoop's final position, f_fail (L28-L29); if it is not yet in `ucf_g` (L30) it is
 # added (L31). One rule is ours, from section III ("a contacted object in proximity of the
-# target"): the hit, as the camera sees it, must lie within D = `Config.detector_proximity_px`
-# pixels of the goal map's centroid (`Agent.smart_context_detector`, `Scene.image_distance`).
+# target"): the hit must lie within D = `Config.detector_proximity_px` pixels of the goal
+# map's centroid in the camera image (`Agent.smart_context_detector`,
+# `Scene.image_distance`). The hit's place in the image is not seen by the camera: it is
+# the scoop point from the arm's forward kinematics, projected by the camera model
+# (`Scene.image_position`); the centroid is where the camera saw the target change.
 # The TrialRecord logs `feature_added` and `hit_px`.
 
 # %%
@@ -585,7 +590,7 @@ for r in fired:
 own = sum(r.feature_added // 3 == r.goal_target for r in fired)
 print(f"boxes of the goal's own target among them: {own} of {len(fired)} (which box a hit "
       "names, f_fail, is the simulator's contact id; the agent checks only how far from the "
-      "goal the camera sees the hit)")
+      "goal's centroid the scoop's projected position lies)")
 
 
 def box_outline(ax, k, **style):
