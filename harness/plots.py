@@ -2,7 +2,7 @@
 (``python -m harness.plots results RESULTS_DIR`` rewrites them, with summary.json and comparison.md).
 
 The result figures follow the paper's: Fig. 3 (the four systems' performance on the three
-goals, mean over seeds with a bootstrap 95% band), Figs. 5 and 7 for one seed per system
+goals, mean over seeds with a bootstrap 95% band), the per-context figures (the paper's Figs. 5, 7 and 9: C-Transfer, Smart C-Bandit, C-GRAIL) for one seed per system
 (per combination of goal 1's own boxes: success, the IM signal Q, context discoveries and
 transfers), the number of contexts per goal, and the held-out evaluation beside training
 performance.
@@ -238,7 +238,7 @@ def thousands(x: float, _pos=None) -> str:
 
 
 def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> str:
-    """Goal 1 (left target) in one run, as the paper's Figs. 5 and 7 draw it: one panel per
+    """Goal 1 (left target) in one run, as the paper's per-context figures draw it (Fig. 5 C-Transfer, 7 Smart C-Bandit, 9 C-GRAIL): one panel per
     combination of its own three boxes (bits 0-2 of the log's context), each with the
     success of the attempts made in it (the last 50 of them, drawn from the 50th attempt
     on), the features the smart detector added to goal 1's ucf (vertical lines: a context
