@@ -109,7 +109,9 @@ SEED = 0             # one seeded Generator per run (docs/design.md, "Determinis
 TRIALS = 3000        # the main C-GRAIL run (sections 5-8) and each quick run (9, 10)
 ENGINE = compiled.ENGINE   # what runs the agents below; cgrail.PLAIN (an Agent's default)
                            # runs the model as it reads, the same numbers
-                           # (tests/test_engines.py), ~100x slower
+                           # (tests/test_engines.py), ~100x slower: TUTORIAL_ENGINE=plain
+if os.environ.get("TUTORIAL_ENGINE") == "plain":
+    ENGINE = cgrail.PLAIN
 STARTED = time.perf_counter()
 # Read, not computed: the committed full protocol (sections 7-9; docs/results.md)
 summary = json.loads((ROOT / COMMITTED_SUMMARY).read_text())
