@@ -21,11 +21,11 @@ import contextlib
 import ctypes
 import dataclasses
 import os
+import re
 import shutil
 import signal
 import socket
 import sys
-import tempfile
 import threading
 import time
 
@@ -152,27 +152,42 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
         start = agent.trial
         state["started_at"].append(start)          # 0, then each resume's checkpoint
         steps = 0
-        while agent.trial < exp.trials:
-            with watch("first trial" if agent.trial == start else "trials"):   # the first
-                record = agent.run_trial()         # compiles the kernels, or loads them
-            steps += record.steps
-            log.append(ex.log_row(record))
-            if exp.eval_every and agent.trial % exp.eval_every == 0:
-                with watch("evaluations"):
-                    state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
-            with watch("checkpoints"):
-                if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
-                    write(ex.save_checkpoint, out, state)
-                if agent.trial % PROGRESS_EVERY == 0:
-                    write(ex.write_progress, out, system, seed, agent.trial)
-        with watch("final evaluation"):
-            evaluation = ex.final_evaluation(agent, exp, seed)
+        with divergence_named(agent, exp, system, seed):
+            while agent.trial < exp.trials:
+                with watch("first trial" if agent.trial == start else "trials"):   # the first
+                    record = agent.run_trial()     # compiles the kernels, or loads them
+                steps += record.steps
+                log.append(ex.log_row(record))
+                if exp.eval_every and agent.trial % exp.eval_every == 0:
+                    with watch("evaluations"):
+                        state["evaluation"].append(ex.periodic_evaluation(agent, exp, seed))
+                with watch("checkpoints"):
+                    if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
+                        ex.check_learning(agent, exp, system, seed)     # never a NaN saved
+                        write(ex.save_checkpoint, out, state)
+                    if agent.trial % PROGRESS_EVERY == 0 or agent.trial == exp.trials:
+                        write(ex.write_progress, out, system, seed, agent.trial)
+            with watch("final evaluation"):
+                evaluation = ex.final_evaluation(agent, exp, seed, progress=lambda done, due: write(
+                    ex.write_progress, out, system, seed, agent.trial, (done, due)))
         with watch("log and final.json"):
             write(ex.write_final, out, state, exp, evaluation)
             write(ex.write_progress, out, system, seed, agent.trial)
         write(ex.write_json, ex.timing_path(out, system, seed),
               watch.record(system=system, seed=seed, trials=agent.trial - start, steps=steps))
     return system, seed, agent.trial - start
+
+
+@contextlib.contextmanager
+def divergence_named(agent, exp: Experiment, system: str, seed: int):
+    """Whatever error a diverged learning ends in while it lasts (a NaN refused somewhere in
+    the step loop or a held-out trial), it is named as the divergence, with the trial and
+    the settings that caused it (experiment.check_learning); other errors go on as they are."""
+    try:
+        yield
+    except Exception:
+        ex.check_learning(agent, exp, system, seed)
+        raise                                   # the weights are finite: not a divergence
 
 
 def checkpointed_trials(out: str, system: str, seed: int) -> int:
@@ -186,10 +201,12 @@ def reset_progress(out: str, runs: list) -> None:
     """Before a sweep, each unfinished run's progress file says what its checkpoint holds
     (a killed run counted further than its last checkpoint, and restarts from there), so
     that the progress bar never runs backwards; under the run's lock, as every write.
-    Reading the checkpoints checks them: one CheckpointError names every bad one."""
+    Reading the checkpoints checks them: one CheckpointError names every bad one. A run
+    never started has no folder yet, and gets none here: 100,000 seeds start at once."""
     bad = []
     for system, seed in runs:
-        ex.make_run_dir(out, system, seed)
+        if not os.path.isdir(ex.run_dir(out, system, seed)):
+            continue        # never started: nothing to reset (its task makes the folder)
         with ex.RunLock(out, system, seed):
             try:
                 ex.write_progress(out, system, seed, checkpointed_trials(out, system, seed))
@@ -201,15 +218,37 @@ def reset_progress(out: str, runs: list) -> None:
 
 
 # --------------------------------------------------------------------------- the sweep
+def check_jobs(jobs: int) -> int:
+    """``--jobs`` as a run and ``--regenerate`` both take it: a positive count or -1."""
+    if jobs == 0 or jobs < -1:
+        raise UsageError(f"--jobs must be a positive count or -1 (all cores), got {jobs}")
+    return jobs
+
+
+def capped_jobs(jobs: int, runs: int) -> int:
+    """The workers to start: ``--jobs`` (-1: the cores), at most one per run to compute, at
+    least one. Each idle worker costs a process and its memory: ``--jobs 1000`` for one run
+    started 1,000 and was OOM-killed; asking for more than the runs says so on stderr."""
+    cores = os.cpu_count() or 1
+    wanted = cores if jobs == -1 else jobs
+    workers = max(1, min(wanted, runs))
+    if jobs > workers:
+        say(f"note: --jobs {jobs}: {workers} worker{'s' * (workers != 1)}, one per run to "
+            f"compute ({runs})", None)
+    return workers
+
+
 def parallel_backend(backend: str, jobs: int, scheduler: str | None):
     """(joblib.Parallel, context) on loky (local), or on a dask / ray cluster (optional
-    extras). A cluster is reached here, before anything is written."""
+    extras). A cluster is reached here, before anything is written. loky's workers are tied
+    to this process from their start (:meth:`MainProcess.adopt` as their initializer): an
+    idle one, which never ran a task, dies with it too."""
     import joblib
     scheduler = scheduler_address(backend, scheduler)
     if backend == "loky":
         start_resource_trackers()
-        return (joblib.Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered"),
-                contextlib.nullcontext())
+        return (joblib.Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered",
+                                initializer=MainProcess.this().adopt), contextlib.nullcontext())
     if backend == "dask":
         try:
             from dask.distributed import Client, LocalCluster
@@ -376,6 +415,18 @@ def wait_for_queue_feeders(timeout: float = 5.0) -> None:
             thread.join(timeout)
 
 
+def final_evaluations(out: str, exp: Experiment) -> list[tuple[str, int, int, int]]:
+    """(system, seed, attempts done, due) of each unfinished run in its final evaluation,
+    from the progress files."""
+    found = []
+    for system, seed in exp.runs():
+        if not ex.run_finished(out, system, seed):
+            _, evaluated = ex.read_progress_and_evaluation(out, system, seed)
+            if evaluated:
+                found.append((system, seed, *evaluated))
+    return found
+
+
 def trials_done(out: str, exp: Experiment) -> int:
     """The trials the runs have done, from their progress files (finished runs: all)."""
     return sum(exp.trials if ex.run_finished(out, *run) else ex.read_progress(out, *run)
@@ -395,8 +446,11 @@ def progress_bar(out: str, exp: Experiment, enabled: bool):
     def redraw():
         while not finished.wait(1.0):
             bar.n = max(bar.n, trials_done(out, exp))
+            evaluating = final_evaluations(out, exp)
             bar.set_postfix_str(f"runs {sum(ex.run_finished(out, *r) for r in runs)}"
-                                f"/{len(runs)}")              # refreshes the bar
+                                f"/{len(runs)}" + (", final evaluation {:,}/{:,} attempts".format(
+                                    sum(e[2] for e in evaluating), sum(e[3] for e in evaluating))
+                                    if evaluating else ""))   # refreshes the bar
 
     thread = threading.Thread(target=redraw, daemon=True)
     thread.start()
@@ -414,14 +468,13 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
     the temporary files they were writing are removed before it goes on, the lock held."""
     ex.prepare(out, exp)
     with ex.FolderLock(out):
+        remove_leftovers(out, exp)              # a killed run_paper.py's (a figure's, ...)
         check_finished_runs(out, exp)
         sweep_started = time.time()
         try:
             run_sweep(out, exp, parallel, context, progress)
         except Stopped:
-            for system, seed in exp.runs():
-                with contextlib.suppress(ResultsError), ex.RunLock(out, system, seed, wait=0):
-                    ex.remove_temporary_files(ex.run_dir(out, system, seed))
+            remove_leftovers(out, exp)
             raise
         sweep_ended = time.time()
         paths = plots.write_outputs(out, exp)   # summary, comparison, figures
@@ -430,6 +483,17 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
             "sweep_ended": sweep_ended, "outputs_ended": time.time(),
             "workers": getattr(parallel, "n_jobs", None), "cores": os.cpu_count()})
         return paths
+
+
+def remove_leftovers(out: str, exp: Experiment) -> None:
+    """Remove the temporary files (``*.tmp<pid>``) of the folder itself (the figures and
+    summaries the main writes) and of each run's folder that no task holds; the caller
+    holds the folder's lock, so no other main is writing them."""
+    ex.remove_temporary_files(out)
+    for system, seed in exp.runs():
+        if os.path.isdir(ex.run_dir(out, system, seed)):
+            with contextlib.suppress(ResultsError), ex.RunLock(out, system, seed, wait=0):
+                ex.remove_temporary_files(ex.run_dir(out, system, seed))
 
 
 def process_started() -> float:
@@ -449,14 +513,7 @@ def check_finished_runs(out: str, exp: Experiment) -> None:
     """Every finished run of ``out`` verified against its final.json before a sweep resumes
     beside it and the analysis reads it (experiment.verify_finished_run). Runs without a log
     (a committed folder's) are named together, with the command that rebuilds them."""
-    finished = [run for run in exp.runs() if ex.run_finished(out, *run)]
-    no_log = [run for run in finished if ex.log_digest(ex.log_path(out, *run)) is None]
-    if no_log:
-        raise ResultsError(
-            f"{len(no_log)} of the {len(finished)} finished runs in {out} have a final.json "
-            f"but no log.csv.gz ({', '.join(f'{s} seed {k}' for s, k in no_log[:6])}"
-            f"{', ...' if len(no_log) > 6 else ''}): a committed results folder holds "
-            f"final.json, not the logs; rebuild them with python run_paper.py --regenerate {out}")
+    finished = ex.check_logs_present(out, exp)
     for system, seed in finished:
         ex.verify_finished_run(out, exp, system, seed)
 
@@ -510,6 +567,14 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     final.json equals the committed one, the log's sha256 included. The runs present are
     verified against their final.json first. Returns a line per run."""
     exp = results_folder(folder)
+    with ex.FolderLock(folder):              # one run_paper.py per folder, --regenerate too
+        return regenerate_locked(folder, exp, systems, parallel, context, progress, seeds,
+                                 first_seed)
+
+
+def regenerate_locked(folder: str, exp: Experiment, systems: tuple | None, parallel, context,
+                      progress: bool, seeds: tuple | None, first_seed: int) -> list[str]:
+    """:func:`regenerate`'s work, the folder's lock held."""
     held, here = ex.read_json(ex.experiment_path(folder)), exp.fingerprint()
     if without(held, "code") != without(here, "code"):
         raise ResultsError(f"{folder}'s experiment.json holds settings this checkout does not "
@@ -527,7 +592,7 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
                     for s, k in present]
     if not missing:
         return lines
-    tmp = tempfile.mkdtemp(prefix=".regenerate-", dir=os.path.dirname(os.path.abspath(folder)))
+    tmp = regenerate_folder(folder)
     try:
         for system in dict.fromkeys(s for s, _ in missing):     # one sweep per system
             part = dataclasses.replace(exp, systems=(system,),
@@ -540,6 +605,26 @@ def regenerate(folder: str, systems: tuple | None, parallel, context, progress: 
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return lines
+
+
+def regenerate_folder(folder: str) -> str:
+    """A new temporary folder beside ``folder`` for its reruns, ``.regenerate-<name>.<pid>``
+    (the same file system, so that the results move in by a rename), after removing those
+    that a killed --regenerate of ``folder`` left (its caller holds the folder's lock: none
+    is in use). A ResultsError naming the parent if it cannot be made there."""
+    parent, name = os.path.split(os.path.abspath(folder))
+    stale = re.compile(rf"\.regenerate-{re.escape(name)}\.\d+")
+    for entry in os.listdir(parent):
+        if stale.fullmatch(entry):
+            shutil.rmtree(os.path.join(parent, entry), ignore_errors=True)
+    tmp = os.path.join(parent, f".regenerate-{name}.{os.getpid()}")
+    try:
+        os.mkdir(tmp)
+    except OSError as exc:
+        raise ResultsError(f"cannot regenerate {folder}: its reruns are computed in a temporary "
+                           f"folder beside it, and {parent} does not take one ({exc.strerror or exc})"
+                           ) from None
+    return tmp
 
 
 def without(record: dict, key: str) -> dict:
@@ -583,10 +668,13 @@ def stop_message(out: str | None, exp: Experiment | None, signum: int) -> str:
         return f"stopped by {name} before any run started"
     runs = exp.runs()
     finished = sum(ex.run_finished(out, *run) for run in runs)
+    evaluating = final_evaluations(out, exp)
+    where = "".join(f", {system} seed {seed} in its final evaluation at {done:,} of {due:,} "
+                    "held-out attempts" for system, seed, done, due in evaluating)
     return (f"stopped by {name} at {trials_done(out, exp):,} of {exp.trials * len(runs):,} "
-            f"trials ({finished} of {len(runs)} runs finished) in {out}; run the same command "
-            f"again to resume from each run's last checkpoint (every {exp.checkpoint_every:,} "
-            "trials)")
+            f"trials{where} ({finished} of {len(runs)} runs finished) in {out}; run the same "
+            f"command again to resume from each run's last checkpoint (every "
+            f"{exp.checkpoint_every:,} trials{'; a final evaluation starts again' if where else ''})")
 
 
 # --------------------------------------------------------------------------- CLI
@@ -738,8 +826,7 @@ def experiment_from_args(args) -> tuple[str, Experiment]:
             exp.scene_config()
         except ValueError as exc:
             raise UsageError(f"--set: {exc}") from None
-    if args.jobs == 0 or args.jobs < -1:
-        raise UsageError(f"--jobs must be a positive count or -1 (all cores), got {args.jobs}")
+    check_jobs(args.jobs)
     if args.out is not None and not args.out.strip():
         raise UsageError("--out must name a folder, got an empty string")
     name = "run-quick" if args.quick else "run-paper"
@@ -755,10 +842,12 @@ def main(argv=None) -> int:
             if args.regenerate:
                 return regenerate_from_args(args)
             out, exp = experiment_from_args(args)
-            parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
+            unfinished = sum(not ex.run_finished(out, *run) for run in exp.runs())
+            parallel, context = parallel_backend(args.backend, capped_jobs(args.jobs, unfinished),
+                                                 args.scheduler)
             t0 = time.time()
             paths = run(out, exp, parallel, context, progress=not args.no_progress)
-        except (UsageError, ResultsError, CheckpointError) as exc:
+        except (UsageError, ResultsError, CheckpointError, ex.Diverged) as exc:
             return say(f"error: {exc}", 2)
         except Stopped as stop:
             return say(stop_message(out, exp, stop.signum), 128 + stop.signum)
@@ -779,7 +868,7 @@ def regenerate_from_args(args) -> int:
     """``--regenerate FOLDER``: --systems, --seeds and --first-seed select the folder's runs;
     the options that would describe another experiment are refused, not ignored."""
     given = [f"--{name.replace('_', '-')}" for name in NOT_WITH_REGENERATE
-             if getattr(args, name) not in (None, False, [])]
+             if not_default(getattr(args, name))]
     if given:
         raise UsageError(f"{', '.join(given)}: not with --regenerate, which reruns what "
                          f"{args.regenerate}'s experiment.json describes (--systems, --seeds "
@@ -788,7 +877,10 @@ def regenerate_from_args(args) -> int:
     seeds = None if args.seeds is None else \
         tuple(range(first, first + positive("--seeds", args.seeds)))
     systems = None if args.systems is None else parse_systems(args.systems)
-    parallel, context = parallel_backend(args.backend, args.jobs, args.scheduler)
+    check_jobs(args.jobs)
+    runs = selected_runs(args.regenerate, results_folder(args.regenerate), systems, seeds, first)
+    parallel, context = parallel_backend(args.backend, capped_jobs(args.jobs, len(runs)),
+                                         args.scheduler)
     t0 = time.time()
     with contextlib.ExitStack() as stack:
         stack.callback(getattr(context, "close", lambda: None))     # a dask client, if any
@@ -799,7 +891,13 @@ def regenerate_from_args(args) -> int:
     return 0
 
 
-def say(line: str, code: int) -> int:
+def not_default(value) -> bool:
+    """An option given: not None, False or [] (argparse's defaults); 0 is given (0 == False,
+    so ``--eval-every 0`` passed as absent)."""
+    return not (value is None or value is False or value == [])
+
+
+def say(line: str, code: int | None) -> int | None:
     """Print one line on stderr and return the exit code; print nothing where nothing can be
     written any more (a closed terminal, after its SIGHUP)."""
     with contextlib.suppress(OSError):
@@ -807,5 +905,19 @@ def say(line: str, code: int) -> int:
     return code
 
 
+def command_line(main, argv=None) -> int:
+    """Run ``main`` as a command. If its reader goes away (``run_paper.py ... | head -1``),
+    it ends quietly, as command-line tools do: no traceback, exit code 128 + SIGPIPE (the
+    results are written before anything is printed)."""
+    try:
+        code = main(argv)
+        sys.stdout.flush()                  # here, not in the interpreter's exit
+        return code
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())     # the interpreter's last flush goes nowhere
+        return 128 + signal.SIGPIPE
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(command_line(main))

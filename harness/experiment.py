@@ -51,6 +51,7 @@ log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= a
 CODE_FILES = ("cgrail.py", "actor_critic.py", "expert.py", "kinematics.py", "scene.py")
 TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
+EVALUATION_PROGRESS_EVERY = 2_000   # held-out attempts between progress reports (about 2 s)
 # The paper's protocol (section V-B), and a first look: C-GRAIL and the context-blind Bandit
 # only, long enough for C-GRAIL's held-out success to lead on every goal of the main scene
 # (its reference run's lead, averaged over five evaluations, comes at trial 26,000).
@@ -69,6 +70,11 @@ class CheckpointError(Exception):
 class ResultsError(Exception):
     """A results folder that cannot be used as asked (unwritable, held by another process,
     missing or holding another experiment); the message names the path."""
+
+
+class Diverged(Exception):
+    """A run's learning diverged (an expert's weights are not finite) under its settings:
+    the message names the run, the trial and the settings changed from the paper's."""
 
 
 # --------------------------------------------------------------------------- what is run
@@ -273,9 +279,13 @@ def read_log(path: str) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def write_progress(out: str, system: str, seed: int, trials: int) -> None:
-    """A run's trials done, for the progress bar (it may lag the run, never lead it)."""
-    save_atomically(progress_path(out, system, seed), lambda f: f.write(b"%d" % trials))
+def write_progress(out: str, system: str, seed: int, trials: int,
+                   evaluated: tuple[int, int] | None = None) -> None:
+    """A run's trials done, for the progress bar (it may lag the run, never lead it); in
+    its final evaluation also the held-out attempts done and due (``evaluated``), so that
+    a long evaluation shows its own progress and a stop there says where it was."""
+    text = b"%d" % trials + (b" %d %d" % evaluated if evaluated else b"")
+    save_atomically(progress_path(out, system, seed), lambda f: f.write(text))
 
 
 def timing_path(out: str, system: str | None = None, seed: int | None = None) -> str:
@@ -306,11 +316,19 @@ class Stopwatch:
 
 
 def read_progress(out: str, system: str, seed: int) -> int:
+    """A run's trials done by its progress file (0 without one)."""
+    return read_progress_and_evaluation(out, system, seed)[0]
+
+
+def read_progress_and_evaluation(out: str, system: str, seed: int) -> tuple[int, tuple | None]:
+    """(trials done, (final-evaluation attempts done, due) or None) by the run's progress
+    file; (0, None) without a readable one."""
     try:
         with open(progress_path(out, system, seed)) as f:
-            return int(f.read() or 0)
+            numbers = [int(word) for word in f.read().split()]
     except (OSError, ValueError):
-        return 0
+        return 0, None
+    return (numbers[0] if numbers else 0), (tuple(numbers[1:3]) if len(numbers) == 3 else None)
 
 
 # --------------------------------------------------------------------------- checkpoints
@@ -431,6 +449,21 @@ def verify_finished_run(out: str, exp: Experiment, system: str, seed: int) -> No
         verify_checkpoint(out, exp, system, seed, final)
 
 
+def check_logs_present(out: str, exp: Experiment) -> list[tuple[str, int]]:
+    """The finished runs of ``out``; a ResultsError naming those without a log together
+    (a committed folder's: it holds final.json, not the logs), with the command that
+    rebuilds them. run_paper.py's resume and ``python -m harness.plots results`` check it."""
+    finished = [run for run in exp.runs() if run_finished(out, *run)]
+    no_log = [run for run in finished if log_digest(log_path(out, *run)) is None]
+    if no_log:
+        raise ResultsError(
+            f"{len(no_log)} of the {len(finished)} finished runs in {out} have a final.json "
+            f"but no log.csv.gz ({', '.join(f'{s} seed {k}' for s, k in no_log[:6])}"
+            f"{', ...' if len(no_log) > 6 else ''}): a committed results folder holds "
+            f"final.json, not the logs; rebuild them with python run_paper.py --regenerate {out}")
+    return finished
+
+
 def run_name(out: str, system: str, seed: int) -> str:
     return f"{system} seed {seed} ({run_dir(out, system, seed)})"
 
@@ -506,13 +539,17 @@ def held_out_trials(agent: Agent, rng: np.random.Generator, trials_per_goal: int
 
 
 def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal: int,
-                        by_context: bool = False) -> list:
+                        by_context: bool = False, progress=None) -> list:
     """The success rate per goal (goal index order) of :func:`held_out_trials`; with
     ``by_context``, per goal a dict {"success": rate, "by_own_boxes": {"010": [attempts,
     successes], ...}}, keyed by the presence bits of the goal's own boxes (left, middle,
-    right)."""
+    right). ``progress(done, due)``, if given, hears of the attempts every
+    :data:`EVALUATION_PROGRESS_EVERY`."""
     tallies = [{"wins": 0, "counts": {}} for _ in agent.known_goals]
-    for trial in held_out_trials(agent, rng, trials_per_goal):
+    due = trials_per_goal * len(agent.known_goals)
+    for done, trial in enumerate(held_out_trials(agent, rng, trials_per_goal), 1):
+        if progress and done % EVALUATION_PROGRESS_EVERY == 0:
+            progress(done, due)
         tally = tallies[trial.goal.index]
         tally["wins"] += trial.gm
         t = trial.goal.target
@@ -534,12 +571,14 @@ def periodic_evaluation(agent: Agent, exp: Experiment, seed: int) -> dict:
             "success": held_out_evaluation(agent, rng, exp.eval_trials)}
 
 
-def final_evaluation(agent: Agent, exp: Experiment, seed: int) -> dict:
-    """The final agent's held-out evaluation, by own-box combination, from its own stream."""
+def final_evaluation(agent: Agent, exp: Experiment, seed: int, progress=None) -> dict:
+    """The final agent's held-out evaluation, by own-box combination, from its own stream
+    (``progress``: as :func:`held_out_evaluation`'s)."""
     rng = np.random.default_rng([seed, agent.trial, 2])
     return {"trials_per_goal": exp.final_eval_trials,
             "targets": [g.target for g in agent.known_goals],
-            "goals": held_out_evaluation(agent, rng, exp.final_eval_trials, by_context=True)
+            "goals": held_out_evaluation(agent, rng, exp.final_eval_trials, by_context=True,
+                                         progress=progress)
             if exp.final_eval_trials else []}
 
 
@@ -556,6 +595,48 @@ def goal_summaries(agent: Agent) -> list[dict]:
                     "live_contexts": sum({k for k, _ in ctx} == final_keys for ctx in g.contexts),
                     "experts": sum(e is not None for r in g.contexts.values() for e in r.experts)})
     return out
+
+
+# The arrays of an expert that learning changes (expert.Expert).
+WEIGHTS = ("actor_w", "actor_b", "critic_w", "critic_b")
+
+
+def non_finite_weights(agent: Agent) -> list[str]:
+    """Where the agent's experts (every goal's and context's, and the explorers) hold a
+    weight that is not finite, as "goal 0 context 1:1 arm 0 critic_w"; [] if none."""
+    experts = [(f"explorer arm {arm}", e) for arm, e in enumerate(agent.explorers)]
+    for goal in agent.known_goals:
+        for context, record in goal.contexts.items():
+            name = ",".join(f"{k}:{b}" for k, b in context) or "-"
+            experts += [(f"goal {goal.index} context {name} arm {arm}", e)
+                        for arm, e in enumerate(record.experts) if e is not None]
+    return [f"{where} {field}" for where, e in experts for field in WEIGHTS
+            if np.count_nonzero(np.isfinite(getattr(e, field))) != getattr(e, field).size]
+
+
+def changed_settings(exp: Experiment, system: str) -> list[str]:
+    """The settings of ``system``'s runs that differ from the paper's (its preset and the
+    scene's), as --set writes them, each with the paper's value."""
+    pairs = [("", exp.config(system), Config.preset(system)),
+             ("scene.", exp.scene_config(), SceneConfig.preset(exp.scene))]
+    return [f"{prefix}{f.name}={getattr(mine, f.name)} (the paper's {getattr(paper, f.name)})"
+            for prefix, mine, paper in pairs for f in dataclasses.fields(mine)
+            if getattr(mine, f.name) != getattr(paper, f.name)]
+
+
+def check_learning(agent: Agent, exp: Experiment, system: str, seed: int) -> None:
+    """Raise :class:`Diverged` if the agent's weights are not all finite: a setting far
+    from the paper's (a learning rate of 1e6) makes the TD updates grow without bound, and
+    the first error that follows (a NaN refused somewhere) would not say why."""
+    bad = non_finite_weights(agent)
+    if not bad:
+        return
+    changed = changed_settings(exp, system)
+    raise Diverged(
+        f"{system} seed {seed}: the learning diverged by trial {agent.trial:,} (weights not "
+        f"finite: {bad[0]}{f' and {len(bad) - 1} more' if len(bad) > 1 else ''}) "
+        + (f"under --set {', '.join(changed)}; choose values nearer the paper's"
+           if changed else "with the paper's settings: a bug of the project, please report it"))
 
 
 def write_final(out: str, state: dict, exp: Experiment, evaluation: dict | None = None) -> None:

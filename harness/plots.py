@@ -330,6 +330,10 @@ def results_problem(folder: str | None) -> str | None:
     if missing:
         return (f"unfinished runs in {folder}: {', '.join(missing)}; run the same "
                 "run_paper.py command again to finish them")
+    try:
+        ex.check_logs_present(folder, exp)     # a fresh clone's committed folder has none
+    except ex.ResultsError as exc:
+        return str(exc)
     return None
 
 
