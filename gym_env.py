@@ -96,14 +96,18 @@ class ICubReachEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
-        """One control step. ``action``: 4 finite commands (shape (4,), the action space's);
-        values outside [0, 1] are clipped to it, as the agent's loop clips its commands."""
-        if not hasattr(self, "q"):
-            raise RuntimeError("call reset() before step()")
-        if self.touched != NO_CONTACT:
-            raise RuntimeError("the episode has terminated; call reset()")
-        command = np.clip(check.array("action", action, self.action_space.shape,
-                                      "4 commands in [0, 1], 0.5 = rest"), 0.0, 1.0)
+        """One control step. ``action``: 4 finite real commands (shape (4,), the action
+        space's; strings and complex numbers refused, not cast); values outside [0, 1] are
+        clipped to it, as the agent's loop clips its commands. After the episode's end,
+        terminated or truncated alike, gymnasium's ResetNeeded until the next reset."""
+        self._check_reset("step")
+        if self.touched != NO_CONTACT or self.t >= self.max_steps:
+            raise gym.error.ResetNeeded(
+                "the episode has ended (" + ("terminated: a contact" if self.touched != NO_CONTACT
+                                             else f"truncated after {self.max_steps} steps")
+                + "); call reset() before step()")
+        command = np.clip(check.real_array("action", action, self.action_space.shape,
+                                           "4 commands in [0, 1], 0.5 = rest"), 0.0, 1.0)
         start = self._p_prev.copy()
         hit = _move_arm(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, self.chain,
                         self.scene.objects, self.context, self._points, self._p_prev)
@@ -147,6 +151,9 @@ class ICubReachEnv(gym.Env):
         return reward if reward.ndim else float(reward)
 
     def render(self):
+        """The camera image in colour (``render_mode="rgb_array"``), None without a render
+        mode; gymnasium's ResetNeeded before the first reset."""
+        self._check_reset("render")
         if self.render_mode != "rgb_array":
             return None
         on = np.zeros(N_TARGETS, dtype=bool)
@@ -157,6 +164,12 @@ class ICubReachEnv(gym.Env):
                                                       self.scene.home))
 
     # -- helpers --------------------------------------------------------------------------
+    def _check_reset(self, call: str) -> None:
+        """gymnasium's ResetNeeded for ``call`` before the first reset (an AttributeError
+        from render before)."""
+        if not hasattr(self, "q"):
+            raise gym.error.ResetNeeded(f"call reset() before {call}()")
+
     def _observation(self):
         return {"observation": np.concatenate([self.q, self.context.astype(np.float64)]),
                 "achieved_goal": self._achieved.copy(),

@@ -19,7 +19,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -321,21 +323,118 @@ def verified_agent(folder: str, system: str, seed: int):
     return load_agent(folder, system, seed)
 
 
-def write_replay(out: str, text: str, default: bool, overwrite: bool) -> str:
-    """Write the replay to ``out``; the default file (``RESULTS/replay-...html``, committed
-    for the reference runs) is replaced only if it is missing, or ``overwrite``. Returns
-    what was done."""
+# How every replay of this file begins: what --overwrite may replace.
+REPLAY_MARK = b'<title>C-GRAIL replay</title>'
+# Each trial adds 0.3-1 MB to the HTML (its frames' poses); 20 per goal is a file of up to
+# 60 MB that a browser still plays. 10^9 grew to 7.3 GB in 10 minutes, silently.
+MAX_TRIALS_PER_GOAL = 20
+LIVE_LIMIT = 10.0          # s for the live viewer's meshcat server to answer
+
+
+def replay_problem(path: str, held: bytes | None) -> str | None:
+    """Why the existing file ``path`` (``held``: its first bytes, None if it is no regular
+    file) is not a replay of this tool, which --overwrite alone must not replace; None if
+    it is one."""
+    if os.path.islink(path):
+        return "it is a symlink; give the file itself"
+    if held is None:
+        return "it is not a regular file"
+    if REPLAY_MARK not in held[:200]:
+        return "its content is not this tool's HTML"
+    return None
+
+
+def write_replay(out: str, text: str, overwrite: bool) -> str:
+    """Write the replay to ``out`` atomically (a temporary file, then a rename). A file
+    there (a committed replay, or any other) is left as it was when it holds the same
+    bytes, refused unless ``overwrite``, and refused even then unless it is a replay of this
+    tool (``--out README.md`` printed "written"). Returns what was done."""
     data = text.encode("utf-8")
-    if default and os.path.exists(out) and not overwrite:
-        with open(out, "rb") as f:
-            if f.read() == data:
+    existed = os.path.lexists(out)
+    if existed:
+        held = None
+        if os.path.isfile(out) and not os.path.islink(out):
+            with open(out, "rb") as f:
+                held = f.read()
+            if held == data:
                 return "identical to the file there, left as it was"
-        raise ResultsError(f"{out} exists and this replay differs from it (another agent, or "
-                           "a replay made before ids were numbered); write it elsewhere with "
-                           "--out FILE, or replace it with --overwrite")
-    with open(out, "wb") as f:
-        f.write(data)
-    return "written"
+        if not overwrite:
+            raise ResultsError(f"{out} exists and this replay differs from it (another agent, "
+                               "or a replay made before ids were numbered); write it elsewhere "
+                               "with --out FILE, or replace it with --overwrite")
+        problem = replay_problem(out, held)
+        if problem:
+            raise ResultsError(f"{out} is not a replay of replay.py ({problem}): not replaced, "
+                               "even with --overwrite")
+    ex.save_atomically(out, lambda f: f.write(data))
+    return "replaced" if existed else "written"
+
+
+def unfinished_note(folder: str, system: str, seed: int, agent) -> str | None:
+    """For a run without final.json (still running, or stopped), what its checkpoint's
+    agent is: "unfinished: agent at trial 1,000 of 3,000"; None for a finished run."""
+    if ex.run_finished(folder, system, seed):
+        return None
+    return (f"unfinished: agent at trial {agent.trial:,} of "
+            f"{ex.Experiment.load(folder).trials:,} (its last checkpoint)")
+
+
+def live_viewer(limit: float):
+    """A meshcat viewer on its own local server, its connection answering within ``limit``
+    seconds (each command waits at most that long): without a loopback network, meshcat's
+    first command waited for an answer without end."""
+    import meshcat
+    import zmq
+
+    viewer = meshcat.Visualizer()
+    socket = viewer.window.zmq_socket
+    for option in (zmq.RCVTIMEO, zmq.SNDTIMEO):
+        socket.setsockopt(option, int(limit * 1000))
+    socket.setsockopt(zmq.LINGER, 0)
+    viewer.window.request_web_url()            # zmq.Again if nothing answers
+    return viewer
+
+
+def live(agent, trials: list, limit: float = LIVE_LIMIT) -> int:
+    """Stream the trials to a live viewer, and keep it until Enter, Ctrl-C or another stop
+    signal (only a signal, when stdin is closed); the exit then kills meshcat's server,
+    which a SIGTERM left running. A UsageError within ``limit`` seconds if that server does
+    not answer."""
+    with run_paper.stop_signals():
+        try:
+            viewer = run_paper.within(limit, lambda: live_viewer(limit), "--live",
+                                      "the meshcat server it starts on 127.0.0.1 (is the "
+                                      "loopback network up?) did not answer")
+            build_scene(viewer, agent.scene, trials)
+        except run_paper.Stopped as stop:
+            return say(f"stopped by {signal.Signals(stop.signum).name} before the viewer was "
+                       "ready", 128 + stop.signum)
+        print(f"open {viewer.url()} ; Enter or Ctrl-C to stop", flush=True)
+        try:
+            input()
+            how = "Enter"
+        except EOFError:                        # stdin closed (< /dev/null, a batch job)
+            print("stdin is closed: Ctrl-C or kill PID ends the viewer", flush=True)
+            how = wait_for_a_stop_signal()
+        except run_paper.Stopped as stop:
+            how = signal.Signals(stop.signum).name
+    print(f"viewer stopped by {how}")
+    return 0
+
+
+def wait_for_a_stop_signal() -> str:
+    """Block until one of run_paper's stop signals arrives; its name."""
+    try:
+        threading.Event().wait()
+    except run_paper.Stopped as stop:
+        return signal.Signals(stop.signum).name
+    return "?"
+
+
+def say(line: str, code: int) -> int:
+    """One line on stderr, and the exit code."""
+    print(f"replay.py: {line}", file=sys.stderr)
+    return code
 
 
 def main(argv=None) -> int:
@@ -343,55 +442,56 @@ def main(argv=None) -> int:
     p.add_argument("results", help="a results folder of run_paper.py")
     p.add_argument("--system", default="c_grail")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--trials-per-goal", type=int, default=2)
+    p.add_argument("--trials-per-goal", type=int, default=2,
+                   help=f"trials replayed per goal, 1 to {MAX_TRIALS_PER_GOAL}")
     p.add_argument("--replay-seed", type=int, default=0, help="seed of the replayed contexts")
     p.add_argument("--out", help="HTML file (default RESULTS/replay-<system>-seed<k>.html)")
-    p.add_argument("--overwrite", action="store_true", help="replace the default HTML file if "
-                   "it exists and differs (a committed one, for the reference runs)")
+    p.add_argument("--overwrite", action="store_true", help="replace the HTML file if it "
+                   "exists and differs (a committed one, for the reference runs); only a "
+                   "replay of this tool is ever replaced")
     p.add_argument("--live", action="store_true", help="stream to a live meshcat viewer instead")
     args = p.parse_args(argv)
-    if args.trials_per_goal < 1:
-        print("replay.py: error: --trials-per-goal must be positive", file=sys.stderr)
-        return 2
+    if not 1 <= args.trials_per_goal <= MAX_TRIALS_PER_GOAL:
+        return say(f"error: --trials-per-goal must be 1 to {MAX_TRIALS_PER_GOAL} (each trial "
+                   f"adds 0.3-1 MB to the HTML), got {args.trials_per_goal:,}", 2)
     if not os.path.isdir(args.results):
-        print(f"replay.py: error: RESULTS {args.results} is not a folder (a results folder of "
-              "run_paper.py)", file=sys.stderr)
-        return 2
+        return say(f"error: RESULTS {args.results} is not a folder (a results folder of "
+                   "run_paper.py)", 2)
     out = args.out or os.path.join(args.results, f"replay-{args.system}-seed{args.seed}.html")
-    if not args.live and not os.path.isdir(os.path.dirname(os.path.abspath(out))):
-        print(f"replay.py: error: --out {out}: the folder {os.path.dirname(out) or '.'} does "
-              "not exist", file=sys.stderr)
-        return 2
+    if not args.live:
+        if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+            return say(f"error: --out {out}: the folder {os.path.dirname(out) or '.'} does "
+                       "not exist", 2)
+        if not out.endswith(".html"):
+            return say(f"error: --out {out}: a replay is an HTML file, its name ends in .html", 2)
     try:
         check_run_is_held(args.results, args.system, args.seed)
         rebuild_if_absent(args.results, args.system, args.seed)
         agent = verified_agent(args.results, args.system, args.seed)
     except (CheckpointError, ResultsError) as exc:
-        print(f"replay.py: error: {exc}", file=sys.stderr)
-        return 2
+        return say(f"error: {exc}", 2)
+    note = unfinished_note(args.results, args.system, args.seed, agent)
+    if note and args.out is None and not args.live:
+        return say(f"error: {args.system} seed {args.seed} in {args.results} is {note}: the "
+                   "default file is the finished run's; finish the run (the command that "
+                   "started it), or replay this agent with --out FILE", 2)
+    if note:
+        print(f"{args.system} seed {args.seed}: {note}")
     trials = replay_trials(agent, np.random.default_rng(args.replay_seed), args.trials_per_goal)
     if not trials:
-        print("replay.py: error: that agent knows no goal yet", file=sys.stderr)
-        return 2
+        return say("error: that agent knows no goal yet", 2)
     if args.live:
-        import meshcat
-        viewer = meshcat.Visualizer()
-        build_scene(viewer, agent.scene, trials)
-        print(f"open {viewer.url()} ; Ctrl-C to stop")
-        input()
-        return 0
+        try:
+            return live(agent, trials)
+        except run_paper.UsageError as exc:
+            return say(f"error: {exc}", 2)
     try:
-        done = write_replay(out, replay_html(trials, agent.scene), default=args.out is None,
-                            overwrite=args.overwrite)
+        done = write_replay(out, replay_html(trials, agent.scene), overwrite=args.overwrite)
     except ResultsError as exc:
-        print(f"replay.py: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"replay.py: error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        return say(f"error: {exc}", 2)
     print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_paper.command_line(main))

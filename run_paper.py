@@ -233,8 +233,8 @@ def capped_jobs(jobs: int, runs: int) -> int:
     wanted = cores if jobs == -1 else jobs
     workers = max(1, min(wanted, runs))
     if jobs > workers:
-        say(f"note: --jobs {jobs}: {workers} worker{'s' * (workers != 1)}, one per run to "
-            f"compute ({runs})", None)
+        say(f"note: --jobs {jobs}: {workers} worker{'s' * (workers != 1)}, as many as the "
+            f"runs to compute", None)
     return workers
 
 
@@ -400,16 +400,17 @@ def run_sweep(out: str, exp: Experiment, parallel, context, progress: bool = Tru
         try:
             for _ in parallel(delayed(advance_run)(out, s, k, exp, main) for s, k in pending):
                 pass
-        except Stopped:
+        except BaseException:           # a stop, or a task's error (a full disk, ...)
             wait_for_queue_feeders()
             raise
 
 
 def wait_for_queue_feeders(timeout: float = 5.0) -> None:
-    """Wait for the queue feeder threads that loky leaves behind a stopped sweep. One that
-    ended during the interpreter's exit would unlink its queue's semaphore but be frozen
-    before it told loky's resource tracker, which would then warn of a leak on stderr (one
-    stop in twenty did): a stop prints one line."""
+    """Wait for the queue feeder threads that loky leaves behind a stopped or failed sweep.
+    One that ended during the interpreter's exit would unlink its queue's semaphore but be
+    frozen before it told loky's resource tracker, which would then warn of a leak on
+    stderr (one stop in twenty did; one full disk in six): a stop or an error prints one
+    line."""
     for thread in threading.enumerate():
         if thread.name == "QueueFeederThread" and thread is not threading.current_thread():
             thread.join(timeout)
@@ -521,6 +522,8 @@ def check_finished_runs(out: str, exp: Experiment) -> None:
 def results_folder(folder: str) -> Experiment:
     """The experiment of a results folder of run_paper.py, or a ResultsError saying what
     ``folder`` is instead (missing, a file, a folder without a readable experiment.json)."""
+    if ex.broken_link(folder):
+        raise ResultsError(f"{folder}: {ex.broken_link(folder)}")
     if not os.path.exists(folder):
         raise ResultsError(f"{folder}: no such folder (a results folder of run_paper.py)")
     if not os.path.isdir(folder):

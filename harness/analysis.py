@@ -8,6 +8,7 @@ agent discovered them in.
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
@@ -527,9 +528,29 @@ def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
     config = exp.scene_config()
     key = reachability.scene_key(config)
     if os.path.exists(path):
-        held = ex.read_json(path)
-        if held.get("scene") == key and held.get("grid_step") == reachability.GRID_STEP:
+        held = cached_ceilings(path)
+        if held and held["scene"] == key and held["grid_step"] == reachability.GRID_STEP:
             return held["ceilings"]
     found = reachability.scene_ceilings(config)
     ex.write_json(path, {"scene": key, "grid_step": reachability.GRID_STEP, "ceilings": found})
     return found
+
+
+def cached_ceilings(path: str) -> dict | None:
+    """``reachability.json`` beside the results if it is one (its scene, grid step and a
+    ceiling pair per target); None, with a note on stderr, for junk or a truncated file:
+    a cache is recomputed, never a traceback."""
+    try:
+        held = ex.read_json(path)
+        ok = (isinstance(held, dict) and {"scene", "grid_step", "ceilings"} <= set(held)
+              and isinstance(held["ceilings"], list) and len(held["ceilings"]) == N_TARGETS
+              and all(isinstance(c, dict) and all(isinstance(c.get(k), (int, float))
+                                                  for k in ("context_blind", "context_aware"))
+                      for c in held["ceilings"]))
+    except (OSError, ValueError) as exc:
+        held, ok = f"{type(exc).__name__}", False
+    if ok:
+        return held
+    print(f"note: {path} is not a cache of the scene's ceilings ({str(held)[:40]}); "
+          "recomputing it", file=sys.stderr)
+    return None

@@ -102,3 +102,18 @@ def known_fields(kind: type, overrides: dict) -> None:
     unknown = set(overrides) - {f.name for f in dataclasses.fields(kind)}
     if unknown:
         raise ValueError(f"unknown field(s) of {kind.__name__}: {sorted(unknown)}")
+
+
+def real_array(name: str, value, shape: tuple, meaning: str) -> np.ndarray:
+    """:func:`array`, for real numbers only: strings ("0.5"), complex numbers and booleans
+    are refused by their kind, which a cast to float read as numbers (dropping an imaginary
+    part with only a ComplexWarning)."""
+    try:
+        kind = np.asarray(value).dtype.kind
+    except (TypeError, ValueError):
+        kind = "O"                          # ragged: array() names it
+    words = {"U": "strings", "S": "bytes", "c": "complex numbers", "b": "booleans"}
+    if kind in words:
+        raise ValueError(f"{name} must be real numbers of shape {shape_text(shape)} "
+                         f"({meaning}), got {words[kind]}: {value!r}")
+    return array(name, value, shape, meaning)

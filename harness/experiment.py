@@ -686,6 +686,9 @@ def prepare(out: str, exp: Experiment) -> None:
     path = experiment_path(out)
     if os.path.exists(out) and not os.path.isdir(out):
         raise ResultsError(f"--out {out} exists and is not a folder")
+    link = broken_link(out)
+    if link:
+        raise ResultsError(f"cannot create {out}: {link}")
     wanted = exp.fingerprint()
     if os.path.exists(path):
         try:
@@ -713,6 +716,23 @@ def prepare(out: str, exp: Experiment) -> None:
     except OSError as exc:
         raise ResultsError(f"cannot create {out}: {exc.strerror or exc}") from None
     write_json(path, wanted)
+
+
+def broken_link(path: str) -> str | None:
+    """What is wrong if ``path`` or a folder above it is a symlink that leads nowhere (a
+    dangling one, or a loop), in words; None otherwise. makedirs said only "File exists"."""
+    import errno
+    here = os.path.abspath(path)
+    while here != os.path.dirname(here):
+        if os.path.islink(here) and not os.path.exists(here):
+            try:
+                os.stat(here)
+            except OSError as exc:
+                if exc.errno == errno.ELOOP:
+                    return f"{here} is a symlink loop (its links lead back to one another)"
+            return f"{here} is a symlink to {os.readlink(here)}, which does not exist"
+        here = os.path.dirname(here)
+    return None
 
 
 def _existing_parent(path: str) -> str:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import textwrap
 
 import matplotlib
 
@@ -137,7 +138,16 @@ def _finish_panels(axes, systems, ylabel: str) -> None:
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(systems):]:
         ax.axis("off")
-    axes.flat[0].legend(loc="lower right", fontsize=8)
+    if axes.flat[0].get_legend_handles_labels()[0]:     # nothing drawn: no empty legend
+        axes.flat[0].legend(loc="lower right", fontsize=8)
+
+
+def _suptitle(fig, text: str, fontsize: float) -> None:
+    """The figure's title, each line wrapped to the figure's width (about 0.55 em a
+    character): one system's panel is 6 inches wide, and a long title was clipped."""
+    width = max(20, int(fig.get_figwidth() * 72 / (0.55 * fontsize)))
+    fig.suptitle("\n".join(textwrap.fill(line, width) for line in text.split("\n")),
+                 fontsize=fontsize)
 
 
 def _full_from(goal: dict) -> int:
@@ -162,9 +172,9 @@ def performance_figure(out: str, summary: dict) -> str:
                 ax.axhline(blind, color=GOAL_COLOURS[t], ls=":", lw=1)
     _finish_panels(axes, systems, "performance")
     dotted = any(c["context_blind"] < 1.0 for c in summary.get("ceilings") or [])
-    fig.suptitle(f"Performance on the 3 goals (mean of {len(summary['seeds'])} seeds, 95% bootstrap band)"
-                 + ("\ndotted: the context-blind ceiling of the scene (one path for every context)"
-                    if dotted else ""), fontsize=10)
+    _suptitle(fig, f"Performance on the 3 goals (mean of {len(summary['seeds'])} seeds, 95% "
+              "bootstrap band)" + ("\ndotted: the context-blind ceiling of the scene (one path "
+                                   "for every context)" if dotted else ""), fontsize=10)
     return _save(fig, os.path.join(out, "fig3_performance.png"), dpi=110)
 
 
@@ -183,8 +193,8 @@ def contexts_figure(out: str, summary: dict) -> str:
                     label="one seed" if i == 0 and t == 0 else None)
     ax.set_xticks(range(len(systems)), [SYSTEM_TITLES.get(s, s) for s in systems])
     ax.set_xlabel("system")
+    ax.set_ylim(0.8, 1024)            # first: no goal yet (all 0) warned on the log scale
     ax.set_yscale("log", base=2)
-    ax.set_ylim(0.8, 1024)
     ticks = [2 ** k for k in range(0, 10)]
     ax.set_yticks(ticks, [str(v) for v in ticks])
     ax.set_ylabel("contexts met through the final ucf_g")
@@ -198,6 +208,22 @@ def contexts_figure(out: str, summary: dict) -> str:
 def held_out_figure(out: str, summary: dict) -> str:
     """Held-out evaluation (learning off, random contexts) beside training performance; the
     final agents' evaluation as a point with its 95% interval at the end."""
+    return _save(held_out_plot(summary), os.path.join(out, "held_out_evaluation.png"), dpi=110)
+
+
+def held_out_caption(evaluation: dict) -> str:
+    """The held-out figure's title: what the dashed lines and the squares are, or that
+    there are none (``--eval-every 0`` said "every 0 trials")."""
+    every, final = evaluation.get("every", 0), evaluation.get("final_attempts_per_goal", 0)
+    parts = [f"dashed: {evaluation.get('attempts_per_goal', '?')} attempts per goal every "
+             f"{every:,} trials" if every else "no periodic evaluation (--eval-every 0)",
+             f"square: the final agent, {final:,} attempts per goal, with its 95% interval"
+             if final else "no final evaluation (--final-eval-trials 0)"]
+    return f"Held-out evaluation ({'; '.join(parts)}) over training performance (faint)"
+
+
+def held_out_plot(summary: dict):
+    """:func:`held_out_figure`'s figure."""
     fig, axes, systems = _system_panels(summary)
     x = analysis.reading_trials(summary["trials"])
     for ax, system in zip(axes.flat, systems):
@@ -217,12 +243,8 @@ def held_out_figure(out: str, summary: dict) -> str:
                             fmt="s", ms=5, color=GOAL_COLOURS[t], capsize=3,
                             label=None if held else name)
     _finish_panels(axes, systems, "success")
-    ev = summary.get("evaluation", {})
-    fig.suptitle(f"Held-out evaluation (dashed: {ev.get('attempts_per_goal', '?')} attempts per goal "
-                 f"every {ev.get('every', 0):,} trials; square: the final agent, "
-                 f"{ev.get('final_attempts_per_goal', '?'):,} attempts per goal, with its 95% "
-                 "interval) over training performance (faint)", fontsize=9)
-    return _save(fig, os.path.join(out, "held_out_evaluation.png"), dpi=110)
+    _suptitle(fig, held_out_caption(summary.get("evaluation", {})), fontsize=9)
+    return fig
 
 
 Q_COLOUR = "tab:orange"        # the intrinsic-motivation signal, orange as in the paper
