@@ -675,7 +675,7 @@ def stop_message(out: str | None, exp: Experiment | None, signum: int) -> str:
     where = "".join(f", {system} seed {seed} in its final evaluation at {done:,} of {due:,} "
                     "held-out attempts" for system, seed, done, due in evaluating)
     return (f"stopped by {name} at {trials_done(out, exp):,} of {exp.trials * len(runs):,} "
-            f"trials{where} ({finished} of {len(runs)} runs finished) in {out}; run the same "
+            f"trials{where} ({finished:,} of {len(runs):,} runs finished) in {out}; run the same "
             f"command again to resume from each run's last checkpoint (every "
             f"{exp.checkpoint_every:,} trials{'; a final evaluation starts again' if where else ''})")
 

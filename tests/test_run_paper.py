@@ -259,6 +259,9 @@ def test_the_progress_of_a_killed_run_restarts_from_its_checkpoint(tmp_path):
     run_paper.reset_progress(out, [("c_grail", 0), ("bandit", 0)])
     assert experiment.read_progress(out, "c_grail", 0) == 60
     assert experiment.read_progress(out, "bandit", 0) == 0
+    # A run never started gets no folder before its task: --seeds 100000 made 25,154 of
+    # them in 120 s of silence before the progress bar.
+    assert not os.path.exists(experiment.run_dir(out, "bandit", 0))
 
 
 # A sweep of two runs on two workers, long enough to be stopped in its middle: its runs end
@@ -316,7 +319,7 @@ def stopped_mid_sweep(out, how, to_group):
     (os.killpg if to_group else os.kill)(proc.pid, how)
     proc.wait(timeout=60)
     after_kill = folder_state(out)
-    deadline = time.time() + 10
+    deadline = time.time() + 5                   # issue 36: 5 s at most, every helper
     while any(alive(pid) for pid in helpers) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(alive(pid) for pid in helpers), "a process of the run outlived its main"
@@ -605,12 +608,48 @@ def test_regenerate_honours_seeds_and_first_seed_and_refuses_other_options(
                           (["--first-seed", "5"], "--first-seed 5: not in"),
                           (["--systems", "bandit"], "bandit: not in"),
                           (["--trials", "10", "--set", "gamma=0.5"], "--trials, --set: not with "
-                                                                     "--regenerate")):
+                                                                     "--regenerate"),
+                          # issue 36: zeros read as absent, and --jobs unchecked
+                          (["--eval-every", "0", "--final-eval-trials", "0"],
+                           "--eval-every, --final-eval-trials: not with --regenerate"),
+                          (["--jobs", "0"], "--jobs must be a positive count or -1 (all cores), got 0"),
+                          (["--jobs", "-5"], "--jobs must be a positive count or -1 (all cores), got -5")):
         assert regenerate(clone, *args) == 2
         err = capsys.readouterr().err
-        assert message in err and err.count("\n") == 1
+        assert message in err and err.count("\n") == 1 and "Traceback" not in err
         if "not in" in message:                          # what the folder holds, listed
             assert f"{clone} holds c_grail with seeds 0, 1" in err
+
+
+def test_regenerate_holds_the_folders_lock_and_removes_a_killed_ones_temporary_folder(
+        finished_folder, tmp_path, capsys, monkeypatch):
+    """Two --regenerate of one folder both computed; a killed one left .regenerate-XXXX
+    (1.7 MB) beside the folder for good; an unwritable parent gave an OSError traceback."""
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    with experiment.FolderLock(clone):                      # another run_paper.py computes
+        assert regenerate(clone, "--first-seed", "1") == 2
+    err = capsys.readouterr().err
+    assert "in use by another run_paper.py" in err and err.count("\n") == 1
+    assert not os.path.exists(experiment.log_path(clone, "c_grail", 1))
+    stale = tmp_path / f".regenerate-clone.{ended_process_pid()}"     # a killed one's
+    (stale / "c_grail" / "runs").mkdir(parents=True)
+    other = tmp_path / ".regenerate-clone-2.12"             # another folder's: kept
+    other.mkdir()
+    real_mkdir = os.mkdir
+
+    def unwritable_parent(path, *args):
+        if os.path.basename(path).startswith(".regenerate-"):
+            raise PermissionError(13, "Permission denied", path)
+        return real_mkdir(path, *args)
+    monkeypatch.setattr(os, "mkdir", unwritable_parent)
+    assert regenerate(clone, "--first-seed", "1") == 2
+    err = capsys.readouterr().err
+    assert f"cannot regenerate {clone}: its reruns are computed in a temporary folder beside it, " \
+           f"and {tmp_path} does not take one (Permission denied)" in err
+    assert "Traceback" not in err and err.count("\n") == 1
+    monkeypatch.undo()
+    assert regenerate(clone, "--first-seed", "1") == 0
+    assert sorted(p.name for p in tmp_path.glob(".regenerate-*")) == [other.name]
 
 
 def test_checkpoint_errors_exit_2_naming_every_bad_file(finished_folder, tmp_path, capsys):
@@ -692,3 +731,158 @@ def test_a_cluster_call_is_given_the_limit_and_its_error_is_named():
     with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: ConnectionError: refused$"):
         run_paper.within(1, refused, "--scheduler ray://h:1", "no ray cluster answered")
     assert run_paper.within(1, lambda: 7, "x", "y") == 7
+
+
+# --------------------------------------------------------------------------- issue 36
+def test_a_diverged_learning_is_named_with_its_trial_and_the_settings_changed(tmp_path, capsys):
+    """--set lr_critic=1e6 ended in a worker's ValueError "q must be finite" from checks.py."""
+    out = str(tmp_path / "res")
+    args = ["--systems", "c_grail", "--seeds", "1", "--trials", "40", "--eval-every", "0",
+            "--final-eval-trials", "0", "--jobs", "1", "--no-progress", "--set", "lr_critic=1e6",
+            "--set", "scene.obstacle_prob=0.5", "--out", out]
+    assert run_paper.main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("run_paper.py: error: c_grail seed 0: the learning diverged by trial ")
+    assert "weights not finite: " in err and err.count("\n") == 1 and "Traceback" not in err
+    assert "under --set lr_critic=1000000.0 (the paper's 0.02), scene.obstacle_prob=0.5 " \
+           "(the paper's 0.15); choose values nearer the paper's" in err
+    assert not os.path.exists(experiment.checkpoint_path(out, "c_grail", 0))   # no NaN saved
+
+
+def test_a_divergence_is_found_by_the_weights_not_by_the_error_it_ends_in(tmp_path, monkeypatch):
+    out = str(tmp_path / "res")
+    exp = prepared(out, FINISHED)
+
+    def poisoned(error):
+        def run_trial(agent):
+            agent.explorers[1].critic_b[0] = np.inf
+            if error:
+                raise error
+            return Agent.run_trial.__wrapped__(agent)
+        return run_trial
+    real = Agent.run_trial
+    monkeypatch.setattr(Agent.run_trial, "__wrapped__", real, raising=False)
+    monkeypatch.setattr(Agent, "run_trial", poisoned(ZeroDivisionError("any other text")))
+    with pytest.raises(experiment.Diverged, match=r"c_grail seed 0: the learning diverged by "
+                       r"trial 0 \(weights not finite: explorer arm 1 critic_b\) with the paper's "
+                       r"settings: a bug"):
+        run_paper.advance_run(out, "c_grail", 0, exp)
+    monkeypatch.setattr(Agent, "run_trial", poisoned(None))     # no error at all: the checkpoint
+    with pytest.raises(experiment.Diverged, match="explorer arm 1 critic_b"):
+        run_paper.advance_run(out, "c_grail", 1, exp)
+    assert not os.path.exists(experiment.checkpoint_path(out, "c_grail", 1))
+
+    def failing(agent):
+        raise ZeroDivisionError("a bug with finite weights")
+    monkeypatch.setattr(Agent, "run_trial", failing)             # not a divergence: as it is
+    with pytest.raises(ZeroDivisionError, match="a bug with finite weights"):
+        run_paper.advance_run(out, "c_grail", 0, exp)
+
+
+def test_an_out_through_a_dangling_symlink_or_a_loop_is_named(tmp_path, capsys):
+    """Both said "cannot create ...: File exists"."""
+    os.symlink(tmp_path / "nowhere", tmp_path / "dangling")
+    os.symlink(tmp_path / "b", tmp_path / "a")
+    os.symlink(tmp_path / "a", tmp_path / "b")
+    for out, message in ((tmp_path / "dangling", f"{tmp_path / 'dangling'} is a symlink to "
+                                                 f"{tmp_path / 'nowhere'}, which does not exist"),
+                         (tmp_path / "dangling" / "res", "dangling is a symlink to"),
+                         (tmp_path / "a", f"{tmp_path / 'a'} is a symlink loop")):
+        assert run_paper.main([*TINY, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"cannot create {out}: " in err and message in err and "File exists" not in err
+        assert err.count("\n") == 1
+    assert regenerate(str(tmp_path / "a")) == 2
+    assert "is a symlink loop" in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "nowhere")
+
+
+def test_a_resume_removes_a_killed_mains_leftovers_caps_the_workers_and_recomputes_a_bad_cache(
+        finished_folder, tmp_path, capsys):
+    """A kill during figure writing left fig3_performance.png.tmpNNNN for good; --jobs 1000
+    started 1,000 workers for one run; a junk reachability.json gave JSONDecodeError (and
+    [] an AttributeError)."""
+    from harness import plots
+    out = copy_of_folder(finished_folder, tmp_path / "res")
+    leftovers = [os.path.join(out, "fig3_performance.png.tmp4242"),
+                 os.path.join(experiment.run_dir(out, "c_grail", 1), "progress.txt.tmp77")]
+    for path in leftovers:
+        open(path, "wb").close()
+    cache = os.path.join(out, "reachability.json")
+    open(cache, "w").write("{junk")
+    assert run_paper.main([*FINISHED, "--jobs", "1000", "--out", out]) == 0
+    err = capsys.readouterr().err
+    assert "run_paper.py: note: --jobs 1000: 1 worker, as many as the runs to compute" in err
+    assert f"note: {cache} is not a cache of the scene's ceilings" in err and "Traceback" not in err
+    assert not any(os.path.exists(path) for path in leftovers)
+    assert json.load(open(os.path.join(out, "timing.json")))["workers"] == 1
+    assert len(json.load(open(cache))["ceilings"]) == 3            # rewritten, whole
+    open(cache, "w").write("[]")
+    assert plots.main(["results", out]) == 0
+    assert "is not a cache" in capsys.readouterr().err and len(json.load(open(cache))["ceilings"]) == 3
+
+
+def test_plots_of_a_folder_without_logs_name_regenerate(finished_folder, tmp_path, capsys):
+    """python -m harness.plots results results/sealed, the README's command, in a fresh
+    clone: FileNotFoundError on a log."""
+    from harness import plots
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    before = folder_state(clone)
+    assert plots.main(["results", clone]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness.plots: error: 2 of the 2 finished runs") and err.count("\n") == 1
+    assert f"python run_paper.py --regenerate {clone}" in err
+    assert folder_state(clone) == before
+
+
+def test_a_closed_stdout_ends_the_command_quietly(finished_folder, tmp_path):
+    """run_paper.py ... | head -1 gave BrokenPipeError, exit 1."""
+    out = copy_of_folder(finished_folder, tmp_path / "res")
+    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "run_paper.py"), *FINISHED,
+                             "--out", out], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                                  # the reader has gone
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 128 + signal.SIGPIPE and err == "", err
+    assert os.path.exists(os.path.join(out, "summary.json"))    # the results came first
+
+
+def pdeathsig() -> int:
+    """The signal this process gets when its parent ends (prctl PR_GET_PDEATHSIG)."""
+    import ctypes
+    value = ctypes.c_int(-1)
+    ctypes.CDLL(None).prctl(2, ctypes.byref(value), 0, 0, 0)
+    return value.value
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_loky_workers_are_tied_to_the_main_from_their_start():
+    """A worker that never ran a run's task (an idle one: --jobs 2 for one run) was not tied
+    to the main: after a SIGKILL of the main it and both resource trackers lived on (3
+    processes 35 s later). Every worker now is, by the executor's initializer."""
+    from joblib import delayed
+    parallel, _ = run_paper.parallel_backend("loky", 2, None)
+    assert set(parallel(delayed(pdeathsig)() for _ in range(4))) == {signal.SIGKILL}
+
+
+def test_the_final_evaluation_shows_its_own_progress_and_a_stop_there_says_so(
+        tmp_path, monkeypatch):
+    """With --final-eval-trials 1000000000 the bar sat at 0/300 through the evaluation, and
+    a stop said "at 0 of 300 trials" though the checkpoint held all 300."""
+    out = str(tmp_path / "res")
+    exp = prepared(out, FINISHED)
+    monkeypatch.setattr(experiment, "EVALUATION_PROGRESS_EVERY", 2)
+    seen = []
+    real = experiment.write_progress
+    monkeypatch.setattr(experiment, "write_progress", lambda *a: seen.append(a[3:]) or real(*a))
+    run_paper.advance_run(out, "c_grail", 0, exp)
+    goals = len(json.load(open(experiment.final_path(out, "c_grail", 0)))["goals"])
+    assert goals and seen[0] == (40,)                  # all trials, before the evaluation
+    assert seen[1:-1] == [(40, (k, 5 * goals)) for k in range(2, 5 * goals + 1, 2)]
+    assert experiment.read_progress(out, "c_grail", 0) == 40
+    experiment.make_run_dir(out, "c_grail", 1)                 # seed 1, stopped in its evaluation
+    real(out, "c_grail", 1, 40, (12_000, 3_000_000_000))
+    line = run_paper.stop_message(out, exp, signal.SIGINT)
+    assert line.startswith("stopped by SIGINT at 80 of 80 trials, c_grail seed 1 in its final "
+                           "evaluation at 12,000 of 3,000,000,000 held-out attempts (1 of 2 runs "
+                           "finished)")
+    assert line.endswith("(every 40 trials; a final evaluation starts again)")
