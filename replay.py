@@ -344,28 +344,39 @@ def replay_problem(path: str, held: bytes | None) -> str | None:
     return None
 
 
-def write_replay(out: str, text: str, overwrite: bool) -> str:
-    """Write the replay to ``out`` atomically (a temporary file, then a rename). A file
-    there (a committed replay, or any other) is left as it was when it holds the same
-    bytes, refused unless ``overwrite``, and refused even then unless it is a replay of this
-    tool (``--out README.md`` printed "written"). Returns what was done."""
-    data = text.encode("utf-8")
-    existed = os.path.lexists(out)
-    if existed:
+def out_problem(out: str) -> str | None:
+    """Why the replay cannot go to ``out`` at all (checked before anything is computed):
+    its folder missing, a name not ending in .html, or a file there that is not a replay of
+    this tool, which not even --overwrite replaces (``--out README.md`` printed "written")."""
+    if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+        return f"--out {out}: the folder {os.path.dirname(out) or '.'} does not exist"
+    if not out.endswith(".html"):
+        return f"--out {out}: a replay is an HTML file, its name ends in .html"
+    if os.path.lexists(out):
         held = None
         if os.path.isfile(out) and not os.path.islink(out):
             with open(out, "rb") as f:
-                held = f.read()
-            if held == data:
+                held = f.read(200)
+        problem = replay_problem(out, held)
+        if problem:
+            return f"{out} is not a replay of replay.py ({problem}): not replaced, even with --overwrite"
+    return None
+
+
+def write_replay(out: str, text: str, overwrite: bool) -> str:
+    """Write the replay to ``out`` (a replay's place: :func:`out_problem`) atomically, a
+    temporary file then a rename. A replay there is left as it was when it holds the same
+    bytes, and replaced only with ``overwrite``. Returns what was done."""
+    data = text.encode("utf-8")
+    existed = os.path.lexists(out)
+    if existed:
+        with open(out, "rb") as f:
+            if f.read() == data:
                 return "identical to the file there, left as it was"
         if not overwrite:
             raise ResultsError(f"{out} exists and this replay differs from it (another agent, "
                                "or a replay made before ids were numbered); write it elsewhere "
                                "with --out FILE, or replace it with --overwrite")
-        problem = replay_problem(out, held)
-        if problem:
-            raise ResultsError(f"{out} is not a replay of replay.py ({problem}): not replaced, "
-                               "even with --overwrite")
     ex.save_atomically(out, lambda f: f.write(data))
     return "replaced" if existed else "written"
 
@@ -458,12 +469,8 @@ def main(argv=None) -> int:
         return say(f"error: RESULTS {args.results} is not a folder (a results folder of "
                    "run_paper.py)", 2)
     out = args.out or os.path.join(args.results, f"replay-{args.system}-seed{args.seed}.html")
-    if not args.live:
-        if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
-            return say(f"error: --out {out}: the folder {os.path.dirname(out) or '.'} does "
-                       "not exist", 2)
-        if not out.endswith(".html"):
-            return say(f"error: --out {out}: a replay is an HTML file, its name ends in .html", 2)
+    if not args.live and out_problem(out):
+        return say(f"error: {out_problem(out)}", 2)
     try:
         check_run_is_held(args.results, args.system, args.seed)
         rebuild_if_absent(args.results, args.system, args.seed)

@@ -184,10 +184,116 @@ def test_the_replay_is_the_same_bytes_and_the_default_file_is_replaced_only_if_a
     assert default.read_bytes() == html.read_bytes()
     assert replay.main([str(folder)]) == 0
     assert "identical to the file there, left as it was" in capsys.readouterr().out
-    default.write_text("an older replay")
+    older = '<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>C-GRAIL replay</title>...'
+    default.write_text(older)                                   # an older replay
     assert replay.main([str(folder)]) == 2
     err = capsys.readouterr().err
     assert f"{default} exists and this replay differs" in err and "--overwrite" in err
-    assert default.read_text() == "an older replay"
+    assert default.read_text() == older
     assert replay.main([str(folder), "--overwrite"]) == 0
     assert default.read_bytes() == html.read_bytes()
+
+
+# --------------------------------------------------------------------------- issue 36
+def test_out_never_rewrites_a_file_the_replay_did_not_write(replay_file, tmp_path, capsys):
+    """--out results/sealed/summary.json, --out README.md and another replay each printed
+    "written", and git status showed them changed."""
+    folder = str(replay_file[0].parent)
+    readme = tmp_path / "README.md"
+    readme.write_text("# mine")
+    summary = tmp_path / "summary.json"
+    summary.write_text("{}")
+    mine = tmp_path / "page.html"
+    mine.write_text("<html>my own page</html>")
+    other = tmp_path / "other-replay.html"
+    other.write_bytes(replay_file[0].read_bytes().replace(b"C-GRAIL replay (", b"C-GRAIL replay  ("))
+    for path, extra, message in (
+            (readme, ["--overwrite"], "a replay is an HTML file, its name ends in .html"),
+            (summary, ["--overwrite"], "a replay is an HTML file, its name ends in .html"),
+            (mine, [], f"{mine} is not a replay of replay.py (its content is not this "
+                       "tool's HTML): not replaced, even with --overwrite"),
+            (mine, ["--overwrite"], f"{mine} is not a replay of replay.py"),
+            (other, [], f"{other} exists and this replay differs from it")):
+        before = path.read_bytes()
+        assert replay.main([folder, "--out", str(path), "--trials-per-goal", "1", *extra]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and "Traceback" not in err
+        assert path.read_bytes() == before
+    assert replay.main([folder, "--out", str(other), "--trials-per-goal", "1",
+                        "--overwrite"]) == 0                            # a replay: replaced
+    assert "replaced" in capsys.readouterr().out
+    assert other.read_bytes().startswith(b"<!DOCTYPE html>") and other.read_bytes() != before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["README.md", "summary.json", "page.html", "other-replay.html"])   # no temporary file
+
+
+def test_an_unfinished_run_is_named_and_writes_no_default_file(replay_file, tmp_path, capsys):
+    """A replay at trial 1,000 of 3,000 wrote the default HTML from the mid-run checkpoint,
+    saying nothing; once the run had ended, the same command refused: the file "differs"."""
+    import json
+    folder = tmp_path / "running"
+    shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    os.remove(folder / "runs" / "c_grail-seed0" / "final.json")
+    meta = json.loads((folder / "experiment.json").read_text())
+    (folder / "experiment.json").write_text(json.dumps({**meta, "trials": 3000}))
+    assert replay.main([str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "c_grail seed 0 in " in err and "is unfinished: agent at trial 150 of 3,000" in err
+    assert "replay this agent with --out FILE" in err and err.count("\n") == 1
+    assert not list(folder.glob("*.html"))
+    assert replay.main([str(folder), "--out", str(tmp_path / "mid.html")]) == 0
+    assert "c_grail seed 0: unfinished: agent at trial 150 of 3,000" in capsys.readouterr().out
+
+
+def test_trials_per_goal_is_bounded(tmp_path, capsys):
+    """10^9 grew to 7.3 GB in 10 minutes, printing nothing."""
+    for n in ("1000000000", "0", str(replay.MAX_TRIALS_PER_GOAL + 1)):
+        assert replay.main([str(tmp_path), "--trials-per-goal", n]) == 2
+        err = capsys.readouterr().err
+        assert f"--trials-per-goal must be 1 to {replay.MAX_TRIALS_PER_GOAL}" in err
+        assert err.count("\n") == 1
+
+
+class FakeWindow(replay.RecordingWindow):
+    """A live viewer's window that records, at a made-up address."""
+    web_url = "http://127.0.0.1:7000/static/"
+
+
+def test_live_ends_cleanly_and_names_a_server_that_does_not_answer(replay_file, monkeypatch, capsys):
+    """stdin closed: EOFError from input(); Ctrl-C, as the prompt invites: a KeyboardInterrupt
+    traceback; no loopback network: blocked in zmq's recv without end."""
+    import builtins
+    import signal
+    import threading
+    import time
+
+    import meshcat
+    folder = str(replay_file[0].parent)
+    monkeypatch.setattr(replay, "live_viewer", lambda limit: meshcat.Visualizer(window=FakeWindow()))
+
+    def closed_stdin(prompt=""):
+        threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()   # kill PID
+        raise EOFError
+    monkeypatch.setattr(builtins, "input", closed_stdin)
+    assert replay.main([folder, "--live", "--trials-per-goal", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "stdin is closed: Ctrl-C or kill PID ends the viewer" in out
+    assert out.rstrip().endswith("viewer stopped by SIGTERM")
+
+    def ctrl_c(prompt=""):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5)
+    monkeypatch.setattr(builtins, "input", ctrl_c)
+    assert replay.main([folder, "--live", "--trials-per-goal", "1"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.rstrip().endswith("viewer stopped by SIGINT") and captured.err == ""
+
+    monkeypatch.setattr(replay, "LIVE_LIMIT", 0.5)
+    monkeypatch.setattr(replay.live, "__defaults__", (0.5,))
+    monkeypatch.setattr(replay, "live_viewer", lambda limit: time.sleep(30))   # silent
+    start = time.time()
+    assert replay.main([folder, "--live", "--trials-per-goal", "1"]) == 2
+    assert time.time() - start < 5
+    err = capsys.readouterr().err
+    assert err == ("replay.py: error: --live: the meshcat server it starts on 127.0.0.1 (is the "
+                   "loopback network up?) did not answer within 0.5 s\n")
