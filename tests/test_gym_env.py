@@ -131,7 +131,12 @@ def test_render_is_the_colour_camera_with_the_touched_target_green():
     (np.full((2, 2), 0.5), r"action must have shape \(4,\) \(4 commands in \[0, 1\], 0.5 = rest\), got shape \(2, 2\)"),
     (np.full(3, 0.5), r"action must have shape \(4,\).*got shape \(3,\)"),
     (np.full(5, 0.5), r"action must have shape \(4,\).*got shape \(5,\)"),
-    ("left", "action must be numbers of shape"),
+    ("left", "action must be real numbers of shape .* got strings"),
+    # issue 36: cast to float and accepted, the imaginary part dropped with a ComplexWarning
+    (["0.5", "0.5", "0.5", "0.5"], r"action must be real numbers of shape \(4,\) .* got strings: "
+                                   r"\['0.5'"),
+    (np.full(4, 0.5 + 1j), "action must be real numbers .* got complex numbers"),
+    (np.ones(4, bool), "action must be real numbers .* got booleans"),
 ])
 def test_a_bad_action_is_refused_by_name_and_leaves_the_episode_as_it_was(action, message):
     env = gym_env.ICubReachEnv()
@@ -146,6 +151,8 @@ def test_a_bad_action_is_refused_by_name_and_leaves_the_episode_as_it_was(action
 
 @pytest.mark.parametrize("call,message", [
     (lambda env: gym_env.ICubReachEnv().step(np.full(4, 0.5)), r"call reset\(\) before step\(\)"),
+    (lambda env: gym_env.ICubReachEnv(render_mode="rgb_array").render(),
+     r"call reset\(\) before render\(\)"),
     (lambda env: gym_env.ICubReachEnv(max_steps=2.5), "max_steps must be a positive integer"),
     (lambda env: gym_env.ICubReachEnv(max_steps=True), "max_steps must be a positive integer"),
     (lambda env: gym_env.ICubReachEnv(scene_config="pie"), "scene_config must be a SceneConfig"),
@@ -164,7 +171,7 @@ def test_a_bad_action_is_refused_by_name_and_leaves_the_episode_as_it_was(action
 def test_the_envs_other_doors_refuse_bad_input_by_name(call, message):
     env = gym_env.ICubReachEnv()
     env.reset(seed=0)
-    with pytest.raises((ValueError, RuntimeError), match=message):
+    with pytest.raises((ValueError, gym.error.ResetNeeded), match=message):
         call(env)
 
 
@@ -194,3 +201,23 @@ def test_a_refused_reset_leaves_the_episode_and_the_seeding_as_they_were():
         assert (env.goal, env.arm) == before[:2]
         np.testing.assert_array_equal(env.context, before[2])
         assert env.np_random.bit_generator.state == before[3]        # not reseeded by 11
+
+
+def test_an_ended_episode_needs_a_reset_whether_terminated_or_truncated():
+    """After truncation step went on (-0.5 each step), while after termination it raised;
+    render before reset gave an AttributeError."""
+    env = gym_env.ICubReachEnv(max_steps=3)
+    env.reset(seed=0, options={"goal": 0, "arm": "left", "context": [0] * 9})
+    rest = np.full(4, 0.5, np.float32)
+    ends = [env.step(rest)[2:4] for _ in range(3)]
+    assert ends == [(False, False), (False, False), (False, True)]
+    q = env.q.copy()
+    with pytest.raises(gym.error.ResetNeeded, match=r"the episode has ended \(truncated after 3 "
+                                                     r"steps\); call reset\(\) before step\(\)"):
+        env.step(rest)
+    np.testing.assert_array_equal(env.q, q)
+    env.reset(seed=0, options={"goal": 0, "arm": "left", "context": [0] * 9})
+    assert env.step(rest)[2:4] == (False, False)             # a reset starts a new episode
+    env.touched = FIRST_OBSTACLE_ID                             # as a contact leaves it
+    with pytest.raises(gym.error.ResetNeeded, match="terminated: a contact"):
+        env.step(rest)
