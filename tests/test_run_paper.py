@@ -886,3 +886,35 @@ def test_the_final_evaluation_shows_its_own_progress_and_a_stop_there_says_so(
                            "evaluation at 12,000 of 3,000,000,000 held-out attempts (1 of 2 runs "
                            "finished)")
     assert line.endswith("(every 40 trials; a final evaluation starts again)")
+
+
+def test_the_held_out_figure_says_what_it_shows_and_loses_no_title_to_a_warning_or_the_edge(
+        finished_folder, tmp_path):
+    """With --eval-every 0 the caption said "every 0 trials", and with one system its title
+    was clipped; with no goal or no evaluation, matplotlib's "Data has no positive values"
+    and "No artists with labels" reached stderr."""
+    import warnings
+
+    from harness import analysis, plots
+    out = copy_of_folder(finished_folder, tmp_path / "res")        # one system, --eval-every 0
+    summary, _ = analysis.write_numbers(out, experiment.Experiment.load(out))
+    caption = plots.held_out_caption(summary["evaluation"])
+    assert "every 0 trials" not in caption
+    assert caption == ("Held-out evaluation (no periodic evaluation (--eval-every 0); square: "
+                       "the final agent, 5 attempts per goal, with its 95% interval) over "
+                       "training performance (faint)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = plots.held_out_plot(summary)
+        fig.tight_layout()
+        fig.canvas.draw()
+        title = fig._suptitle.get_window_extent()
+        assert "\n" in fig._suptitle.get_text() and 0 <= title.x0 and title.x1 <= fig.bbox.x1
+        for system in summary["systems"].values():        # no goal found, no evaluation run
+            for goal in system["goals"].values():
+                goal["held_out_final"] = None
+                goal["live_contexts_per_seed"] = [0] * len(goal["live_contexts_per_seed"])
+        summary["evaluation"]["final_attempts_per_goal"] = 0
+        plots.held_out_figure(out, summary)
+        plots.contexts_figure(out, summary)
+    assert "no final evaluation (--final-eval-trials 0)" in plots.held_out_caption(summary["evaluation"])
