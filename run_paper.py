@@ -63,13 +63,22 @@ class Stopped(BaseException):
         self.signum = signum
 
 
+# A stop that arrived while the main process itself computes a run (--jobs 1), to be raised
+# by that run at its next safe point (:func:`stop_point`): {"computing": bool, "signum": int}.
+DEFERRED_STOP = {"computing": False, "signum": None}
+
+
 @contextlib.contextmanager
 def stop_signals():
     """While it lasts, each of :data:`STOP_SIGNALS` raises :class:`Stopped` in the main
-    thread, once (later ones are ignored: the stop is under way)."""
+    thread, once (later ones are ignored: the stop is under way); while the main process
+    computes a run itself, the run raises it between two trials (:func:`computing_here`)."""
     def stop(signum, frame):
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
+        if DEFERRED_STOP["computing"]:
+            DEFERRED_STOP["signum"] = signum
+            return
         raise Stopped(signum)
     previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
     try:
@@ -77,6 +86,30 @@ def stop_signals():
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def computing_here():
+    """While the main process runs a task itself (--jobs 1, a rebuild for the replay), a
+    stop signal is only noted, and raised at the run's next :func:`stop_point`. Raised from
+    the handler, it could land inside a compiled kernel's call (at the namedtuple numba
+    builds for its result), and numba then crashed: Ctrl-C of a --jobs 1 run ended in a
+    segmentation fault, 2 stops in 4 during training, 4 in 4 in the final evaluation."""
+    saved = dict(DEFERRED_STOP)
+    DEFERRED_STOP.update(computing=True, signum=None)
+    try:
+        yield
+        stop_point()
+    finally:
+        DEFERRED_STOP.update(saved)
+
+
+def stop_point() -> None:
+    """Raise :class:`Stopped` if a stop signal arrived while the main process computed."""
+    if DEFERRED_STOP["signum"] is not None:
+        signum, DEFERRED_STOP["signum"] = DEFERRED_STOP["signum"], None
+        DEFERRED_STOP["computing"] = False
+        raise Stopped(signum)
 
 
 class MainProcessGone(Exception):
@@ -141,8 +174,9 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
         save(*args)
 
     watch = ex.Stopwatch()                         # where the time goes: python -m harness.bench --account
+    here = computing_here() if os.getpid() == main.pid else contextlib.nullcontext()
     ex.make_run_dir(out, system, seed)
-    with ex.RunLock(out, system, seed):
+    with here, ex.RunLock(out, system, seed):
         ex.remove_temporary_files(ex.run_dir(out, system, seed))    # a killed writer's
         resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
         with watch("state"):
@@ -156,6 +190,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
             while agent.trial < exp.trials:
                 with watch("first trial" if agent.trial == start else "trials"):   # the first
                     record = agent.run_trial()     # compiles the kernels, or loads them
+                stop_point()                       # a stop signal of --jobs 1, raised here
                 steps += record.steps
                 log.append(ex.log_row(record))
                 if exp.eval_every and agent.trial % exp.eval_every == 0:
@@ -167,9 +202,13 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
                         write(ex.save_checkpoint, out, state)
                     if agent.trial % PROGRESS_EVERY == 0 or agent.trial == exp.trials:
                         write(ex.write_progress, out, system, seed, agent.trial)
+            def evaluated(done: int, due: int) -> None:
+                """Called after each held-out attempt of the final evaluation."""
+                stop_point()
+                if done % ex.EVALUATION_PROGRESS_EVERY == 0:
+                    write(ex.write_progress, out, system, seed, agent.trial, (done, due))
             with watch("final evaluation"):
-                evaluation = ex.final_evaluation(agent, exp, seed, progress=lambda done, due: write(
-                    ex.write_progress, out, system, seed, agent.trial, (done, due)))
+                evaluation = ex.final_evaluation(agent, exp, seed, progress=evaluated)
         with watch("log and final.json"):
             write(ex.write_final, out, state, exp, evaluation)
             write(ex.write_progress, out, system, seed, agent.trial)

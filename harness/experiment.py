@@ -543,12 +543,12 @@ def held_out_evaluation(agent: Agent, rng: np.random.Generator, trials_per_goal:
     """The success rate per goal (goal index order) of :func:`held_out_trials`; with
     ``by_context``, per goal a dict {"success": rate, "by_own_boxes": {"010": [attempts,
     successes], ...}}, keyed by the presence bits of the goal's own boxes (left, middle,
-    right). ``progress(done, due)``, if given, hears of the attempts every
-    :data:`EVALUATION_PROGRESS_EVERY`."""
+    right). ``progress(done, due)``, if given, is called after each attempt (run_paper.py
+    reports every :data:`EVALUATION_PROGRESS_EVERY`, and stops there)."""
     tallies = [{"wins": 0, "counts": {}} for _ in agent.known_goals]
     due = trials_per_goal * len(agent.known_goals)
     for done, trial in enumerate(held_out_trials(agent, rng, trials_per_goal), 1):
-        if progress and done % EVALUATION_PROGRESS_EVERY == 0:
+        if progress:
             progress(done, due)
         tally = tallies[trial.goal.index]
         tally["wins"] += trial.gm

@@ -918,3 +918,27 @@ def test_the_held_out_figure_says_what_it_shows_and_loses_no_title_to_a_warning_
         plots.held_out_figure(out, summary)
         plots.contexts_figure(out, summary)
     assert "no final evaluation (--final-eval-trials 0)" in plots.held_out_caption(summary["evaluation"])
+
+
+def test_ctrl_c_of_a_run_computed_by_the_main_itself_in_its_final_evaluation(tmp_path):
+    """--jobs 1 (and a single run, whose one worker is the main since --jobs is capped):
+    a stop signal raised inside a compiled kernel's call crashed numba, a segmentation
+    fault (4 stops in 4 in the final evaluation); and a stop there said "at 0 of N trials"."""
+    out = str(tmp_path / "res")
+    stderr = open(f"{out}.stderr", "w+")
+    proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "run_paper.py"), "--systems",
+                             "c_grail", "--seeds", "1", "--trials", "40", "--eval-every", "0",
+                             "--final-eval-trials", "1000000000", "--no-progress", "--out", out],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr)
+    deadline = time.time() + 120
+    while experiment.read_progress_and_evaluation(out, "c_grail", 0)[1] is None \
+            and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130
+    stderr.seek(0)
+    err = stderr.read()
+    assert err.startswith("run_paper.py: stopped by SIGINT at 40 of 40 trials, c_grail seed 0 in "
+                          "its final evaluation at ") and err.count("\n") == 1, err
+    assert "held-out attempts (0 of 1 runs finished)" in err and "Fatal Python error" not in err
+    assert experiment.load_checkpoint(out, "c_grail", 0)["agent"].trial == 40
