@@ -202,6 +202,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
                         write(ex.save_checkpoint, out, state)
                     if agent.trial % PROGRESS_EVERY == 0 or agent.trial == exp.trials:
                         write(ex.write_progress, out, system, seed, agent.trial)
+
             def evaluated(done: int, due: int) -> None:
                 """Called after each held-out attempt of the final evaluation."""
                 stop_point()
