@@ -23,8 +23,10 @@ def test_jitted_and_plain_python_step_loop_agree_on_contacts_trajectories_and_we
     probe(jitted)
     env = dict(os.environ, NUMBA_DISABLE_JIT="1",
                PYTHONPATH=os.pathsep.join([os.path.dirname(HERE), HERE]))
-    subprocess.run([sys.executable, os.path.join(HERE, "step_loop_probe.py"), str(plain)],
-                   check=True, env=env, cwd=HERE, timeout=600)
+    run = subprocess.run([sys.executable, os.path.join(HERE, "step_loop_probe.py"), str(plain)],
+                         check=True, env=env, cwd=HERE, timeout=600, capture_output=True, text=True)
+    said = [line for line in run.stderr.splitlines() if "NUMBA_DISABLE_JIT is set" in line]
+    assert len(said) == 1 and "about 100x slower" in said[0]      # said once, in one line
     a, b = np.load(jitted), np.load(plain)
     assert sorted(a.files) == sorted(b.files)
     for name in a.files:

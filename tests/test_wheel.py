@@ -58,7 +58,8 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
     source = tmp / "source"           # a copy: the build writes build/ and *.egg-info there
     source.mkdir()
-    (source / "harness").mkdir()
+    for package in PACKAGES:
+        (source / package).mkdir()
     for name in ["pyproject.toml", "README.md"] + [module_file(m) for m in project_modules()]:
         shutil.copy(os.path.join(ROOT, name), source / name)
     run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
