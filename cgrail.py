@@ -410,7 +410,7 @@ class Agent:
         attempt = self.act(acting, phi, learn=source is None)         # Alg.1 L21-L24, L26
         event = self.camera_event(attempt)                            # Alg.1 L25: the camera
         gm = GM(event, goal.goal_map)                                 # Alg.1 L25
-        self.learn_last_step(acting, attempt, gm, learn=True)  # Alg.1 L26: last step
+        self.learn_last_step(acting, attempt, gm, learn=source is None)  # Alg.1 L26: last step
         new_goal = self.discover_goal(event, attempt.touched, gm)     # not in Alg.1: IV-B.2
         added, hit_px = self.smart_context_detector(g, attempt, prior_prob)  # Alg.1 L27-L31
         done = self.transfer(phi_k, source, record, gm)               # Alg.1 L17, moved: IV-B.7
