@@ -33,10 +33,13 @@ from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
 FPS = int(round(1 / kin.DT))
 PAUSE_FRAMES = 10          # still frames after each trial
-STRIDE = 2                 # key every second step (the viewer interpolates between keys)
+STRIDE = 1                 # key every step: between keys the viewer interpolates each mesh's
+                           # placement on its own, and every second step left them up to 7 mm
+                           # off the chain (issue 35); the resting arm is keyed once per trial
 CAMERA_OFFSET = (0.32, 0.0, 0.62)   # from the targets' centre, m: behind the head, above it
 COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46, "chain": 0x202020,
            "scoop": 0xF0C814}
+HIDDEN_PARTS = ("head_0",)  # the robot's head, in front of the camera once drawn upright
 LINK_RADIUS = 0.007        # m: the reaching arm's chain, drawn over the robot's meshes
 
 
@@ -86,12 +89,42 @@ def _robot(viewer):
     from pinocchio.visualize import MeshcatVisualizer
     model, _ = kin.full_model()
     urdf, _, package_dir = kin.icub_paths()
-    geoms = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION, package_dirs=[package_dir])
-    viz = MeshcatVisualizer(model, geoms, geoms)
+    geoms = upright_meshes(pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION,
+                                                 package_dirs=[package_dir]))
+    viz = MeshcatVisualizer(model, None, geoms)      # no hidden collision copy: half the meshes
     viz.initViewer(viewer=viewer)
     viz.loadViewerModel(rootNodeName="icub", visual_color=[0.25, 0.4, 0.95, 1.0])
     viz._moving = _arm_geometries(viz)
+    viz._moving_of = {arm: _arm_geometries(viz, (arm,)) for arm in kin.ARMS}
     return viz
+
+
+# The iCub meshes of example-robot-data are COLLADA files tagged Y_UP, and the URDF's <origin>
+# of each assumes a loader that turns a Y-up mesh into the URDF's z-up frames (a quarter turn
+# about x, as ROS's loaders do). Pinocchio's loader (assimp) and meshcat's (three.js's
+# ColladaLoader) keep a Y_UP file's vertices as written: every mesh stood a quarter turn about
+# its own x axis off its link, the upper arm and the forearm across the arm's chain instead of
+# along it (docs/replay_screenshot.png before issue 35). The turn, put back per mesh:
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # Rx(+90 deg)
+
+
+def collada_up_axis(path: str) -> str:
+    """The ``<up_axis>`` a COLLADA file declares (COLLADA's default, Y_UP, if none)."""
+    import re
+    with open(path, encoding="utf-8", errors="replace") as f:
+        found = re.search(r"<up_axis>\s*([XYZ]_UP)\s*</up_axis>", f.read(4096))
+    return found.group(1) if found else "Y_UP"
+
+
+def upright_meshes(geoms):
+    """``geoms`` with each Y_UP COLLADA mesh's placement turned into the URDF's z-up frame
+    (:data:`Y_UP_TO_Z_UP`), so that the meshes sit on the links the kinematics moves."""
+    import pinocchio as pin
+    turn = pin.SE3(Y_UP_TO_Z_UP, np.zeros(3))
+    for geom in geoms.geometryObjects:
+        if geom.meshPath.lower().endswith(".dae") and collada_up_axis(geom.meshPath) == "Y_UP":
+            geom.placement = geom.placement * turn
+    return geoms
 
 
 def _stage(viewer, scene: Scene) -> None:
@@ -105,13 +138,16 @@ def _stage(viewer, scene: Scene) -> None:
     # The camera's own frame is y-up: (x, z, -y) of the world offset CAMERA_OFFSET.
     x, y, z = CAMERA_OFFSET
     viewer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+    # The camera is where the robot's eyes are: its own head, drawn, would hide the targets
+    for part in HIDDEN_PARTS:
+        viewer["icub"]["visuals"][part].set_property("visible", False)
     viewer["/Grid"].set_property("visible", False)
     viewer["/Axes"].set_property("visible", False)
 
 
-def _arm_geometries(viz) -> list:
-    """The geometry objects that move with the arms (the rest of the body stays still)."""
-    arm_joints = {viz.model.getJointId(kin.joint_name(a, j)) for a in kin.ARMS for j in kin.JOINTS}
+def _arm_geometries(viz, arms=kin.ARMS) -> list:
+    """The geometry objects that move with ``arms`` (the rest of the body stays still)."""
+    arm_joints = {viz.model.getJointId(kin.joint_name(a, j)) for a in arms for j in kin.JOINTS}
 
     def moves(joint):
         while joint > 0:
@@ -122,12 +158,13 @@ def _arm_geometries(viz) -> list:
     return [g for g in viz.visual_model.geometryObjects if moves(g.parentJoint)]
 
 
-def _pose_arms(viz, frame, arm_q: dict) -> None:
-    """Key the arms' link transforms for one animation frame (Pinocchio placements)."""
+def _pose_arms(viz, frame, arm_q: dict, moving=None) -> None:
+    """Key the arms' link transforms for one animation frame (Pinocchio placements); only
+    those of the geometries ``moving`` if given (all that move with an arm otherwise)."""
     import pinocchio as pin
     pin.forwardKinematics(viz.model, viz.data, kin.full_configuration(arm_q))
     pin.updateGeometryPlacements(viz.model, viz.data, viz.visual_model, viz.visual_data)
-    for geom in viz._moving:
+    for geom in viz._moving if moving is None else moving:
         name = viz.getViewerNodeName(geom, pin.GeometryType.VISUAL)
         placement = viz.visual_data.oMg[viz.visual_model.getGeometryId(geom.name)]
         frame[name].set_transform(placement.homogeneous)
@@ -206,14 +243,27 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
             for f, visible in ((0, False), (touch, True)):
                 with anim.at_frame(group["switched_on"], f) as fr:
                     fr.set_property("visible", "boolean", visible)
-        qs = list(trial.q_trajectory) + [trial.q_trajectory[-1]] * PAUSE_FRAMES
-        for j in list(range(0, len(qs), STRIDE)) + [len(qs) - 1]:
-            with anim.at_frame(viewer, starts[i] + j) as fr:
-                _pose_arms(viz, fr, {**at_rest, kin.ARMS[trial.arm]: qs[j]})
-                _pose_chain(fr, kin.both_arms_points(trial.arm, qs[j], scene.home)[trial.arm])
+        _key_trial(anim, viewer, viz, trial, starts[i], at_rest, scene)
     viz.display(kin.full_configuration(at_rest))
     viewer.set_animation(anim, play=True, repetitions=0)
     return total
+
+
+def _key_trial(anim, viewer, viz, trial: ReplayedTrial, start: int, at_rest: dict,
+               scene: Scene) -> None:
+    """Key one trial's frames from ``start``: the acting arm and its chain every
+    :data:`STRIDE` steps, held through the pause; the arm at rest at the trial's first and
+    last frames only (it does not move in between)."""
+    acting = kin.ARMS[trial.arm]
+    q = list(trial.q_trajectory)
+    last = len(q) + PAUSE_FRAMES - 1
+    keyed = sorted(set(range(0, len(q), STRIDE)) | {len(q) - 1, last})
+    for j in keyed:
+        angles = q[min(j, len(q) - 1)]
+        with anim.at_frame(viewer, start + j) as fr:
+            _pose_arms(viz, fr, {**at_rest, acting: angles},
+                       moving=None if j in (0, last) else viz._moving_of[acting])
+            _pose_chain(fr, kin.both_arms_points(trial.arm, angles, scene.home)[trial.arm])
 
 
 class NumberedIds:

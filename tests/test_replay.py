@@ -191,3 +191,100 @@ def test_the_replay_is_the_same_bytes_and_the_default_file_is_replaced_only_if_a
     assert default.read_text() == "an older replay"
     assert replay.main([str(folder), "--overwrite"]) == 0
     assert default.read_bytes() == html.read_bytes()
+
+
+def _track_at(tracks, name, frame):
+    """A track's value at ``frame`` as three.js plays it: linear between keys (spherical for
+    a quaternion), held before the first key and after the last."""
+    track = next(t for t in tracks if t["name"] == name)
+    times = np.array([k["time"] for k in track["keys"]], dtype=float)
+    values = np.array([k["value"] for k in track["keys"]], dtype=float)
+    i = int(np.searchsorted(times, frame, side="right"))
+    if i == 0 or i == len(times):
+        return values[min(i, len(times) - 1)]
+    t = (frame - times[i - 1]) / (times[i] - times[i - 1])
+    a, b = values[i - 1], values[i]
+    if name != ".quaternion":
+        return (1 - t) * a + t * b
+    b = b if a @ b >= 0 else -b                              # slerp, the short way
+    angle = np.arccos(np.clip(a @ b, -1.0, 1.0))
+    if angle < 1e-9:
+        return a
+    return (np.sin((1 - t) * angle) * a + np.sin(t * angle) * b) / np.sin(angle)
+
+
+def _sent_placements(text, frames):
+    """{frame: {link mesh: the 4x4 placement the replay's animation gives it}}."""
+    import pinocchio as pin
+    clips = next(c for c in commands(text) if c["type"] == "set_animation")["animations"]
+    out = {}
+    for frame in frames:
+        out[frame] = {}
+        for a in clips:
+            name = a["path"].rsplit("/", 1)[-1]
+            if "/icub/visuals/" not in a["path"]:
+                continue
+            x, y, z, w = _track_at(a["clip"]["tracks"], ".quaternion", frame)
+            m = np.eye(4)
+            m[:3, :3] = pin.Quaternion(w, x, y, z).normalized().matrix()
+            m[:3, 3] = _track_at(a["clip"]["tracks"], ".position", frame)
+            out[frame][name] = m
+    return out
+
+
+def _posture_at(trials, frame):
+    """(acting arm, its joint angles) at an animation frame of the replay of ``trials``."""
+    start = 0
+    for trial in trials:
+        length = len(trial.q_trajectory) + replay.PAUSE_FRAMES
+        if frame < start + length:
+            step = min(frame - start, len(trial.q_trajectory) - 1)
+            return trial.arm, trial.q_trajectory[step]
+        start += length
+    raise IndexError(frame)
+
+
+ARM_LINKS = ("upper_arm_0", "forearm_0", "hand_0")
+
+
+def test_the_reaching_arms_meshes_sit_where_the_kinematics_puts_its_links(replay_file):
+    """The meshes of example-robot-data's iCub are COLLADA files tagged Y_UP that the URDF
+    places as z-up: drawn as written (Pinocchio's and three.js's loaders), each stood a
+    quarter turn off its link, the upper arm and the forearm across the chain (up to 15 cm
+    off it). For sampled frames, between keys too, the placement the replay's animation
+    gives each link of the acting arm is the forward kinematics of the posture then
+    (Pinocchio, the URDF's placement of the mesh turned z-up), within 1 mm over the mesh;
+    and each mesh lies along the arm's chain (its long axis within 10 degrees of it)."""
+    import pinocchio as pin
+
+    import kinematics as kin
+    html, trials = replay_file
+    total = sum(len(t.q_trajectory) + replay.PAUSE_FRAMES for t in trials)
+    frames = sorted(set(np.linspace(0, total - 1, 23).astype(int).tolist()) | {1, 3, 5})
+    sent = _sent_placements(html.read_text(), frames)
+    model, _ = kin.full_model()
+    data = model.createData()
+    urdf, _, package_dir = kin.icub_paths()
+    geoms = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION, package_dirs=[package_dir])
+    z_up = pin.SE3(pin.utils.rotate("x", np.pi / 2), np.zeros(3))      # Y_UP file -> z-up
+    worst = turned = 0.0
+    for frame in frames:
+        arm, q = _posture_at(trials, frame)
+        side = kin.ARMS[arm]
+        pin.forwardKinematics(model, data, kin.full_configuration({side: q}))
+        points = kin.arm_points(side, q)
+        for link, (a, b) in zip(ARM_LINKS, ((2, 3), (3, 4), (3, 4))):
+            geom = geoms.geometryObjects[geoms.getGeometryId(f"{side[0]}_{link}")]
+            expected = (data.oMi[geom.parentJoint] * geom.placement * z_up).homogeneous
+            vertices = np.c_[np.array(geom.geometry.vertices()), np.ones(geom.geometry.num_vertices)]
+            placed = vertices @ sent[frame][f"{side[0]}_{link}"].T
+            worst = max(worst, np.abs(placed - vertices @ expected.T)[:, :3].max())
+            if link != "hand_0":          # the upper arm and the forearm: long along local z
+                z = vertices[:, 2]
+                axis = (placed[z > z.max() - 0.01, :3].mean(axis=0)      # cap to cap
+                        - placed[z < z.min() + 0.01, :3].mean(axis=0))
+                chain = points[b] - points[a]
+                cosine = abs(axis @ chain) / np.linalg.norm(axis) / np.linalg.norm(chain)
+                turned = max(turned, np.degrees(np.arccos(min(cosine, 1.0))))
+    assert worst < 1e-3 and turned < 10, (f"a mesh up to {worst * 1e3:.1f} mm off the "
+                                          f"kinematics, turned {turned:.0f} degrees off the chain")
