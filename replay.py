@@ -51,6 +51,15 @@ class ReplayedTrial:
     outcome: str
     touched: int
     q_trajectory: np.ndarray
+    system: str = ""          # what the legend names beside the trial (harness/replay_scenes.py)
+    stage: str = ""           # "after 5,000 trials"
+    note: str = ""            # "before the split at trial 1,234: the parent context's expert"
+    detail: str = ""          # said in the caption only (the held-out rate in final.json)
+
+    def caption(self) -> str:
+        """The trial as the on-screen caption says it while it plays: system, stage, goal,
+        boxes in words, arm, outcome."""
+        return " \u00b7 ".join(part for part in (self.system, self.stage, self.label()) if part)
 
     def label(self) -> str:
         """The trial in words: its goal and that goal's own boxes present, then each other
@@ -80,7 +89,9 @@ class RecordingWindow:
 
     def send(self, command):
         import umsgpack
-        self.commands.append(umsgpack.packb(command.lower()))
+        # floats in single precision (a replay's keys are most of its bytes; 1e-7 relative,
+        # under a micrometre here)
+        self.commands.append(umsgpack.packb(command.lower(), force_float_precision="single"))
 
 
 def _robot(viewer):
@@ -292,10 +303,14 @@ def numbered_meshcat_ids():
         meshcat.geometry.uuid = saved
 
 
-def replay_html(trials: list[ReplayedTrial], scene: Scene) -> str:
+def replay_html(trials: list[ReplayedTrial], scene: Scene, header=(),
+                title: str = "C-GRAIL replay") -> str:
     """One self-contained HTML page (meshcat viewer inlined) playing the trials; the same
-    trials give the same bytes."""
+    trials give the same bytes. ``header``: lines the legend prints above the trials (what
+    is compared, how the contexts were chosen, whether the states were checked). The trial
+    playing is marked in the legend and named in a caption above the view."""
     import html
+    import json
 
     import meshcat
     from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
@@ -307,19 +322,29 @@ def replay_html(trials: list[ReplayedTrial], scene: Scene) -> str:
         viewer_js = f.read()
     commands = "".join(create_command(c) for c in window.commands)
     t = 0.0
-    items = []
+    items, starts, captions = [], [], []
     for i, trial in enumerate(trials):
         length = (len(trial.q_trajectory) + PAUSE_FRAMES) / FPS
+        starts.append(int(round(t * FPS)))
+        said = "; ".join(p for p in (trial.system, trial.stage) if p)
         items.append(f'<li data-trial="{i}">{t:.1f}-{t + length:.1f} s: '
-                     f"{html.escape(trial.label())}</li>")
+                     + (f"<b>{html.escape(said)}</b>: " if said else "")
+                     + f"{html.escape(trial.label())}"
+                     + (f" <i>({html.escape(trial.note)})</i>" if trial.note else "") + "</li>")
+        captions.append("\n".join(p for p in (trial.caption(), trial.note, trial.detail) if p))
         t += length
+    heading = "".join(f"<div>{html.escape(line)}</div>" for line in header)
     return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>C-GRAIL replay</title>
-<style>body {{margin: 0}} #meshcat-pane {{width: 100vw; height: 100vh; overflow: hidden}}
-#legend {{position: absolute; left: 8px; bottom: 8px; background: rgba(255,255,255,.85);
-font: 12px sans-serif; padding: 4px 8px; max-height: 40vh; overflow: auto}}</style></head>
+<html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body {{margin: 0; overflow: hidden}} #meshcat-pane {{width: 100vw; height: 100vh; overflow: hidden}}
+#legend {{position: absolute; left: 8px; bottom: 8px; right: 8px; background: rgba(255,255,255,.85);
+font: 15px sans-serif; padding: 4px 8px; max-height: 30vh; overflow: auto}}
+#legend ol {{margin: 2px 0; padding-left: 2.2em}} #legend li.now {{background: #ffe680; font-weight: bold}}
+#caption {{position: absolute; left: 8px; top: 8px; right: 260px; font: bold 22px sans-serif;
+background: rgba(255,255,255,.85); padding: 4px 10px; white-space: pre-line}}</style></head>
 <body><div id="meshcat-pane"></div>
-<div id="legend" data-frames="{total}"><b>C-GRAIL replay ({len(trials)} trials, {FPS} frames/s)</b>
+<div id="caption"></div>
+<div id="legend" data-frames="{total}" data-now="-1" data-frame="-1"><b>{html.escape(title)} ({len(trials)} trials, {FPS} frames/s)</b>{heading}
 <ol start="0">{"".join(items)}</ol></div>
 <script>{viewer_js}</script>
 <script>
@@ -327,6 +352,30 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 viewer.set_property(["Background"], "top_color", [1, 1, 1]);
 viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
 {commands}
+</script>
+<script>
+// The trial playing now: marked in the legend (data-now, li.now) and named in the caption.
+(function () {{
+  var starts = {json.dumps(starts)}, captions = {json.dumps(captions)}, fps = {FPS};
+  var legend = document.getElementById("legend"), caption = document.getElementById("caption");
+  var items = legend.querySelectorAll("li"), shown = -1;
+  function mark() {{
+    var actions = viewer.animator ? viewer.animator.actions : [];
+    var frame = actions.length ? Math.floor(actions[0].time * fps + 1e-6) : 0, now = 0;
+    while (now + 1 < starts.length && starts[now + 1] <= frame) now++;
+    legend.dataset.frame = frame;
+    if (now !== shown) {{
+      if (shown >= 0) items[shown].className = "";
+      items[now].className = "now";
+      legend.dataset.now = now;
+      caption.textContent = now + ". " + captions[now];
+      legend.scrollTop = Math.max(0, items[now].offsetTop - legend.clientHeight / 2);
+      shown = now;
+    }}
+    requestAnimationFrame(mark);
+  }}
+  mark();
+}})();
 </script></body></html>
 """
 
@@ -399,7 +448,16 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true", help="replace the default HTML file if "
                    "it exists and differs (a committed one, for the reference runs)")
     p.add_argument("--live", action="store_true", help="stream to a live meshcat viewer instead")
+    p.add_argument("--systems", help="a comparison: two or more systems of RESULTS (e.g. "
+                   "bandit,c_grail), their final agents in the same contexts, chosen where "
+                   "their held-out outcomes differ")
+    p.add_argument("--at", help="stages: the agent of --system after these trials (e.g. "
+                   "1000,5000,50000), rebuilt by rerunning the seed")
+    p.add_argument("--split", type=int, metavar="GOAL", help="with or without --at: goal GOAL's "
+                   "(1 left, 2 centre, 3 right) first split, its context before and after")
     args = p.parse_args(argv)
+    if args.systems is not None or args.at is not None or args.split is not None:
+        return scenes_main(args)
     if args.trials_per_goal < 1:
         print("replay.py: error: --trials-per-goal must be positive", file=sys.stderr)
         return 2
@@ -441,6 +499,100 @@ def main(argv=None) -> int:
         return 2
     print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")
     return 0
+
+
+def scenes_main(args) -> int:
+    """replay.py --systems / --at / --split (harness/replay_scenes.py): a comparison, or
+    stages and a split, written as one HTML file like the final agent's replay."""
+    from harness import replay_scenes as rs
+    try:
+        return _scenes(args, rs)
+    except (CheckpointError, ResultsError) as exc:
+        print(f"replay.py: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _scenes(args, rs) -> int:
+    def refuse(message):
+        raise rs.ReplayInputError(message)
+    if not os.path.isdir(args.results):
+        refuse(f"RESULTS {args.results} is not a folder (a results folder of run_paper.py)")
+    if args.systems is not None and (args.at is not None or args.split is not None):
+        refuse("--systems compares final agents; --at and --split replay one run (--system): "
+               "choose one")
+    if args.live:
+        refuse("--live plays the final agent's replay only; write --systems, --at or --split "
+               "to an HTML file")
+    if not 1 <= args.trials_per_goal <= 10:
+        refuse("--trials-per-goal must be 1 to 10 with --systems, --at or --split")
+    exp = run_paper.results_folder(args.results)
+    if args.systems is not None:
+        systems = rs.parse_systems(args.systems, exp.systems)
+        for system in systems:
+            check_run_is_held(args.results, system, args.seed)
+            if not os.path.exists(ex.final_path(args.results, system, args.seed)):
+                refuse(f"{system} seed {args.seed} has not finished in {args.results} (no "
+                       "final.json): a comparison replays final agents")
+        name = f"replay-{'-vs-'.join(systems)}-seed{args.seed}.html"
+    else:
+        check_run_is_held(args.results, args.system, args.seed)
+        stages = rs.parse_stages(args.at) if args.at is not None else [exp.trials]
+        rs.check_stages(stages, exp.trials)
+        if args.split is not None:
+            rs.check_split(args.results, args.system, args.seed, args.split)
+        if stages[-1] == exp.trials and not os.path.exists(
+                ex.final_path(args.results, args.system, args.seed)):
+            refuse(f"{args.system} seed {args.seed} has not finished in {args.results} (no "
+                   "final.json to check the rerun against)")
+        name = (f"replay-{args.system}-seed{args.seed}"
+                + (f"-at{'-'.join(map(str, stages))}" if args.at is not None else "")
+                + (f"-split{args.split}" if args.split is not None else "") + ".html")
+    out = args.out or os.path.join(args.results, name)
+    if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+        refuse(f"--out {out}: the folder {os.path.dirname(out) or '.'} does not exist")
+    if args.systems is not None:
+        agents = {}
+        for system in systems:
+            print(f"{system} seed {args.seed}: its final agent")
+            agents[system] = _final_agent(args.results, system, args.seed, rs)
+        trials, header = rs.comparison(agents, args.replay_seed, args.trials_per_goal,
+                                       {s: rs.final_rates(args.results, s, args.seed) for s in systems})
+        title = f"{' vs '.join(rs.system_name(s) for s in systems)}: the same contexts"
+        scene = agents[systems[0]].scene
+    else:
+        print(f"{args.system} seed {args.seed}: rerunning the seed to trial {stages[-1]:,} "
+              f"(about {stages[-1] * MS_PER_TRIAL / 1e3:.0f} s on one core)")
+        target = None if args.split is None else args.split - 1
+        run = rs.rerun(args.results, args.system, args.seed, stages[-1], target, keep=tuple(stages))
+        trials, header = [], []
+        if args.at is not None or args.split is None:
+            trials, header = rs.stages(run, args.system, stages, args.replay_seed,
+                                       args.trials_per_goal)
+        if args.split is not None:
+            more, lines = rs.split(run, args.system, target, stages[-1], args.replay_seed)
+            trials, header = trials + more, header + lines
+            if args.at is None:
+                header.append(rs.checked_words(stages, run))
+        title = f"{rs.system_name(args.system)} seed {args.seed}: " + (
+            "stages" if args.split is None else "stages and a split" if args.at else "a split")
+        scene = run["agents"][stages[-1]].scene
+    if not trials:
+        refuse("no trial to replay: the agents know no common goal")
+    done = write_replay(out, replay_html(trials, scene, header, title), default=args.out is None,
+                        overwrite=args.overwrite)
+    print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")
+    return 0
+
+
+def _final_agent(folder: str, system: str, seed: int, rs):
+    """A finished run's final agent: its checkpoint if present (checked against final.json),
+    else the seed rerun to the end (checked the same way, nothing written)."""
+    if os.path.exists(ex.checkpoint_path(folder, system, seed)):
+        return verified_agent(folder, system, seed)
+    trials = ex.Experiment.load(folder).trials
+    print(f"  no checkpoint (not committed): rerunning the seed, {trials:,} trials, about "
+          f"{trials * MS_PER_TRIAL / 1e3:.0f} s on one core; checked against final.json")
+    return rs.rerun(folder, system, seed, trials)["agents"][trials]
 
 
 if __name__ == "__main__":
