@@ -368,6 +368,7 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
       if (shown >= 0) items[shown].className = "";
       items[now].className = "now";
       legend.dataset.now = now;
+      legend.dataset.seen = (legend.dataset.seen ? legend.dataset.seen + "," : "") + now;
       caption.textContent = now + ". " + captions[now];
       legend.scrollTop = Math.max(0, items[now].offsetTop - legend.clientHeight / 2);
       shown = now;
@@ -565,11 +566,12 @@ def _scenes(args, rs) -> int:
         target = None if args.split is None else args.split - 1
         run = rs.rerun(args.results, args.system, args.seed, stages[-1], target, keep=tuple(stages))
         trials, header = [], []
+        rates = rs.final_rates(args.results, args.system, args.seed) if run["checked"] else {}
         if args.at is not None or args.split is None:
             trials, header = rs.stages(run, args.system, stages, args.replay_seed,
-                                       args.trials_per_goal)
+                                       args.trials_per_goal, rates)
         if args.split is not None:
-            more, lines = rs.split(run, args.system, target, stages[-1], args.replay_seed)
+            more, lines = rs.split(run, args.system, target, stages[-1], args.replay_seed, rates)
             trials, header = trials + more, header + lines
             if args.at is None:
                 header.append(rs.checked_words(stages, run))

@@ -199,7 +199,7 @@ def comparison(agents: dict, replay_seed: int, per_goal: int, final_rates: dict)
     first = agents[systems[0]]
     rng = np.random.default_rng(replay_seed)
     targets = sorted(set.intersection(*({g.target for g in a.known_goals} for a in agents.values())))
-    trials, drawn, differ = [], 0, 0
+    trials, drawn, differ, per_target = [], 0, 0, []
     for target in targets:
         chosen = []
         for k in range(CANDIDATES_PER_GOAL):
@@ -210,24 +210,23 @@ def comparison(agents: dict, replay_seed: int, per_goal: int, final_rates: dict)
             if len(set(outcomes)) > 1:
                 differ += 1
                 chosen.append((outcomes[0], k, shown))
+        per_target.append(f"goal {target + 1}: {len(chosen)}")
         chosen.sort(key=lambda c: (c[0], c[1]))             # the first system failing first
         for _, _, shown in chosen[:per_goal]:
             for system, trial in shown.items():
-                rate = final_rates.get(system, {}).get(target, {})
-                own = "".join(str(int(b)) for b in trial.phi[3 * target:3 * target + 3])
-                n, wins = rate.get(own, (0, 0))
                 trial.system = system_name(system)
-                trial.detail = (f"final.json: {wins} of {n} of its held-out attempts at this goal "
-                                "with these boxes of the goal reached it" if n else "")
+                trial.detail = held_out_rate(final_rates.get(system, {}), target, trial.phi)
                 trials.append(trial)
     header = [f"{' vs '.join(system_name(s) for s in systems)}: their final agents, one after "
               "the other in the same contexts (learning off, the same noise)",
               f"contexts chosen where their held-out outcomes differ: {differ} of {drawn} drawn "
-              f"({CANDIDATES_PER_GOAL} per goal), showing {len(trials) // len(systems)}"]
+              f"({CANDIDATES_PER_GOAL} per goal; {', '.join(per_target)}), showing up to "
+              f"{per_goal} per goal, {len(trials) // len(systems)} in all"]
     return trials, header
 
 
-def stages(run: dict, system: str, stages_at: list[int], replay_seed: int, per_goal: int) -> tuple:
+def stages(run: dict, system: str, stages_at: list[int], replay_seed: int, per_goal: int,
+           rates: dict | None = None) -> tuple:
     """The run's agent after each stage's trials in the same contexts (``per_goal`` drawn
     per goal the last stage knows, from ``replay_seed``), the stages of a context one after
     the other. Returns (trials, header lines)."""
@@ -243,6 +242,8 @@ def stages(run: dict, system: str, stages_at: list[int], replay_seed: int, per_g
             if trial is None:
                 continue                      # that goal not yet discovered at that stage
             trial.system, trial.stage = system_name(system), stage_words(at, run)
+            if at == run["trials"]:
+                trial.detail = held_out_rate(rates or {}, target, phi)
             trials.append(trial)
     return trials, [f"{system_name(system)}: the same agent after "
                     f"{', '.join(f'{s:,}' for s in stages_at)} trials, in the same contexts "
@@ -263,7 +264,16 @@ def checked_words(stages_at: list[int], run: dict) -> str:
             f"run's end ({run['trials']:,}): not checked against final.json")
 
 
-def split(run: dict, system: str, target: int, after_at: int, replay_seed: int) -> tuple:
+def held_out_rate(rates: dict, target: int, phi) -> str:
+    """What final.json says of the goal's held-out attempts with the boxes of ``phi``."""
+    own = "".join(str(int(b)) for b in phi[3 * target:3 * target + 3])
+    n, wins = rates.get(target, {}).get(own, (0, 0))
+    return (f"final.json: {wins} of {n} of the final agent's held-out attempts at this goal "
+            "with these boxes of the goal reached it") if n else ""
+
+
+def split(run: dict, system: str, target: int, after_at: int, replay_seed: int,
+          rates: dict | None = None) -> tuple:
     """The first split of goal ``target``: its trial's context replayed with the parent
     context's expert (the agent before that trial) and with the new context's expert (the
     agent after ``after_at`` trials). Returns (trials, header lines)."""
@@ -280,6 +290,8 @@ def split(run: dict, system: str, target: int, after_at: int, replay_seed: int) 
                       + ("the parent context's expert" if label == "before" else
                          "the new context's expert")
                       + f" (its context: {_context_words(goal, phi)})")
+        if label == "after" and agent.trial == run["trials"]:
+            trial.detail = held_out_rate(rates or {}, target, phi)
         trials.append(trial)
     header = [f"the first split of {goal_name(target)}: at trial {found['trial']:,} the smart "
               f"context detector added the {box} to the goal's context, hit "

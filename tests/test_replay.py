@@ -288,3 +288,173 @@ def test_the_reaching_arms_meshes_sit_where_the_kinematics_puts_its_links(replay
                 turned = max(turned, np.degrees(np.arccos(min(cosine, 1.0))))
     assert worst < 1e-3 and turned < 10, (f"a mesh up to {worst * 1e3:.1f} mm off the "
                                           f"kinematics, turned {turned:.0f} degrees off the chain")
+
+
+# --------------------------------------------------------------------------- issue 35's scenes
+COMMITTED = {"comparison": os.path.join(ROOT, "results", "sealed", "replay-bandit-vs-c_grail-seed0.html"),
+             "stages": os.path.join(ROOT, "results", "sealed", "replay-c_grail-seed0-at1000-5000-50000-split2.html")}
+
+
+def _tree_digest(folder):
+    """sha256 of every file under ``folder`` (name and bytes): what a refusal must not touch."""
+    import hashlib
+    h = hashlib.sha256()
+    for base, dirs, files in sorted(os.walk(folder)):
+        dirs.sort()
+        for name in sorted(files):
+            path = os.path.join(base, name)
+            h.update(os.path.relpath(path, folder).encode())
+            with open(path, "rb") as f:
+                h.update(f.read())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--systems", "bandit,c_grail"], "holds no system bandit: it holds c_grail"),
+    (["--systems", "c_grail"], "name two or more different systems"),
+    (["--at", "0"], "--at 0: 0 is not a positive trial count"),
+    (["--at", "-5"], "--at -5: -5 is not a positive trial count"),
+    (["--at", "50,abc"], "--at 50,abc: 'abc' is not a trial count"),
+    (["--at", "151"], "--at 151: beyond the run's 150 trials"),
+    (["--at", "100,100"], "a stage given more than once"),
+    (["--split", "4"], "--split 4: a goal is 1, 2 or 3"),
+    (["--systems", "c_grail,c_grail"], "name two or more different systems"),
+    (["--systems", "c_grail,bandit", "--at", "50"], "choose one"),
+    (["--at", "50", "--live"], "--live plays the final agent's replay only"),
+])
+def test_scene_options_name_what_is_wrong_in_one_line_and_write_nothing(replay_file, args, says, capsys):
+    folder = str(replay_file[0].parent)
+    before = _tree_digest(folder)
+    assert replay.main([folder, *args]) == 2
+    err = capsys.readouterr().err
+    assert says in err, err
+    assert err.count("\n") == 1 and err.startswith("replay.py: error: ") and "Traceback" not in err
+    assert _tree_digest(folder) == before
+
+
+def test_a_split_that_never_happened_is_refused_before_any_rerun(replay_file, capsys):
+    """The run's final.json says which goals split (their ucf): a goal whose ucf stayed
+    blank, or a goal never discovered, is named in one line."""
+    import json
+    folder = replay_file[0].parent
+    final = json.loads((folder / "runs" / "c_grail-seed0" / "final.json").read_text())
+    blank = [g["target"] for g in final["goals"] if not g["ucf"]]
+    absent = [t for t in range(3) if t not in {g["target"] for g in final["goals"]}]
+    assert blank or absent, "every goal split within 150 trials: choose another fixture run"
+    goal = (blank or absent)[0] + 1
+    assert replay.main([str(folder), "--split", str(goal)]) == 2
+    err = capsys.readouterr().err
+    assert f"--split {goal}: goal {goal} " in err and ("never split" in err or "never discovered" in err)
+    assert err.count("\n") == 1
+
+
+def test_the_committed_folder_refuses_a_missing_system_and_a_stage_past_its_end(capsys):
+    folder = os.path.join(ROOT, "results", "sealed")
+    before = _tree_digest(folder)
+    for args, says in ((["--systems", "bandit,foo"], "holds no system foo: it holds bandit"),
+                       (["--at", "1000,60000"], "--at 60,000: beyond the run's 50,000 trials"),
+                       (["--system", "bandit", "--split", "1"], "the Bandit detects no context")):
+        assert replay.main([folder, *args]) == 2
+        err = capsys.readouterr().err
+        assert says in err and err.count("\n") == 1, err
+    assert _tree_digest(folder) == before
+
+
+def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_replaced(
+        replay_file, tmp_path, capsys):
+    """--at replays the rerun agent at each stage in the same contexts; a rerun that stops
+    before the run's end says it is not checked; one that reaches it is checked against
+    final.json (an edited final.json is refused). The default file is never replaced
+    unasked."""
+    folder = tmp_path / "res"
+    shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    early = tmp_path / "early.html"
+    assert replay.main([str(folder), "--at", "60,100", "--out", str(early)]) == 0
+    text = early.read_text()
+    assert "not checked against final.json" in text and "after 60 trials" in text
+    assert replay.main([str(folder), "--at", "60,150"]) == 0
+    default = folder / "replay-c_grail-seed0-at60-150.html"
+    text = default.read_text()
+    assert "the run&#x27;s end checked against final.json" in text
+    assert "after 150 trials (the run&#x27;s end)" in text
+    import html as html_text
+    labels = re.findall(r'<li data-trial="\d+">[^:]*s: <b>([^<]*)</b>: ([^<]*)', html_text.unescape(text))
+    # the same contexts at each stage: the trials come in pairs, 60 then 150, same goal and boxes
+    contexts = [label.split(";")[0:2] for _, label in labels]
+    assert [stage for stage, _ in labels][:2] == ["C-GRAIL; after 60 trials",
+                                                   "C-GRAIL; after 150 trials (the run's end)"]
+    assert contexts[0] == contexts[1]
+    default.write_text("a replay someone committed")
+    assert replay.main([str(folder), "--at", "60,150"]) == 2
+    assert "exists and this replay differs" in capsys.readouterr().err
+    assert default.read_text() == "a replay someone committed"
+    final = folder / "runs" / "c_grail-seed0" / "final.json"
+    final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
+    assert replay.main([str(folder), "--at", "150", "--out", str(tmp_path / "x.html")]) == 2
+    err = capsys.readouterr().err
+    assert "rerun differs" in err and "log_sha256" in err and err.count("\n") == 1
+    assert not (tmp_path / "x.html").exists()
+
+
+def _chromium_or_skip():
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing: .ci/run installs it")
+        pytest.skip("no chromium here (Debian package 'chromium')")
+    return chromium
+
+
+def _chromium(page, budget_ms, screenshot=None, size="1280,720"):
+    """Headless Chromium on ``page`` for ``budget_ms`` of virtual time: a screenshot to
+    ``screenshot``, or the page's DOM then (returned)."""
+    chromium = _chromium_or_skip()
+    with tempfile.TemporaryDirectory() as profile:
+        run = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                              "--no-first-run", "--disable-background-networking",
+                              "--disable-component-update", "--disable-sync",
+                              "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
+                              f"--window-size={size}", f"--virtual-time-budget={budget_ms}",
+                              *([f"--screenshot={screenshot}"] if screenshot else ["--dump-dom"]),
+                              f"file://{page}"], capture_output=True, text=True, timeout=180, check=True)
+    return run.stdout
+
+
+def _trial_times(text):
+    """The legend's (start, end) seconds of each trial."""
+    return [(float(a), float(b)) for a, b in re.findall(r'<li data-trial="\d+"[^>]*>([\d.]+)-([\d.]+) s:', text)]
+
+
+@pytest.mark.parametrize("kind", sorted(COMMITTED))
+def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, tmp_path):
+    """Each committed replay (issue 35) is self-contained and under 5 MB; in Chromium it
+    draws the targets in front of the robot, its frames advance, and the legend marks the
+    trial playing (li.now, data-now) and the caption names it."""
+    import html as html_text
+    page = COMMITTED[kind]
+    assert os.path.getsize(page) <= 5e6
+    text = open(page, encoding="utf-8").read()
+    assert not re.search(r"<script[^>]+src=", text) and not re.search(r"https?://", text.split("<script>")[0])
+    times = _trial_times(text)
+    assert len(times) >= 4
+    # half-way through the second trial: the mark has moved from the first to the second
+    dom = _chromium(page, int(500 * (times[1][0] + times[1][1])))
+    legend = re.search(r'<div id="legend"([^>]*)>', dom).group(1)
+    attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', legend))
+    frame, now = int(attrs["frame"]), int(attrs["now"])
+    assert frame >= replay.FPS                               # a second of animation played
+    assert attrs["seen"].split(",")[:2] == ["0", "1"], attrs  # the mark followed the trials
+    assert times[now][0] <= frame / replay.FPS < times[now][1] + 1e-6
+    marked = re.findall(r'<li data-trial="(\d+)" class="now">([^<]*)', dom)
+    assert [int(m[0]) for m in marked] == [now]
+    caption = html_text.unescape(re.search(r'<div id="caption">([^<]*)', dom).group(1))
+    assert caption.startswith(f"{now}. ") and "goal " in caption and " arm: " in caption
+    shot = tmp_path / "shot.png"
+    _chromium(page, int(1000 * times[0][1] * 0.5), screenshot=shot)
+    import matplotlib.image as mpimg
+    image = (mpimg.imread(shot)[..., :3] * 255).astype(int)
+    red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
+    blue = (image[..., 2] > 150) & (image[..., 0] < 170) & (image[..., 2] - image[..., 0] > 40)
+    assert red.sum() > 300 and blue.sum() > 300           # the targets and the robot drawn
+    rows = np.nonzero(red)[0]
+    assert rows.mean() < 0.5 * image.shape[0]             # the targets in front, up in view
