@@ -359,9 +359,23 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
   var starts = {json.dumps(starts)}, captions = {json.dumps(captions)}, fps = {FPS};
   var legend = document.getElementById("legend"), caption = document.getElementById("caption");
   var items = legend.querySelectorAll("li"), shown = -1;
+  // A trial's line, clicked, plays from that trial; #trial=N in the address opens there.
+  // Each node's clip plays once and holds its last key, so the time is the latest clip's
+  // (as meshcat's own time slider reads it), and a seek restarts every clip there.
+  function seek(i) {{
+    viewer.animator.actions.forEach(function (a) {{
+      a.reset(); a.play(); a.time = Math.min(starts[i] / fps, a.getClip().duration); }});
+    viewer.animator.mixer.update(0);
+    viewer.animator.playing = true;
+  }}
+  items.forEach(function (li, i) {{ li.style.cursor = "pointer"; li.onclick = function () {{ seek(i); }}; }});
+  var asked = /trial=(\d+)/.exec(window.location.hash), pending = -1;
+  if (asked && +asked[1] < starts.length) pending = +asked[1];
   function mark() {{
     var actions = viewer.animator ? viewer.animator.actions : [];
-    var frame = actions.length ? Math.floor(actions[0].time * fps + 1e-6) : 0, now = 0;
+    if (pending >= 0 && actions.length) {{ seek(pending); pending = -1; }}
+    var time = actions.reduce(function (t, a) {{ return Math.max(t, a.time); }}, 0);
+    var frame = Math.floor(time * fps + 1e-6), now = 0;
     while (now + 1 < starts.length && starts[now + 1] <= frame) now++;
     legend.dataset.frame = frame;
     if (now !== shown) {{

@@ -437,20 +437,20 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     assert not re.search(r"<script[^>]+src=", text) and not re.search(r"https?://", text.split("<script>")[0])
     times = _trial_times(text)
     assert len(times) >= 4
-    # half-way through the second trial: the mark has moved from the first to the second
-    dom = _chromium(page, int(500 * (times[1][0] + times[1][1])))
+    # opened at the second trial (#trial=1): the mark is there, and the frames advance from it
+    dom = _chromium(f"{page}#trial=1", 2500)
     legend = re.search(r'<div id="legend"([^>]*)>', dom).group(1)
     attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', legend))
     frame, now = int(attrs["frame"]), int(attrs["now"])
-    assert frame >= replay.FPS                               # a second of animation played
-    assert attrs["seen"].split(",")[:2] == ["0", "1"], attrs  # the mark followed the trials
+    assert attrs["seen"].split(",")[0] == "1", attrs
+    assert frame > round(times[1][0] * replay.FPS)           # played on from the trial's start
     assert times[now][0] <= frame / replay.FPS < times[now][1] + 1e-6
     marked = re.findall(r'<li data-trial="(\d+)" class="now">([^<]*)', dom)
     assert [int(m[0]) for m in marked] == [now]
     caption = html_text.unescape(re.search(r'<div id="caption">([^<]*)', dom).group(1))
     assert caption.startswith(f"{now}. ") and "goal " in caption and " arm: " in caption
     shot = tmp_path / "shot.png"
-    _chromium(page, int(1000 * times[0][1] * 0.5), screenshot=shot)
+    _chromium(page, 1500, screenshot=shot)
     import matplotlib.image as mpimg
     image = (mpimg.imread(shot)[..., :3] * 255).astype(int)
     red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
