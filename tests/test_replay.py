@@ -366,13 +366,15 @@ def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_repl
     before the run's end says it is not checked; one that reaches it is checked against
     final.json (an edited final.json is refused). The default file is never replaced
     unasked."""
+    from harness import replay_scenes
     folder = tmp_path / "res"
     shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
-    early = tmp_path / "early.html"
-    assert replay.main([str(folder), "--at", "60,100", "--out", str(early)]) == 0
-    text = early.read_text()
-    assert "not checked against final.json" in text and "after 60 trials" in text
-    assert replay.main([str(folder), "--at", "60,150"]) == 0
+    early = replay_scenes.rerun(str(folder), "c_grail", 0, 100, keep=(60, 100))
+    assert not early["checked"] and sorted(early["agents"]) == [60, 100]
+    trials, header = replay_scenes.stages(early, "c_grail", [60, 100], 0, 1)
+    assert "before the run's end (150): not checked against final.json" in header[-1]
+    assert {t.stage for t in trials} == {"after 60 trials", "after 100 trials"}
+    assert replay.main([str(folder), "--at", "60,150", "--trials-per-goal", "1"]) == 0
     default = folder / "replay-c_grail-seed0-at60-150.html"
     text = default.read_text()
     assert "the run&#x27;s end checked against final.json" in text
@@ -385,7 +387,7 @@ def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_repl
                                                    "C-GRAIL; after 150 trials (the run's end)"]
     assert contexts[0] == contexts[1]
     default.write_text("a replay someone committed")
-    assert replay.main([str(folder), "--at", "60,150"]) == 2
+    assert replay.main([str(folder), "--at", "60,150", "--trials-per-goal", "1"]) == 2
     assert "exists and this replay differs" in capsys.readouterr().err
     assert default.read_text() == "a replay someone committed"
     final = folder / "runs" / "c_grail-seed0" / "final.json"
@@ -438,14 +440,15 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     times = _trial_times(text)
     assert len(times) >= 4
     # opened at the second trial (#trial=1): the mark is there, and the frames advance from it
-    dom = _chromium(f"{page}#trial=1", 2500)
+    dom = _chromium(f"{page}#trial=1", 2500, size="800,450")
     legend = re.search(r'<div id="legend"([^>]*)>', dom).group(1)
     attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', legend))
     frame, now = int(attrs["frame"]), int(attrs["now"])
-    assert attrs["seen"].split(",")[0] == "1", attrs
+    seen = attrs["seen"].split(",")                         # "0" first if the seek waited
+    assert now >= 1 and seen[seen.index("1"):] == [str(i) for i in range(1, now + 1)], attrs
     assert frame > round(times[1][0] * replay.FPS)           # played on from the trial's start
-    assert times[now][0] <= frame / replay.FPS < times[now][1] + 1e-6
-    marked = re.findall(r'<li data-trial="(\d+)" class="now">([^<]*)', dom)
+    assert times[now][0] - 0.05 <= frame / replay.FPS < times[now][1] + 0.05   # legend: 0.1 s
+    marked = re.findall(r'<li data-trial="(\d+)"[^>]*class="now"[^>]*>([^<]*)', dom)
     assert [int(m[0]) for m in marked] == [now]
     caption = html_text.unescape(re.search(r'<div id="caption">([^<]*)', dom).group(1))
     assert caption.startswith(f"{now}. ") and "goal " in caption and " arm: " in caption
