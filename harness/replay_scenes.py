@@ -278,6 +278,10 @@ def split(run: dict, system: str, target: int, after_at: int, replay_seed: int,
     context's expert (the agent before that trial) and with the new context's expert (the
     agent after ``after_at`` trials). Returns (trials, header lines)."""
     found = run["split"]
+    if found["trial"] > after_at:
+        raise ReplayInputError(f"--split {target + 1}: {goal_name(target)} first split at trial "
+                               f"{found['trial']:,}, after the last stage ({after_at:,}): give "
+                               "--at a stage after the split, to replay its new context's expert")
     phi, feature = found["phi"], found["feature"]
     box = box_name(feature)
     trials = []

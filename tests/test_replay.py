@@ -321,6 +321,8 @@ def _tree_digest(folder):
     (["--systems", "c_grail,c_grail"], "name two or more different systems"),
     (["--systems", "c_grail,bandit", "--at", "50"], "choose one"),
     (["--at", "50", "--live"], "--live plays the final agent's replay only"),
+    (["--at", "100", "--split", "1"], "--split 1: goal 1 (left) first split at trial 103, after "
+                                      "the last stage (100)"),
 ])
 def test_scene_options_name_what_is_wrong_in_one_line_and_write_nothing(replay_file, args, says, capsys):
     folder = str(replay_file[0].parent)
@@ -374,8 +376,8 @@ def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_repl
     trials, header = replay_scenes.stages(early, "c_grail", [60, 100], 0, 1)
     assert "before the run's end (150): not checked against final.json" in header[-1]
     assert {t.stage for t in trials} == {"after 60 trials", "after 100 trials"}
-    assert replay.main([str(folder), "--at", "60,150", "--trials-per-goal", "1"]) == 0
-    default = folder / "replay-c_grail-seed0-at60-150.html"
+    assert replay.main([str(folder), "--at", "60,150", "--split", "1", "--trials-per-goal", "1"]) == 0
+    default = folder / "replay-c_grail-seed0-at60-150-split1.html"
     text = default.read_text()
     assert "the run&#x27;s end checked against final.json" in text
     assert "after 150 trials (the run&#x27;s end)" in text
@@ -386,8 +388,14 @@ def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_repl
     assert [stage for stage, _ in labels][:2] == ["C-GRAIL; after 60 trials",
                                                    "C-GRAIL; after 150 trials (the run's end)"]
     assert contexts[0] == contexts[1]
+    # the split: seed 0's first 150 trials are the reference run's, whose goal 1 split at 103
+    assert ("at trial 103 the smart context detector added the left box of goal 1 to the "
+            "goal&#x27;s context") in text
+    assert [stage for stage, _ in labels][-2:] == ["C-GRAIL; after 102 trials", "C-GRAIL; after 150 trials"]
+    assert "(before the split at trial 103: the parent context&#x27;s expert" in text
+    assert "(after the split at trial 103: the new context&#x27;s expert" in text
     default.write_text("a replay someone committed")
-    assert replay.main([str(folder), "--at", "60,150", "--trials-per-goal", "1"]) == 2
+    assert replay.main([str(folder), "--at", "60,150", "--split", "1", "--trials-per-goal", "1"]) == 2
     assert "exists and this replay differs" in capsys.readouterr().err
     assert default.read_text() == "a replay someone committed"
     final = folder / "runs" / "c_grail-seed0" / "final.json"
