@@ -542,7 +542,7 @@ def _scenes(args, rs) -> int:
         refuse("--trials-per-goal must be 1 to 10 with --systems, --at or --split")
     exp = run_paper.results_folder(args.results)
     if args.systems is not None:
-        systems = rs.parse_systems(args.systems, exp.systems)
+        systems = rs.parse_systems(args.systems)
         for system in systems:
             check_run_is_held(args.results, system, args.seed)
             if not os.path.exists(ex.final_path(args.results, system, args.seed)):

@@ -21,8 +21,7 @@ import hashlib
 
 import numpy as np
 
-import kinematics as kin
-from cgrail import GM, SYSTEMS, CM
+from cgrail import CM, GM
 from harness import experiment as ex
 from harness import reachability
 from harness.experiment import ResultsError
@@ -72,7 +71,7 @@ def parse_stages(text: str) -> list[int]:
     return sorted(stages)
 
 
-def parse_systems(text: str, held: tuple) -> list[str]:
+def parse_systems(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     if len(names) < 2 or len(set(names)) != len(names):
         raise ReplayInputError(f"--systems {text}: name two or more different systems "
@@ -259,7 +258,7 @@ def checked_words(stages_at: list[int], run: dict) -> str:
     if run["checked"]:
         early = [s for s in stages_at if s < run["trials"]]
         return ("states rebuilt by rerunning the seed; the run's end checked against final.json"
-                + (f" (the earlier stages are on that same checked rerun)" if early else ""))
+                + (" (the earlier stages are on that same checked rerun)" if early else ""))
     return (f"states rebuilt by rerunning the seed to trial {max(stages_at):,}, before the "
             f"run's end ({run['trials']:,}): not checked against final.json")
 
@@ -311,6 +310,3 @@ def final_rates(folder: str, system: str, seed: int) -> dict:
     return {t: g.get("by_own_boxes", {}) for t, g in
             zip(evaluation.get("targets", []), evaluation.get("goals", []))}
 
-
-__all__ = ["comparison", "stages", "split", "rerun", "attempt", "parse_stages", "check_stages",
-           "check_split", "ReplayInputError", "SYSTEMS", "kin"]
