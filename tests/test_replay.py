@@ -416,8 +416,8 @@ def _chromium_or_skip():
 
 
 def _chromium(page, budget_ms, screenshot=None, size="1280,720"):
-    """Headless Chromium on ``page`` for ``budget_ms`` of virtual time: a screenshot to
-    ``screenshot``, or the page's DOM then (returned)."""
+    """Headless Chromium on ``page`` for ``budget_ms`` of virtual time, one browser start:
+    the page's DOM then (returned), and a screenshot to ``screenshot`` if given."""
     chromium = _chromium_or_skip()
     with tempfile.TemporaryDirectory() as profile:
         run = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -425,7 +425,7 @@ def _chromium(page, budget_ms, screenshot=None, size="1280,720"):
                               "--disable-component-update", "--disable-sync",
                               "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
                               f"--window-size={size}", f"--virtual-time-budget={budget_ms}",
-                              *([f"--screenshot={screenshot}"] if screenshot else ["--dump-dom"]),
+                              *([f"--screenshot={screenshot}"] if screenshot else []), "--dump-dom",
                               f"file://{page}"], capture_output=True, text=True, timeout=180, check=True)
     return run.stdout
 
@@ -448,7 +448,8 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     times = _trial_times(text)
     assert len(times) >= 4
     # opened at the second trial (#trial=1): the mark is there, and the frames advance from it
-    dom = _chromium(f"{page}#trial=1", 2500, size="800,450")
+    shot = tmp_path / "shot.png"
+    dom = _chromium(f"{page}#trial=1", 2000, screenshot=shot)
     legend = re.search(r'<div id="legend"([^>]*)>', dom).group(1)
     attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', legend))
     frame, now = int(attrs["frame"]), int(attrs["now"])
@@ -460,8 +461,6 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     assert [int(m[0]) for m in marked] == [now]
     caption = html_text.unescape(re.search(r'<div id="caption">([^<]*)', dom).group(1))
     assert caption.startswith(f"{now}. ") and "goal " in caption and " arm: " in caption
-    shot = tmp_path / "shot.png"
-    _chromium(page, 1500, screenshot=shot)
     import matplotlib.image as mpimg
     image = (mpimg.imread(shot)[..., :3] * 255).astype(int)
     red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
