@@ -35,10 +35,13 @@ from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
 FPS = int(round(1 / kin.DT))
 PAUSE_FRAMES = 10          # still frames after each trial
-STRIDE = 2                 # key every second step (the viewer interpolates between keys)
+STRIDE = 1                 # key every step: between keys the viewer interpolates each mesh's
+                           # placement on its own, and every second step left them up to 7 mm
+                           # off the chain (issue 35); the resting arm is keyed once per trial
 CAMERA_OFFSET = (0.32, 0.0, 0.62)   # from the targets' centre, m: behind the head, above it
 COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46, "chain": 0x202020,
            "scoop": 0xF0C814}
+HIDDEN_PARTS = ("head_0",)  # the robot's head, in front of the camera once drawn upright
 LINK_RADIUS = 0.007        # m: the reaching arm's chain, drawn over the robot's meshes
 
 
@@ -50,6 +53,15 @@ class ReplayedTrial:
     outcome: str
     touched: int
     q_trajectory: np.ndarray
+    system: str = ""          # what the legend names beside the trial (harness/replay_scenes.py)
+    stage: str = ""           # "after 5,000 trials"
+    note: str = ""            # "before the split at trial 1,234: the parent context's expert"
+    detail: str = ""          # said in the caption only (the held-out rate in final.json)
+
+    def caption(self) -> str:
+        """The trial as the on-screen caption says it while it plays: system, stage, goal,
+        boxes in words, arm, outcome."""
+        return " \u00b7 ".join(part for part in (self.system, self.stage, self.label()) if part)
 
     def label(self) -> str:
         """The trial in words: its goal and that goal's own boxes present, then each other
@@ -79,7 +91,9 @@ class RecordingWindow:
 
     def send(self, command):
         import umsgpack
-        self.commands.append(umsgpack.packb(command.lower()))
+        # floats in single precision (a replay's keys are most of its bytes; 1e-7 relative,
+        # under a micrometre here)
+        self.commands.append(umsgpack.packb(command.lower(), force_float_precision="single"))
 
 
 def _robot(viewer):
@@ -88,12 +102,42 @@ def _robot(viewer):
     from pinocchio.visualize import MeshcatVisualizer
     model, _ = kin.full_model()
     urdf, _, package_dir = kin.icub_paths()
-    geoms = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION, package_dirs=[package_dir])
-    viz = MeshcatVisualizer(model, geoms, geoms)
+    geoms = upright_meshes(pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION,
+                                                 package_dirs=[package_dir]))
+    viz = MeshcatVisualizer(model, None, geoms)      # no hidden collision copy: half the meshes
     viz.initViewer(viewer=viewer)
     viz.loadViewerModel(rootNodeName="icub", visual_color=[0.25, 0.4, 0.95, 1.0])
     viz._moving = _arm_geometries(viz)
+    viz._moving_of = {arm: _arm_geometries(viz, (arm,)) for arm in kin.ARMS}
     return viz
+
+
+# The iCub meshes of example-robot-data are COLLADA files tagged Y_UP, and the URDF's <origin>
+# of each assumes a loader that turns a Y-up mesh into the URDF's z-up frames (a quarter turn
+# about x, as ROS's loaders do). Pinocchio's loader (assimp) and meshcat's (three.js's
+# ColladaLoader) keep a Y_UP file's vertices as written: every mesh stood a quarter turn about
+# its own x axis off its link, the upper arm and the forearm across the arm's chain instead of
+# along it (docs/replay_screenshot.png before issue 35). The turn, put back per mesh:
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])   # Rx(+90 deg)
+
+
+def collada_up_axis(path: str) -> str:
+    """The ``<up_axis>`` a COLLADA file declares (COLLADA's default, Y_UP, if none)."""
+    import re
+    with open(path, encoding="utf-8", errors="replace") as f:
+        found = re.search(r"<up_axis>\s*([XYZ]_UP)\s*</up_axis>", f.read(4096))
+    return found.group(1) if found else "Y_UP"
+
+
+def upright_meshes(geoms):
+    """``geoms`` with each Y_UP COLLADA mesh's placement turned into the URDF's z-up frame
+    (:data:`Y_UP_TO_Z_UP`), so that the meshes sit on the links the kinematics moves."""
+    import pinocchio as pin
+    turn = pin.SE3(Y_UP_TO_Z_UP, np.zeros(3))
+    for geom in geoms.geometryObjects:
+        if geom.meshPath.lower().endswith(".dae") and collada_up_axis(geom.meshPath) == "Y_UP":
+            geom.placement = geom.placement * turn
+    return geoms
 
 
 def _stage(viewer, scene: Scene) -> None:
@@ -107,13 +151,16 @@ def _stage(viewer, scene: Scene) -> None:
     # The camera's own frame is y-up: (x, z, -y) of the world offset CAMERA_OFFSET.
     x, y, z = CAMERA_OFFSET
     viewer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+    # The camera is where the robot's eyes are: its own head, drawn, would hide the targets
+    for part in HIDDEN_PARTS:
+        viewer["icub"]["visuals"][part].set_property("visible", False)
     viewer["/Grid"].set_property("visible", False)
     viewer["/Axes"].set_property("visible", False)
 
 
-def _arm_geometries(viz) -> list:
-    """The geometry objects that move with the arms (the rest of the body stays still)."""
-    arm_joints = {viz.model.getJointId(kin.joint_name(a, j)) for a in kin.ARMS for j in kin.JOINTS}
+def _arm_geometries(viz, arms=kin.ARMS) -> list:
+    """The geometry objects that move with ``arms`` (the rest of the body stays still)."""
+    arm_joints = {viz.model.getJointId(kin.joint_name(a, j)) for a in arms for j in kin.JOINTS}
 
     def moves(joint):
         while joint > 0:
@@ -124,12 +171,13 @@ def _arm_geometries(viz) -> list:
     return [g for g in viz.visual_model.geometryObjects if moves(g.parentJoint)]
 
 
-def _pose_arms(viz, frame, arm_q: dict) -> None:
-    """Key the arms' link transforms for one animation frame (Pinocchio placements)."""
+def _pose_arms(viz, frame, arm_q: dict, moving=None) -> None:
+    """Key the arms' link transforms for one animation frame (Pinocchio placements); only
+    those of the geometries ``moving`` if given (all that move with an arm otherwise)."""
     import pinocchio as pin
     pin.forwardKinematics(viz.model, viz.data, kin.full_configuration(arm_q))
     pin.updateGeometryPlacements(viz.model, viz.data, viz.visual_model, viz.visual_data)
-    for geom in viz._moving:
+    for geom in viz._moving if moving is None else moving:
         name = viz.getViewerNodeName(geom, pin.GeometryType.VISUAL)
         placement = viz.visual_data.oMg[viz.visual_model.getGeometryId(geom.name)]
         frame[name].set_transform(placement.homogeneous)
@@ -208,14 +256,27 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
             for f, visible in ((0, False), (touch, True)):
                 with anim.at_frame(group["switched_on"], f) as fr:
                     fr.set_property("visible", "boolean", visible)
-        qs = list(trial.q_trajectory) + [trial.q_trajectory[-1]] * PAUSE_FRAMES
-        for j in list(range(0, len(qs), STRIDE)) + [len(qs) - 1]:
-            with anim.at_frame(viewer, starts[i] + j) as fr:
-                _pose_arms(viz, fr, {**at_rest, kin.ARMS[trial.arm]: qs[j]})
-                _pose_chain(fr, kin.both_arms_points(trial.arm, qs[j], scene.home)[trial.arm])
+        _key_trial(anim, viewer, viz, trial, starts[i], at_rest, scene)
     viz.display(kin.full_configuration(at_rest))
     viewer.set_animation(anim, play=True, repetitions=0)
     return total
+
+
+def _key_trial(anim, viewer, viz, trial: ReplayedTrial, start: int, at_rest: dict,
+               scene: Scene) -> None:
+    """Key one trial's frames from ``start``: the acting arm and its chain every
+    :data:`STRIDE` steps, held through the pause; the arm at rest at the trial's first and
+    last frames only (it does not move in between)."""
+    acting = kin.ARMS[trial.arm]
+    q = list(trial.q_trajectory)
+    last = len(q) + PAUSE_FRAMES - 1
+    keyed = sorted(set(range(0, len(q), STRIDE)) | {len(q) - 1, last})
+    for j in keyed:
+        angles = q[min(j, len(q) - 1)]
+        with anim.at_frame(viewer, start + j) as fr:
+            _pose_arms(viz, fr, {**at_rest, acting: angles},
+                       moving=None if j in (0, last) else viz._moving_of[acting])
+            _pose_chain(fr, kin.both_arms_points(trial.arm, angles, scene.home)[trial.arm])
 
 
 class NumberedIds:
@@ -244,10 +305,14 @@ def numbered_meshcat_ids():
         meshcat.geometry.uuid = saved
 
 
-def replay_html(trials: list[ReplayedTrial], scene: Scene) -> str:
+def replay_html(trials: list[ReplayedTrial], scene: Scene, header=(),
+                title: str = "C-GRAIL replay") -> str:
     """One self-contained HTML page (meshcat viewer inlined) playing the trials; the same
-    trials give the same bytes."""
+    trials give the same bytes. ``header``: lines the legend prints above the trials (what
+    is compared, how the contexts were chosen, whether the states were checked). The trial
+    playing is marked in the legend and named in a caption above the view."""
     import html
+    import json
 
     import meshcat
     from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
@@ -259,19 +324,29 @@ def replay_html(trials: list[ReplayedTrial], scene: Scene) -> str:
         viewer_js = f.read()
     commands = "".join(create_command(c) for c in window.commands)
     t = 0.0
-    items = []
+    items, starts, captions = [], [], []
     for i, trial in enumerate(trials):
         length = (len(trial.q_trajectory) + PAUSE_FRAMES) / FPS
+        starts.append(int(round(t * FPS)))
+        said = "; ".join(p for p in (trial.system, trial.stage) if p)
         items.append(f'<li data-trial="{i}">{t:.1f}-{t + length:.1f} s: '
-                     f"{html.escape(trial.label())}</li>")
+                     + (f"<b>{html.escape(said)}</b>: " if said else "")
+                     + f"{html.escape(trial.label())}"
+                     + (f" <i>({html.escape(trial.note)})</i>" if trial.note else "") + "</li>")
+        captions.append("\n".join(p for p in (trial.caption(), trial.note, trial.detail) if p))
         t += length
+    heading = "".join(f"<div>{html.escape(line)}</div>" for line in header)
     return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>C-GRAIL replay</title>
-<style>body {{margin: 0}} #meshcat-pane {{width: 100vw; height: 100vh; overflow: hidden}}
-#legend {{position: absolute; left: 8px; bottom: 8px; background: rgba(255,255,255,.85);
-font: 12px sans-serif; padding: 4px 8px; max-height: 40vh; overflow: auto}}</style></head>
+<html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body {{margin: 0; overflow: hidden}} #meshcat-pane {{width: 100vw; height: 100vh; overflow: hidden}}
+#legend {{position: absolute; left: 8px; bottom: 8px; right: 8px; background: rgba(255,255,255,.85);
+font: 15px sans-serif; padding: 4px 8px; max-height: 30vh; overflow: auto}}
+#legend ol {{margin: 2px 0; padding-left: 2.2em}} #legend li.now {{background: #ffe680; font-weight: bold}}
+#caption {{position: absolute; left: 8px; top: 8px; right: 260px; font: bold 22px sans-serif;
+background: rgba(255,255,255,.85); padding: 4px 10px; white-space: pre-line}}</style></head>
 <body><div id="meshcat-pane"></div>
-<div id="legend" data-frames="{total}"><b>C-GRAIL replay ({len(trials)} trials, {FPS} frames/s)</b>
+<div id="caption"></div>
+<div id="legend" data-frames="{total}" data-now="-1" data-frame="-1"><b>{html.escape(title)} ({len(trials)} trials, {FPS} frames/s)</b>{heading}
 <ol start="0">{"".join(items)}</ol></div>
 <script>{viewer_js}</script>
 <script>
@@ -279,6 +354,45 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 viewer.set_property(["Background"], "top_color", [1, 1, 1]);
 viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
 {commands}
+</script>
+<script>
+// The trial playing now: marked in the legend (data-now, li.now) and named in the caption.
+(function () {{
+  var starts = {json.dumps(starts)}, captions = {json.dumps(captions)}, fps = {FPS};
+  var legend = document.getElementById("legend"), caption = document.getElementById("caption");
+  var items = legend.querySelectorAll("li"), shown = -1;
+  // A trial's line, clicked, plays from that trial; #trial=N in the address opens there.
+  // Each node's clip plays once and holds its last key, so the time is the latest clip's
+  // (as meshcat's own time slider reads it), and a seek restarts every clip there.
+  function seek(i) {{
+    viewer.animator.actions.forEach(function (a) {{
+      a.reset(); a.play(); a.time = Math.min(starts[i] / fps, a.getClip().duration); }});
+    viewer.animator.mixer.update(0);
+    viewer.animator.playing = true;
+  }}
+  items.forEach(function (li, i) {{ li.style.cursor = "pointer"; li.onclick = function () {{ seek(i); }}; }});
+  var asked = /trial=(\d+)/.exec(window.location.hash), pending = -1;
+  if (asked && +asked[1] < starts.length) pending = +asked[1];
+  function mark() {{
+    var actions = viewer.animator ? viewer.animator.actions : [];
+    if (pending >= 0 && actions.length) {{ seek(pending); pending = -1; }}
+    var time = actions.reduce(function (t, a) {{ return Math.max(t, a.time); }}, 0);
+    var frame = Math.floor(time * fps + 1e-6), now = 0;
+    while (now + 1 < starts.length && starts[now + 1] <= frame) now++;
+    legend.dataset.frame = frame;
+    if (now !== shown) {{
+      if (shown >= 0) items[shown].className = "";
+      items[now].className = "now";
+      legend.dataset.now = now;
+      legend.dataset.seen = (legend.dataset.seen ? legend.dataset.seen + "," : "") + now;
+      caption.textContent = now + ". " + captions[now];
+      legend.scrollTop = Math.max(0, items[now].offsetTop - legend.clientHeight / 2);
+      shown = now;
+    }}
+    requestAnimationFrame(mark);
+  }}
+  mark();
+}})();
 </script></body></html>
 """
 
@@ -461,10 +575,19 @@ def main(argv=None) -> int:
                    "exists and differs (a committed one, for the reference runs); only a "
                    "replay of this tool is ever replaced")
     p.add_argument("--live", action="store_true", help="stream to a live meshcat viewer instead")
+    p.add_argument("--systems", help="a comparison: two or more systems of RESULTS (e.g. "
+                   "bandit,c_grail), their final agents in the same contexts, chosen where "
+                   "their held-out outcomes differ")
+    p.add_argument("--at", help="stages: the agent of --system after these trials (e.g. "
+                   "1000,5000,50000), rebuilt by rerunning the seed")
+    p.add_argument("--split", type=int, metavar="GOAL", help="with or without --at: goal GOAL's "
+                   "(1 left, 2 centre, 3 right) first split, its context before and after")
     args = p.parse_args(argv)
     if not 1 <= args.trials_per_goal <= MAX_TRIALS_PER_GOAL:
         return say(f"error: --trials-per-goal must be 1 to {MAX_TRIALS_PER_GOAL} (each trial "
                    f"adds 0.3-1 MB to the HTML), got {args.trials_per_goal:,}", 2)
+    if args.systems is not None or args.at is not None or args.split is not None:
+        return scenes_main(args)
     if not os.path.isdir(args.results):
         return say(f"error: RESULTS {args.results} is not a folder (a results folder of "
                    "run_paper.py)", 2)
@@ -498,6 +621,100 @@ def main(argv=None) -> int:
         return say(f"error: {exc}", 2)
     print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")
     return 0
+
+
+def scenes_main(args) -> int:
+    """replay.py --systems / --at / --split (harness/replay_scenes.py): a comparison, or
+    stages and a split, written as one HTML file like the final agent's replay."""
+    from harness import replay_scenes as rs
+    try:
+        return _scenes(args, rs)
+    except (CheckpointError, ResultsError) as exc:
+        print(f"replay.py: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _scenes(args, rs) -> int:
+    def refuse(message):
+        raise rs.ReplayInputError(message)
+    if not os.path.isdir(args.results):
+        refuse(f"RESULTS {args.results} is not a folder (a results folder of run_paper.py)")
+    if args.systems is not None and (args.at is not None or args.split is not None):
+        refuse("--systems compares final agents; --at and --split replay one run (--system): "
+               "choose one")
+    if args.live:
+        refuse("--live plays the final agent's replay only; write --systems, --at or --split "
+               "to an HTML file")
+    if not 1 <= args.trials_per_goal <= 10:
+        refuse("--trials-per-goal must be 1 to 10 with --systems, --at or --split")
+    exp = run_paper.results_folder(args.results)
+    if args.systems is not None:
+        systems = rs.parse_systems(args.systems)
+        for system in systems:
+            check_run_is_held(args.results, system, args.seed)
+            if not os.path.exists(ex.final_path(args.results, system, args.seed)):
+                refuse(f"{system} seed {args.seed} has not finished in {args.results} (no "
+                       "final.json): a comparison replays final agents")
+        name = f"replay-{'-vs-'.join(systems)}-seed{args.seed}.html"
+    else:
+        check_run_is_held(args.results, args.system, args.seed)
+        stages = rs.parse_stages(args.at) if args.at is not None else [exp.trials]
+        rs.check_stages(stages, exp.trials)
+        if args.split is not None:
+            rs.check_split(args.results, args.system, args.seed, args.split)
+        if stages[-1] == exp.trials and not os.path.exists(
+                ex.final_path(args.results, args.system, args.seed)):
+            refuse(f"{args.system} seed {args.seed} has not finished in {args.results} (no "
+                   "final.json to check the rerun against)")
+        name = (f"replay-{args.system}-seed{args.seed}"
+                + (f"-at{'-'.join(map(str, stages))}" if args.at is not None else "")
+                + (f"-split{args.split}" if args.split is not None else "") + ".html")
+    out = args.out or os.path.join(args.results, name)
+    if out_problem(out):                 # before anything is computed, as the final agent's
+        refuse(out_problem(out))
+    if args.systems is not None:
+        agents = {}
+        for system in systems:
+            print(f"{system} seed {args.seed}: its final agent")
+            agents[system] = _final_agent(args.results, system, args.seed, rs)
+        trials, header = rs.comparison(agents, args.replay_seed, args.trials_per_goal,
+                                       {s: rs.final_rates(args.results, s, args.seed) for s in systems})
+        title = f"{' vs '.join(rs.system_name(s) for s in systems)}: the same contexts"
+        scene = agents[systems[0]].scene
+    else:
+        print(f"{args.system} seed {args.seed}: rerunning the seed to trial {stages[-1]:,} "
+              f"(about {stages[-1] * MS_PER_TRIAL / 1e3:.0f} s on one core)")
+        target = None if args.split is None else args.split - 1
+        run = rs.rerun(args.results, args.system, args.seed, stages[-1], target, keep=tuple(stages))
+        trials, header = [], []
+        rates = rs.final_rates(args.results, args.system, args.seed) if run["checked"] else {}
+        if args.at is not None or args.split is None:
+            trials, header = rs.stages(run, args.system, stages, args.replay_seed,
+                                       args.trials_per_goal, rates)
+        if args.split is not None:
+            more, lines = rs.split(run, args.system, target, stages[-1], args.replay_seed, rates)
+            trials, header = trials + more, header + lines
+            if args.at is None:
+                header.append(rs.checked_words(stages, run))
+        title = f"{rs.system_name(args.system)} seed {args.seed}: " + (
+            "stages" if args.split is None else "stages and a split" if args.at else "a split")
+        scene = run["agents"][stages[-1]].scene
+    if not trials:
+        refuse("no trial to replay: the agents know no common goal")
+    done = write_replay(out, replay_html(trials, scene, header, title), overwrite=args.overwrite)
+    print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")
+    return 0
+
+
+def _final_agent(folder: str, system: str, seed: int, rs):
+    """A finished run's final agent: its checkpoint if present (checked against final.json),
+    else the seed rerun to the end (checked the same way, nothing written)."""
+    if os.path.exists(ex.checkpoint_path(folder, system, seed)):
+        return verified_agent(folder, system, seed)
+    trials = ex.Experiment.load(folder).trials
+    print(f"  no checkpoint (not committed): rerunning the seed, {trials:,} trials, about "
+          f"{trials * MS_PER_TRIAL / 1e3:.0f} s on one core; checked against final.json")
+    return rs.rerun(folder, system, seed, trials)["agents"][trials]
 
 
 if __name__ == "__main__":

@@ -297,3 +297,286 @@ def test_live_ends_cleanly_and_names_a_server_that_does_not_answer(replay_file, 
     err = capsys.readouterr().err
     assert err == ("replay.py: error: --live: the meshcat server it starts on 127.0.0.1 (is the "
                    "loopback network up?) did not answer within 0.5 s\n")
+
+
+def _track_at(tracks, name, frame):
+    """A track's value at ``frame`` as three.js plays it: linear between keys (spherical for
+    a quaternion), held before the first key and after the last."""
+    track = next(t for t in tracks if t["name"] == name)
+    times = np.array([k["time"] for k in track["keys"]], dtype=float)
+    values = np.array([k["value"] for k in track["keys"]], dtype=float)
+    i = int(np.searchsorted(times, frame, side="right"))
+    if i == 0 or i == len(times):
+        return values[min(i, len(times) - 1)]
+    t = (frame - times[i - 1]) / (times[i] - times[i - 1])
+    a, b = values[i - 1], values[i]
+    if name != ".quaternion":
+        return (1 - t) * a + t * b
+    b = b if a @ b >= 0 else -b                              # slerp, the short way
+    angle = np.arccos(np.clip(a @ b, -1.0, 1.0))
+    if angle < 1e-9:
+        return a
+    return (np.sin((1 - t) * angle) * a + np.sin(t * angle) * b) / np.sin(angle)
+
+
+def _sent_placements(text, frames):
+    """{frame: {link mesh: the 4x4 placement the replay's animation gives it}}."""
+    import pinocchio as pin
+    clips = next(c for c in commands(text) if c["type"] == "set_animation")["animations"]
+    out = {}
+    for frame in frames:
+        out[frame] = {}
+        for a in clips:
+            name = a["path"].rsplit("/", 1)[-1]
+            if "/icub/visuals/" not in a["path"]:
+                continue
+            x, y, z, w = _track_at(a["clip"]["tracks"], ".quaternion", frame)
+            m = np.eye(4)
+            m[:3, :3] = pin.Quaternion(w, x, y, z).normalized().matrix()
+            m[:3, 3] = _track_at(a["clip"]["tracks"], ".position", frame)
+            out[frame][name] = m
+    return out
+
+
+def _posture_at(trials, frame):
+    """(acting arm, its joint angles) at an animation frame of the replay of ``trials``."""
+    start = 0
+    for trial in trials:
+        length = len(trial.q_trajectory) + replay.PAUSE_FRAMES
+        if frame < start + length:
+            step = min(frame - start, len(trial.q_trajectory) - 1)
+            return trial.arm, trial.q_trajectory[step]
+        start += length
+    raise IndexError(frame)
+
+
+ARM_LINKS = ("upper_arm_0", "forearm_0", "hand_0")
+
+
+def test_the_reaching_arms_meshes_sit_where_the_kinematics_puts_its_links(replay_file):
+    """The meshes of example-robot-data's iCub are COLLADA files tagged Y_UP that the URDF
+    places as z-up: drawn as written (Pinocchio's and three.js's loaders), each stood a
+    quarter turn off its link, the upper arm and the forearm across the chain (up to 15 cm
+    off it). For sampled frames, between keys too, the placement the replay's animation
+    gives each link of the acting arm is the forward kinematics of the posture then
+    (Pinocchio, the URDF's placement of the mesh turned z-up), within 1 mm over the mesh;
+    and each mesh lies along the arm's chain (its long axis within 10 degrees of it)."""
+    import pinocchio as pin
+
+    import kinematics as kin
+    html, trials = replay_file
+    total = sum(len(t.q_trajectory) + replay.PAUSE_FRAMES for t in trials)
+    frames = sorted(set(np.linspace(0, total - 1, 23).astype(int).tolist()) | {1, 3, 5})
+    sent = _sent_placements(html.read_text(), frames)
+    model, _ = kin.full_model()
+    data = model.createData()
+    urdf, _, package_dir = kin.icub_paths()
+    geoms = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.COLLISION, package_dirs=[package_dir])
+    z_up = pin.SE3(pin.utils.rotate("x", np.pi / 2), np.zeros(3))      # Y_UP file -> z-up
+    worst = turned = 0.0
+    for frame in frames:
+        arm, q = _posture_at(trials, frame)
+        side = kin.ARMS[arm]
+        pin.forwardKinematics(model, data, kin.full_configuration({side: q}))
+        points = kin.arm_points(side, q)
+        for link, (a, b) in zip(ARM_LINKS, ((2, 3), (3, 4), (3, 4))):
+            geom = geoms.geometryObjects[geoms.getGeometryId(f"{side[0]}_{link}")]
+            expected = (data.oMi[geom.parentJoint] * geom.placement * z_up).homogeneous
+            vertices = np.c_[np.array(geom.geometry.vertices()), np.ones(geom.geometry.num_vertices)]
+            placed = vertices @ sent[frame][f"{side[0]}_{link}"].T
+            worst = max(worst, np.abs(placed - vertices @ expected.T)[:, :3].max())
+            if link != "hand_0":          # the upper arm and the forearm: long along local z
+                z = vertices[:, 2]
+                axis = (placed[z > z.max() - 0.01, :3].mean(axis=0)      # cap to cap
+                        - placed[z < z.min() + 0.01, :3].mean(axis=0))
+                chain = points[b] - points[a]
+                cosine = abs(axis @ chain) / np.linalg.norm(axis) / np.linalg.norm(chain)
+                turned = max(turned, np.degrees(np.arccos(min(cosine, 1.0))))
+    assert worst < 1e-3 and turned < 10, (f"a mesh up to {worst * 1e3:.1f} mm off the "
+                                          f"kinematics, turned {turned:.0f} degrees off the chain")
+
+
+# --------------------------------------------------------------------------- issue 35's scenes
+COMMITTED = {"comparison": os.path.join(ROOT, "results", "sealed", "replay-bandit-vs-c_grail-seed0.html"),
+             "stages": os.path.join(ROOT, "results", "sealed", "replay-c_grail-seed0-at1000-5000-50000-split2.html")}
+
+
+def _tree_digest(folder):
+    """sha256 of every file under ``folder`` (name and bytes): what a refusal must not touch."""
+    import hashlib
+    h = hashlib.sha256()
+    for base, dirs, files in sorted(os.walk(folder)):
+        dirs.sort()
+        for name in sorted(files):
+            path = os.path.join(base, name)
+            h.update(os.path.relpath(path, folder).encode())
+            with open(path, "rb") as f:
+                h.update(f.read())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--systems", "bandit,c_grail"], "holds no system bandit: it holds c_grail"),
+    (["--systems", "c_grail"], "name two or more different systems"),
+    (["--at", "0"], "--at 0: 0 is not a positive trial count"),
+    (["--at", "-5"], "--at -5: -5 is not a positive trial count"),
+    (["--at", "50,abc"], "--at 50,abc: 'abc' is not a trial count"),
+    (["--at", "151"], "--at 151: beyond the run's 150 trials"),
+    (["--at", "100,100"], "a stage given more than once"),
+    (["--split", "4"], "--split 4: a goal is 1, 2 or 3"),
+    (["--systems", "c_grail,c_grail"], "name two or more different systems"),
+    (["--systems", "c_grail,bandit", "--at", "50"], "choose one"),
+    (["--at", "50", "--live"], "--live plays the final agent's replay only"),
+    (["--at", "100", "--split", "1"], "--split 1: goal 1 (left) first split at trial 103, after "
+                                      "the last stage (100)"),
+])
+def test_scene_options_name_what_is_wrong_in_one_line_and_write_nothing(replay_file, args, says, capsys):
+    folder = str(replay_file[0].parent)
+    before = _tree_digest(folder)
+    assert replay.main([folder, *args]) == 2
+    err = capsys.readouterr().err
+    assert says in err, err
+    assert err.count("\n") == 1 and err.startswith("replay.py: error: ") and "Traceback" not in err
+    assert _tree_digest(folder) == before
+
+
+def test_a_split_that_never_happened_is_refused_before_any_rerun(replay_file, capsys):
+    """The run's final.json says which goals split (their ucf): a goal whose ucf stayed
+    blank, or a goal never discovered, is named in one line."""
+    import json
+    folder = replay_file[0].parent
+    final = json.loads((folder / "runs" / "c_grail-seed0" / "final.json").read_text())
+    blank = [g["target"] for g in final["goals"] if not g["ucf"]]
+    absent = [t for t in range(3) if t not in {g["target"] for g in final["goals"]}]
+    assert blank or absent, "every goal split within 150 trials: choose another fixture run"
+    goal = (blank or absent)[0] + 1
+    assert replay.main([str(folder), "--split", str(goal)]) == 2
+    err = capsys.readouterr().err
+    assert f"--split {goal}: goal {goal} " in err and ("never split" in err or "never discovered" in err)
+    assert err.count("\n") == 1
+
+
+def test_the_committed_folder_refuses_a_missing_system_and_a_stage_past_its_end(capsys):
+    folder = os.path.join(ROOT, "results", "sealed")
+    before = _tree_digest(folder)
+    for args, says in ((["--systems", "bandit,foo"], "holds no system foo: it holds bandit"),
+                       (["--at", "1000,60000"], "--at 60,000: beyond the run's 50,000 trials"),
+                       (["--system", "bandit", "--split", "1"], "the Bandit detects no context")):
+        assert replay.main([folder, *args]) == 2
+        err = capsys.readouterr().err
+        assert says in err and err.count("\n") == 1, err
+    assert _tree_digest(folder) == before
+
+
+def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_replaced(
+        replay_file, tmp_path, capsys):
+    """--at replays the rerun agent at each stage in the same contexts; a rerun that stops
+    before the run's end says it is not checked; one that reaches it is checked against
+    final.json (an edited final.json is refused). The default file is never replaced
+    unasked."""
+    from harness import replay_scenes
+    folder = tmp_path / "res"
+    shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    early = replay_scenes.rerun(str(folder), "c_grail", 0, 100, keep=(60, 100))
+    assert not early["checked"] and sorted(early["agents"]) == [60, 100]
+    trials, header = replay_scenes.stages(early, "c_grail", [60, 100], 0, 1)
+    assert "before the run's end (150): not checked against final.json" in header[-1]
+    assert {t.stage for t in trials} == {"after 60 trials", "after 100 trials"}
+    assert replay.main([str(folder), "--at", "60,150", "--split", "1", "--trials-per-goal", "1"]) == 0
+    default = folder / "replay-c_grail-seed0-at60-150-split1.html"
+    text = default.read_text()
+    assert "the run&#x27;s end checked against final.json" in text
+    assert "after 150 trials (the run&#x27;s end)" in text
+    import html as html_text
+    labels = re.findall(r'<li data-trial="\d+">[^:]*s: <b>([^<]*)</b>: ([^<]*)', html_text.unescape(text))
+    # the same contexts at each stage: the trials come in pairs, 60 then 150, same goal and boxes
+    contexts = [label.split(";")[0:2] for _, label in labels]
+    assert [stage for stage, _ in labels][:2] == ["C-GRAIL; after 60 trials",
+                                                   "C-GRAIL; after 150 trials (the run's end)"]
+    assert contexts[0] == contexts[1]
+    # the split: seed 0's first 150 trials are the reference run's, whose goal 1 split at 103
+    assert ("at trial 103 the smart context detector added the left box of goal 1 to the "
+            "goal&#x27;s context") in text
+    assert [stage for stage, _ in labels][-2:] == ["C-GRAIL; after 102 trials", "C-GRAIL; after 150 trials"]
+    assert "(before the split at trial 103: the parent context&#x27;s expert" in text
+    assert "(after the split at trial 103: the new context&#x27;s expert" in text
+    committed = replay.REPLAY_MARK.decode() + " an older replay someone committed"
+    default.write_text(committed)
+    assert replay.main([str(folder), "--at", "60,150", "--split", "1", "--trials-per-goal", "1"]) == 2
+    assert "exists and this replay differs" in capsys.readouterr().err
+    assert default.read_text() == committed
+    default.write_text("not a replay")          # not even --overwrite replaces what is no replay
+    assert replay.main([str(folder), "--at", "60,150", "--split", "1", "--trials-per-goal", "1",
+                        "--overwrite"]) == 2
+    assert "is not a replay of replay.py" in capsys.readouterr().err
+    assert default.read_text() == "not a replay"
+    final = folder / "runs" / "c_grail-seed0" / "final.json"
+    final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
+    assert replay.main([str(folder), "--at", "150", "--out", str(tmp_path / "x.html")]) == 2
+    err = capsys.readouterr().err
+    assert "rerun differs" in err and "log_sha256" in err and err.count("\n") == 1
+    assert not (tmp_path / "x.html").exists()
+
+
+def _chromium_or_skip():
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing: .ci/run installs it")
+        pytest.skip("no chromium here (Debian package 'chromium')")
+    return chromium
+
+
+def _chromium(page, budget_ms, screenshot=None, size="1280,720"):
+    """Headless Chromium on ``page`` for ``budget_ms`` of virtual time, one browser start:
+    the page's DOM then (returned), and a screenshot to ``screenshot`` if given."""
+    chromium = _chromium_or_skip()
+    with tempfile.TemporaryDirectory() as profile:
+        run = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                              "--no-first-run", "--disable-background-networking",
+                              "--disable-component-update", "--disable-sync",
+                              "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
+                              f"--window-size={size}", f"--virtual-time-budget={budget_ms}",
+                              *([f"--screenshot={screenshot}"] if screenshot else []), "--dump-dom",
+                              f"file://{page}"], capture_output=True, text=True, timeout=180, check=True)
+    return run.stdout
+
+
+def _trial_times(text):
+    """The legend's (start, end) seconds of each trial."""
+    return [(float(a), float(b)) for a, b in re.findall(r'<li data-trial="\d+"[^>]*>([\d.]+)-([\d.]+) s:', text)]
+
+
+@pytest.mark.parametrize("kind", sorted(COMMITTED))
+def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, tmp_path):
+    """Each committed replay (issue 35) is self-contained and under 5 MB; in Chromium it
+    draws the targets in front of the robot, its frames advance, and the legend marks the
+    trial playing (li.now, data-now) and the caption names it."""
+    import html as html_text
+    page = COMMITTED[kind]
+    assert os.path.getsize(page) <= 5e6
+    text = open(page, encoding="utf-8").read()
+    assert not re.search(r"<script[^>]+src=", text) and not re.search(r"https?://", text.split("<script>")[0])
+    times = _trial_times(text)
+    assert len(times) >= 4
+    # opened at the second trial (#trial=1): the mark is there, and the frames advance from it
+    shot = tmp_path / "shot.png"
+    dom = _chromium(f"{page}#trial=1", 2000, screenshot=shot)
+    legend = re.search(r'<div id="legend"([^>]*)>', dom).group(1)
+    attrs = dict(re.findall(r'data-(\w+)="([^"]*)"', legend))
+    frame, now = int(attrs["frame"]), int(attrs["now"])
+    seen = attrs["seen"].split(",")                         # "0" first if the seek waited
+    assert now >= 1 and seen[seen.index("1"):] == [str(i) for i in range(1, now + 1)], attrs
+    assert frame > round(times[1][0] * replay.FPS)           # played on from the trial's start
+    assert times[now][0] - 0.05 <= frame / replay.FPS < times[now][1] + 0.05   # legend: 0.1 s
+    marked = re.findall(r'<li data-trial="(\d+)"[^>]*class="now"[^>]*>([^<]*)', dom)
+    assert [int(m[0]) for m in marked] == [now]
+    caption = html_text.unescape(re.search(r'<div id="caption">([^<]*)', dom).group(1))
+    assert caption.startswith(f"{now}. ") and "goal " in caption and " arm: " in caption
+    import matplotlib.image as mpimg
+    image = (mpimg.imread(shot)[..., :3] * 255).astype(int)
+    red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
+    blue = (image[..., 2] > 150) & (image[..., 0] < 170) & (image[..., 2] - image[..., 0] > 40)
+    assert red.sum() > 300 and blue.sum() > 300           # the targets and the robot drawn
+    rows = np.nonzero(red)[0]
+    assert rows.mean() < 0.5 * image.shape[0]             # the targets in front, up in view
