@@ -14,8 +14,9 @@
 # %% [markdown]
 # # C-GRAIL in pictures: a tutorial
 #
-# <img src="replay_screenshot.png" width="480" alt="the simulated iCub reaching for its three
-# target spheres and their boxes (the meshcat replay of a trained C-GRAIL)">
+# <img src="replay_comparison.png" width="480" alt="the simulated iCub reaching for its three
+# target spheres and their boxes (the meshcat replay of the Bandit and C-GRAIL in the same
+# contexts)">
 #
 # A simulated iCub with two 4-DoF arms learns, on its own, to touch three spheres. It
 # discovers each sphere as a goal when a touch lights it, chooses which goal to practise by
@@ -24,6 +25,10 @@
 # expert per goal, whatever the boxes) is to notice when a box made a competent skill fail
 # and learn a new expert for that goal and context, and to start such experts from the
 # goal's competent ones (transfer), so that it masters every context a blind skill cannot.
+#
+# Watch it: [Bandit vs C-GRAIL in the same contexts](../results/sealed/replay-bandit-vs-c_grail-seed0.html)
+# and [one agent at 1,000, 5,000 and 50,000 trials, with goal 2's first split](../results/sealed/replay-c_grail-seed0-at1000-5000-50000-split2.html)
+# ([screenshot](replay_stages.png)).
 #
 # The whole agent, as a three-line program (`cgrail.py`, Algorithm 1 of the paper):
 
