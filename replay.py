@@ -22,7 +22,6 @@ import os
 import signal
 import sys
 import threading
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,6 +29,8 @@ import kinematics as kin
 import run_paper
 from harness import experiment as ex
 from harness import reachability
+from harness import replay_scenes as rs
+from harness.replay_scenes import ReplayedTrial
 from harness.experiment import CheckpointError, ResultsError, held_out_trials, load_agent
 from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
 
@@ -43,35 +44,6 @@ COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46, "chain": 0x
            "scoop": 0xF0C814}
 HIDDEN_PARTS = ("head_0",)  # the robot's head, in front of the camera once drawn upright
 LINK_RADIUS = 0.007        # m: the reaching arm's chain, drawn over the robot's meshes
-
-
-@dataclass
-class ReplayedTrial:
-    goal_target: int
-    phi: np.ndarray           # the trial's contextual features (which boxes are present)
-    arm: int
-    outcome: str
-    touched: int
-    q_trajectory: np.ndarray
-    system: str = ""          # what the legend names beside the trial (harness/replay_scenes.py)
-    stage: str = ""           # "after 5,000 trials"
-    note: str = ""            # "before the split at trial 1,234: the parent context's expert"
-    detail: str = ""          # said in the caption only (the held-out rate in final.json)
-
-    def caption(self) -> str:
-        """The trial as the on-screen caption says it while it plays: system, stage, goal,
-        boxes in words, arm, outcome."""
-        return " \u00b7 ".join(part for part in (self.system, self.stage, self.label()) if part)
-
-    def label(self) -> str:
-        """The trial in words: its goal and that goal's own boxes present, then each other
-        goal's boxes present, the arm and the outcome."""
-        t = self.goal_target
-        boxes = [tuple(int(b) for b in self.phi[3 * g:3 * g + 3]) for g in range(N_TARGETS)]
-        others = [f"goal {g + 1}: {reachability.boxes_in_words(boxes[g])}"
-                  for g in range(N_TARGETS) if g != t and any(boxes[g])]
-        return (f"goal {t + 1} ({TARGET_NAMES[t]}), {reachability.boxes_in_words(boxes[t])}; "
-                f"{'; '.join(others) or 'no other box'}; {kin.ARMS[self.arm]} arm: {self.outcome}")
 
 
 def replay_trials(agent, rng: np.random.Generator, trials_per_goal: int) -> list[ReplayedTrial]:
@@ -626,7 +598,6 @@ def main(argv=None) -> int:
 def scenes_main(args) -> int:
     """replay.py --systems / --at / --split (harness/replay_scenes.py): a comparison, or
     stages and a split, written as one HTML file like the final agent's replay."""
-    from harness import replay_scenes as rs
     try:
         return _scenes(args, rs)
     except (CheckpointError, ResultsError) as exc:

@@ -18,19 +18,51 @@ from __future__ import annotations
 
 import copy
 import hashlib
+from dataclasses import dataclass
 
 import numpy as np
 
+import kinematics as kin
 from cgrail import CM, GM
 from harness import experiment as ex
 from harness import reachability
 from harness.experiment import ResultsError
-from scene import TARGET_NAMES
+from scene import N_TARGETS, TARGET_NAMES
 
 NAMES = {"c_grail": "C-GRAIL", "bandit": "Bandit", "smart_c_bandit": "Smart C-Bandit",
          "c_transfer": "C-Transfer"}
 CANDIDATES_PER_GOAL = 60       # contexts drawn per goal for a comparison, before the choice
 SNAPSHOT_EVERY = 500           # a rerun keeps its state this often (a split's "before")
+
+
+@dataclass
+class ReplayedTrial:
+    goal_target: int
+    phi: np.ndarray           # the trial's contextual features (which boxes are present)
+    arm: int
+    outcome: str
+    touched: int
+    q_trajectory: np.ndarray
+    system: str = ""          # what the legend names beside the trial (harness/replay_scenes.py)
+    stage: str = ""           # "after 5,000 trials"
+    note: str = ""            # "before the split at trial 1,234: the parent context's expert"
+    detail: str = ""          # said in the caption only (the held-out rate in final.json)
+
+    def caption(self) -> str:
+        """The trial as the on-screen caption says it while it plays: system, stage, goal,
+        boxes in words, arm, outcome."""
+        return " \u00b7 ".join(part for part in (self.system, self.stage, self.label()) if part)
+
+    def label(self) -> str:
+        """The trial in words: its goal and that goal's own boxes present, then each other
+        goal's boxes present, the arm and the outcome."""
+        t = self.goal_target
+        boxes = [tuple(int(b) for b in self.phi[3 * g:3 * g + 3]) for g in range(N_TARGETS)]
+        others = [f"goal {g + 1}: {reachability.boxes_in_words(boxes[g])}"
+                  for g in range(N_TARGETS) if g != t and any(boxes[g])]
+        return (f"goal {t + 1} ({TARGET_NAMES[t]}), {reachability.boxes_in_words(boxes[t])}; "
+                f"{'; '.join(others) or 'no other box'}; {kin.ARMS[self.arm]} arm: {self.outcome}")
+
 
 
 class ReplayInputError(ResultsError):
@@ -154,7 +186,6 @@ def attempt(agent, target: int, phi: np.ndarray, noise_seed, expert=None):
     """One held-out attempt (learning off, the agent untouched) at goal ``target`` in context
     ``phi``, with the expert the selector values most (or ``expert``), the exploration noise
     from ``noise_seed``: a ReplayedTrial, or None if the agent does not know that goal."""
-    from replay import ReplayedTrial
     goal = next((g for g in agent.known_goals if g.target == target), None)
     if goal is None:
         return None
