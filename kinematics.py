@@ -166,8 +166,7 @@ def arm_points(arm: str, q) -> np.ndarray:
     """Forward kinematics: the world positions of ``arm``'s 4 joints and its scoop point at
     joint angles ``q``, a (5, 3) array (Pinocchio's ``forwardKinematics``; the other arm's
     angles do not move this one)."""
-    model, data, scoop = _forward_kinematics(arm, q)
-    joints = _arm_model(ARMS[check_arm(arm)])[3]
+    model, data, joints, scoop = _forward_kinematics(arm, q)
     return np.array([data.oMi[j].translation for j in joints]
                     + [pin.updateFramePlacement(model, data, scoop).translation])
 
@@ -175,18 +174,19 @@ def arm_points(arm: str, q) -> np.ndarray:
 def scoop_point(arm: str, q) -> np.ndarray:
     """World position of ``arm``'s scoop point at joint angles ``q``: the one point that
     touches objects."""
-    model, data, scoop = _forward_kinematics(arm, q)
+    model, data, _, scoop = _forward_kinematics(arm, q)
     return pin.updateFramePlacement(model, data, scoop).translation.copy()
 
 
 def _forward_kinematics(arm: str, q):
     """Pinocchio's forward kinematics of the reduced model with ``arm`` at ``q`` (the other
-    arm at home): (model, data holding every joint's placement, the scoop's frame id)."""
-    model, data, slots, _, scoop, configuration = _arm_model(ARMS[check_arm(arm)])
+    arm at home): (model, data holding every joint's placement, the arm's joint ids, the
+    scoop's frame id)."""
+    model, data, slots, joints, scoop, configuration = _arm_model(ARMS[check_arm(arm)])
     configuration = configuration.copy()
     configuration[slots] = check_q(q)
     pin.forwardKinematics(model, data, configuration)
-    return model, data, scoop
+    return model, data, joints, scoop
 
 
 def both_arms_points(acting_arm: int, q, home=HOME) -> list[np.ndarray]:

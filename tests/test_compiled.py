@@ -328,8 +328,9 @@ def test_an_unreadable_cache_entry_is_discarded_in_one_line_and_the_kernel_compi
     code = ("import numpy as np, compiled; from cgrail import Agent, Config; "
             "a = Agent(Config(max_steps=50), np.random.default_rng(4), engine=compiled.ENGINE); "
             "print([(r.steps, r.outcome) for r in (a.run_trial() for _ in range(3))])")
-    expected = subprocess.run([sys.executable, "-c", code], cwd=cache.ROOT, check=True,
-                              capture_output=True, text=True).stdout   # warms the cache
+    agent = Agent(Config(max_steps=50), np.random.default_rng(4), engine=compiled.ENGINE)
+    expected = str([(r.steps, r.outcome) for r in (agent.run_trial() for _ in range(3))]) + "\n"
+    # (in this process: the step loop's kernels are in the cache folder, loaded or compiled)
     shutil.copytree(numba.config.CACHE_DIR, tmp_path / "cache")
     damaged = [p for p in (tmp_path / "cache").rglob("step_loop._run_steps-*")]
     assert {p.suffix for p in damaged} == {".nbi", ".nbc"}
