@@ -20,7 +20,8 @@ def replay_file(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     run = subprocess.run([sys.executable, os.path.join(ROOT, "run_paper.py"), "--systems", "c_grail",
                           "--seeds", "1", "--trials", "150", "--checkpoint-every", "150",
-                          "--eval-every", "0", "--jobs", "1", "--no-progress", "--out", str(out)],
+                          "--eval-every", "0", "--final-eval-trials", "4", "--jobs", "1",
+                          "--no-progress", "--out", str(out)],
                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     html = out / "replay.html"

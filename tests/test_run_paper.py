@@ -15,14 +15,16 @@ import time
 import numpy as np
 import pytest
 
+import compiled
 import run_paper
 from cgrail import SYSTEMS, Agent, Config
 from harness import experiment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# A final evaluation of 4 attempts per goal: the default 1,000 took most of a tiny run.
 TINY = ["--systems", "c_grail,bandit", "--seeds", "1", "--trials", "120",
         "--checkpoint-every", "40", "--eval-every", "60", "--eval-trials", "2",
-        "--jobs", "1", "--no-progress"]
+        "--final-eval-trials", "4", "--jobs", "1", "--no-progress"]
 
 
 def cli(*args, cwd=ROOT, timeout=600):
@@ -392,7 +394,7 @@ def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
 
 
 def test_held_out_evaluation_leaves_the_agent_untouched():
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(1))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(1), engine=compiled.ENGINE)
     for _ in range(150):
         agent.run_trial()
     assert agent.known_goals
@@ -405,7 +407,8 @@ def test_held_out_evaluation_leaves_the_agent_untouched():
 def test_dask_backend_gives_results_identical_to_loky(tmp_path):
     pytest.importorskip("dask.distributed")
     args = ["--systems", "bandit,smart_c_bandit", "--seeds", "1", "--trials", "80",
-            "--checkpoint-every", "40", "--eval-every", "0", "--jobs", "2", "--no-progress"]
+            "--checkpoint-every", "40", "--eval-every", "0", "--final-eval-trials", "4",
+            "--jobs", "2", "--no-progress"]
     loky, dask = str(tmp_path / "loky"), str(tmp_path / "dask")
     assert cli(*args, "--out", loky).returncode == 0
     result = cli(*args, "--backend", "dask", "--out", dask)
@@ -420,7 +423,7 @@ def test_the_scheduling_order_names_every_system_once():
 
 
 def test_a_log_row_is_the_record_as_a_tuple():
-    agent = Agent(Config.preset("c_grail"), np.random.default_rng(2))
+    agent = Agent(Config.preset("c_grail"), np.random.default_rng(2), engine=compiled.ENGINE)
     for _ in range(30):
         record = agent.run_trial()
         assert experiment.log_row(record) == dataclasses.astuple(record)

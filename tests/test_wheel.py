@@ -103,9 +103,11 @@ def test_the_installed_run_paper_helps_and_runs_from_another_folder(installed):
     assert "--set FIELD=VALUE" in run(python, "-m", "run_paper", "--help", cwd=elsewhere)
     # The open scene: a wheel carries no results/ceilings.json, and its ceilings are the
     # quickest to compute (0.1 s; the main scene's 15 s would be what this test waits for).
+    # The plain engine: the installed package has no numba cache yet, and compiling the step
+    # loop there took 25 s (the compiled engine is held equal to it by tests/test_engines.py).
     run(python, "-m", "run_paper", "--systems", "bandit", "--seeds", "1", "--trials", "20",
         "--eval-every", "0", "--final-eval-trials", "2", "--jobs", "1", "--no-progress",
-        "--scene", "open", "--out", "res", cwd=elsewhere)
+        "--scene", "open", "--engine", "plain", "--out", "res", cwd=elsewhere)
     for name in ("experiment.json", "summary.json", "comparison.md", "fig3_performance.png",
                  os.path.join("runs", "bandit-seed0", "log.csv.gz")):
         assert (elsewhere / "res" / name).exists(), name
