@@ -504,8 +504,10 @@ def progress_bar(out: str, exp: Experiment, enabled: bool):
         bar.close()
 
 
-def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[str]:
-    """The sweep and its outputs (their paths), holding the folder's lock. On a stop signal
+def run(out: str, exp: Experiment, parallel, context, progress: bool,
+        figures: bool = True) -> list[str]:
+    """The sweep and its outputs (their paths; the figures only if ``figures``), holding the
+    folder's lock. On a stop signal
     the workers are already ended when :class:`Stopped` arrives here (joblib killed them);
     the temporary files they were writing are removed before it goes on, the lock held."""
     ex.prepare(out, exp)
@@ -519,7 +521,7 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool) -> list[st
             remove_leftovers(out, exp)
             raise
         sweep_ended = time.time()
-        paths = plots.write_outputs(out, exp)   # summary, comparison, figures
+        paths = plots.write_outputs(out, exp, figures)   # summary, comparison, figures
         ex.write_json(ex.timing_path(out), {     # for python -m harness.bench --account
             "process_started": process_started(), "sweep_started": sweep_started,
             "sweep_ended": sweep_ended, "outputs_ended": time.time(),
@@ -842,6 +844,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "tcp://HOST:PORT or HOST:PORT; with ray, ray://HOST:PORT, HOST:PORT or auto "
                    "(default: start a local cluster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true", help="write summary.json and "
+                   "comparison.md, draw no figures (python -m harness.plots results OUT draws "
+                   "them later; they take a few seconds a system)")
     p.add_argument("--engine", choices=tuple(ex.ENGINES),
                    help="what runs the agent: compiled (numba, the default) or plain (the model "
                    "as it reads, about 100x slower); the same results either way")
@@ -894,7 +899,8 @@ def main(argv=None) -> int:
             parallel, context = parallel_backend(args.backend, capped_jobs(args.jobs, unfinished),
                                                  args.scheduler)
             t0 = time.time()
-            paths = run(out, exp, parallel, context, progress=not args.no_progress)
+            paths = run(out, exp, parallel, context, progress=not args.no_progress,
+                        figures=not args.no_figures)
         except (UsageError, ResultsError, CheckpointError, ex.Diverged) as exc:
             return say(f"error: {exc}", 2)
         except Stopped as stop:
@@ -902,6 +908,8 @@ def main(argv=None) -> int:
         finally:
             getattr(context, "close", lambda: None)()       # a dask client, if any
     print(f"done in {time.time() - t0:.0f} s; {len(paths)} files in {out}")
+    if args.no_figures:
+        print(f"no figures drawn (--no-figures): python -m harness.plots results {out} draws them")
     for line in analysis.findings(ex.read_json(os.path.join(out, "summary.json")), out):
         print(line)
     return 0

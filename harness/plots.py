@@ -112,10 +112,11 @@ def results_figures(out: str, exp: Experiment, summary: dict) -> list[str]:
     return paths
 
 
-def write_outputs(out: str, exp: Experiment) -> list[str]:
-    """summary.json, comparison.md and every figure of a finished folder; their paths."""
+def write_outputs(out: str, exp: Experiment, figures: bool = True) -> list[str]:
+    """summary.json, comparison.md and (``figures``) every figure of a finished folder;
+    their paths."""
     summary, paths = analysis.write_numbers(out, exp)
-    return paths + results_figures(out, exp, summary)
+    return paths + (results_figures(out, exp, summary) if figures else [])
 
 
 def _system_panels(summary):

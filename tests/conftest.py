@@ -1,5 +1,8 @@
 import os
+import shutil
 import sys
+
+import pytest
 
 from hypothesis import settings
 
@@ -11,3 +14,27 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 settings.register_profile("project", derandomize=True, print_blob=True)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "project"))
+
+
+@pytest.fixture(scope="session")
+def made_once(tmp_path_factory):
+    """``made_once(name, make)``: a folder that ``make(folder)`` fills once per test session,
+    however many pytest-xdist workers ask for it: the first takes the lock and makes it, the
+    others wait and read it. (A module's fixture is made once per worker, and the suite's
+    costliest ones, a run or a planner's search, were made twice.) A ``make`` that fails
+    leaves the folder to the next. Tests read the folder; they copy it to change it."""
+    from harness.experiment import FileLock
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent                    # the session's folder, shared by its workers
+
+    def made(name: str, make):
+        folder, done = root / name, root / f"{name}.made"
+        with FileLock(str(root / f"{name}.lock"), f"{name} took more than 900 s", wait=900):
+            if not done.exists():
+                shutil.rmtree(folder, ignore_errors=True)
+                folder.mkdir()
+                make(folder)
+                done.touch()
+        return folder
+    return made

@@ -18,6 +18,7 @@ attempt differed (docs/design.md, "Two engines, one model").
 import copy
 import dataclasses
 import hashlib
+import pickle
 
 import numpy as np
 import pytest
@@ -56,19 +57,22 @@ def test_each_system_logs_the_same_300_trials_from_seed_0_on_both_engines(system
 
 
 @pytest.fixture(scope="module")
-def stretch():
+def stretch(made_once):
     """C-GRAIL, seed 2, at trial 720 (made by the compiled engine), then trials 721-760 on
-    each engine from copies of that one agent; returns (the two agents, their records)."""
-    start = Agent(Config.preset("c_grail"), np.random.default_rng(2), engine=compiled.ENGINE)
-    for _ in range(720):
-        start.run_trial()
-    agents, records = {}, {}
-    for engine in (compiled.ENGINE, PLAIN):
-        agent = copy.deepcopy(start)
-        agent.engine = engine
-        records[engine.name] = [agent.run_trial() for _ in range(40)]
-        agents[engine.name] = agent
-    return agents, records
+    each engine from copies of that one agent; returns (the two agents, their records),
+    made once for the session."""
+    def make(folder):
+        start = Agent(Config.preset("c_grail"), np.random.default_rng(2), engine=compiled.ENGINE)
+        for _ in range(720):
+            start.run_trial()
+        agents, records = {}, {}
+        for engine in (compiled.ENGINE, PLAIN):
+            agent = copy.deepcopy(start)
+            agent.engine = engine
+            records[engine.name] = [agent.run_trial() for _ in range(40)]
+            agents[engine.name] = agent
+        (folder / "stretch.pkl").write_bytes(pickle.dumps((agents, records)))
+    return pickle.loads((made_once("engines-stretch", make) / "stretch.pkl").read_bytes())
 
 
 def test_a_stretch_with_a_split_transfer_trials_and_a_copy_logs_the_same(stretch):
@@ -99,7 +103,7 @@ def test_held_out_trials_give_the_same_outcomes_on_both_engines(stretch):
 
 def test_run_paper_runs_the_plain_model_end_to_end_to_the_compiled_engines_results(tmp_path):
     """``run_paper.py --engine plain``: a whole run (training, held-out evaluations, the
-    final evaluation, the figures) on the model itself, its final.json the compiled run's,
+    final evaluation, the summary) on the model itself, its final.json the compiled run's,
     the log's sha256 included."""
     import json
     import os
@@ -112,7 +116,7 @@ def test_run_paper_runs_the_plain_model_end_to_end_to_the_compiled_engines_resul
         subprocess.run([sys.executable, "run_paper.py", "--systems", "c_grail", "--seeds", "1",
                         "--trials", "40", "--checkpoint-every", "20", "--eval-every", "20",
                         "--eval-trials", "2", "--final-eval-trials", "3", "--jobs", "1",
-                        "--no-progress", "--engine", engine, "--out", str(out)],
+                        "--no-progress", "--no-figures", "--engine", engine, "--out", str(out)],
                        cwd=root, check=True, capture_output=True, timeout=600)
         with open(out / "runs" / "c_grail-seed0" / "final.json") as f:
             finals[engine] = json.load(f)

@@ -16,20 +16,22 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
-def replay_file(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    run = subprocess.run([sys.executable, os.path.join(ROOT, "run_paper.py"), "--systems", "c_grail",
-                          "--seeds", "1", "--trials", "150", "--checkpoint-every", "150",
-                          "--eval-every", "0", "--final-eval-trials", "4", "--jobs", "1",
-                          "--no-progress", "--out", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr
-    html = out / "replay.html"
-    assert replay.main([str(out), "--system", "c_grail", "--seed", "0", "--trials-per-goal", "2",
-                        "--out", str(html)]) == 0
+def replay_file(made_once):
+    """A run of 150 trials and its replay (``replay.html`` in the run's folder), made once
+    for the session; the replay's trials."""
+    def make(out):
+        run = subprocess.run([sys.executable, os.path.join(ROOT, "run_paper.py"), "--systems",
+                              "c_grail", "--seeds", "1", "--trials", "150", "--checkpoint-every",
+                              "150", "--eval-every", "0", "--final-eval-trials", "4", "--jobs",
+                              "1", "--no-progress", "--no-figures", "--out", str(out)],
+                             cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stderr
+        assert replay.main([str(out), "--system", "c_grail", "--seed", "0", "--trials-per-goal",
+                            "2", "--out", str(out / "replay.html")]) == 0
+    out = made_once("replay-run", make)
     agent = replay.load_agent(str(out), "c_grail", 0)
     trials = replay.replay_trials(agent, np.random.default_rng(0), 2)
-    return html, trials
+    return out / "replay.html", trials
 
 
 def commands(text):

@@ -179,8 +179,11 @@ def test_scene_and_numbers_chosen_on_the_command_line_reach_the_runs(tmp_path):
     args = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", "60",
             "--eval-every", "0", "--final-eval-trials", "5", "--jobs", "1", "--no-progress",
             "--scene", "pie", "--set", "scene.obstacle_prob=0.2", "--set", "detector_proximity_px=inf",
-            "--set", "c_grail.inherit_at_split=false", "--out", out]
-    assert cli(*args).returncode == 0
+            "--set", "c_grail.inherit_at_split=false", "--no-figures", "--out", out]
+    result = cli(*args)
+    assert result.returncode == 0, result.stderr
+    assert f"python -m harness.plots results {out} draws them" in result.stdout
+    assert not glob.glob(os.path.join(out, "*.png"))                      # --no-figures
     held = json.load(open(os.path.join(out, "experiment.json")))
     assert held["scene_name"] == "pie" and held["scene"]["obstacle_prob"] == 0.2
     assert held["scene"]["target_centres"][0] == [-0.392, -0.12, 0.208]
@@ -272,15 +275,16 @@ def test_the_progress_of_a_killed_run_restarts_from_its_checkpoint(tmp_path):
 SWEEP_TRIALS = 2000
 SWEEP = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", str(SWEEP_TRIALS),
          "--checkpoint-every", "100", "--eval-every", "350", "--eval-trials", "2",
-         "--final-eval-trials", "5", "--jobs", "2", "--no-progress"]
+         "--final-eval-trials", "5", "--jobs", "2", "--no-progress", "--no-figures"]
 SWEEP_SYSTEMS = ("c_grail", "smart_c_bandit")
 
 
 @pytest.fixture(scope="module")
-def uninterrupted_sweep(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("whole") / "res")
-    assert cli(*SWEEP, "--out", out).returncode == 0
-    return out
+def uninterrupted_sweep(made_once):
+    def make(folder):
+        result = cli(*SWEEP, "--out", str(folder / "res"))
+        assert result.returncode == 0, result.stderr
+    return str(made_once("uninterrupted-sweep", make) / "res")
 
 
 def folder_state(out):
@@ -376,7 +380,7 @@ def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftover
 def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
     out = str(tmp_path / "res")
     exp_args = TINY[:]
-    assert cli(*exp_args, "--out", out).returncode == 0
+    assert cli(*exp_args, "--no-figures", "--out", out).returncode == 0
     folder = os.path.join(out, "runs", "bandit-seed0")
     os.remove(os.path.join(folder, "final.json"))            # pretend it was unfinished
     ckpt = os.path.join(folder, "checkpoint.pkl")
@@ -408,7 +412,7 @@ def test_dask_backend_gives_results_identical_to_loky(tmp_path):
     pytest.importorskip("dask.distributed")
     args = ["--systems", "bandit,smart_c_bandit", "--seeds", "1", "--trials", "80",
             "--checkpoint-every", "40", "--eval-every", "0", "--final-eval-trials", "4",
-            "--jobs", "2", "--no-progress"]
+            "--jobs", "2", "--no-progress", "--no-figures"]
     loky, dask = str(tmp_path / "loky"), str(tmp_path / "dask")
     assert cli(*args, "--out", loky).returncode == 0
     result = cli(*args, "--backend", "dask", "--out", dask)

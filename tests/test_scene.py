@@ -189,8 +189,11 @@ def densify(path, step=0.02):
 
 
 @pytest.fixture(scope="module")
-def paths():
-    return reach_paths()
+def paths(made_once):
+    """reach_paths(), searched once for the session (the planner takes seconds)."""
+    folder = made_once("reach-paths", lambda out: (out / "paths.pkl").write_bytes(
+        pickle.dumps(reach_paths())))
+    return pickle.loads((folder / "paths.pkl").read_bytes())
 
 
 def events_rendering_every_step(arm, qs, context):
