@@ -12,6 +12,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+import checks as check
 import kinematics as kin
 from compiled import cache  # noqa: F401  (numba's cache folder, set before any kernel)
 
@@ -127,6 +128,18 @@ def arm_points(arm: str, q) -> np.ndarray:
 def scoop_point(arm: str, q) -> np.ndarray:
     """``kinematics.scoop_point`` compiled (for the harness's many-posture searches)."""
     return arm_points(arm, q)[4].copy()
+
+
+def scoop_points(arm: str, postures) -> np.ndarray:
+    """:func:`scoop_point` at each of ``postures`` (n, 4), as an (n, 3) array: the arm and
+    the postures checked once (a search's edge and its IK's Jacobian ask for many)."""
+    c = _chain_arrays(kin.ARMS[kin.check_arm(arm)])
+    postures = check.array("postures", postures, (None, kin.N_JOINTS), "joint angles per row")
+    points, scoops = np.empty((5, 3)), np.empty((len(postures), 3))
+    for i, q in enumerate(postures):
+        arm_points_into(c.rotations, c.translations, c.axes, c.tip, q, points)
+        scoops[i] = points[4]
+    return scoops
 
 
 @njit(cache=True)

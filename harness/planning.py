@@ -17,6 +17,7 @@ import numpy as np
 
 import kinematics as kin
 from compiled import chain as fast   # the many postures of a search: the compiled FK
+from compiled import world           # and the compiled contact (the compiled step loop's)
 from scene import NO_CONTACT, Scene
 
 EDGE_STEP = 0.02   # rad, resolution at which joint-space edges are checked
@@ -33,15 +34,15 @@ def solve_ik(arm: str, point, q_start=None, iters: int = 300, damping: float = 0
     point = np.asarray(point, float)
     eps = 1e-6
     for _ in range(iters):
-        p = fast.scoop_point(arm, q)
+        nudged = np.repeat(q[None], 4, axis=0)      # q, with joint j moved by eps in row j
+        nudged[range(4), range(4)] += eps
+        p, *moved = fast.scoop_points(arm, np.vstack([q, nudged]))
         err = point - p
         if np.linalg.norm(err) < 1e-5:
             break
         jac = np.empty((3, 4))
         for j in range(4):
-            dq = q.copy()
-            dq[j] += eps
-            jac[:, j] = (fast.scoop_point(arm, dq) - p) / eps
+            jac[:, j] = (moved[j] - p) / eps
         step = jac.T @ np.linalg.solve(jac @ jac.T + damping ** 2 * np.eye(3), err)
         q = np.clip(q + np.clip(step, -0.1, 0.1), lower, upper)
     return q, float(np.linalg.norm(point - fast.scoop_point(arm, q)))
@@ -54,13 +55,12 @@ def first_edge_contact(scene: Scene, arm: str, q_from, q_to, context) -> tuple[i
     """
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
     n = max(1, int(np.ceil(np.abs(q_to - q_from).max() / EDGE_STEP)))
-    prev = fast.scoop_point(arm, q_from)
+    steps = np.arange(1, n + 1, dtype=float)[:, None]
+    scoop = fast.scoop_points(arm, np.vstack([q_from, q_from + (q_to - q_from) * steps / n]))
     for i in range(1, n + 1):
-        cur = fast.scoop_point(arm, q_from + (q_to - q_from) * i / n)
-        hit = scene.contact(prev, cur, context)
+        hit = world.contact(scene, scoop[i - 1], scoop[i], context)
         if hit != NO_CONTACT:
             return int(hit), i / n
-        prev = cur
     return NO_CONTACT, 1.0
 
 
@@ -82,6 +82,8 @@ def plan_reach(scene: Scene, arm: str, target: int, context, rng: np.random.Gene
     lower, upper = kin.joint_limits(arm)
     nodes = [scene.home.copy()]
     parents = [-1]
+    tree = np.empty((max_nodes, 4))        # the nodes as rows, for the nearest-node search
+    tree[0] = nodes[0]
     centre, radius = scene.target_centres[target], scene.target_radius
     while len(nodes) < max_nodes:
         if rng.random() < goal_bias:
@@ -90,8 +92,7 @@ def plan_reach(scene: Scene, arm: str, target: int, context, rng: np.random.Gene
                                  q_start=nodes[rng.integers(len(nodes))], iters=60)
         else:
             sample = lower + rng.random(4) * (upper - lower)
-        tree = np.array(nodes)
-        near = int(np.argmin(np.linalg.norm(tree - sample, axis=1)))
+        near = int(np.argmin(np.linalg.norm(tree[:len(nodes)] - sample, axis=1)))
         delta = sample - tree[near]
         dist = np.linalg.norm(delta)
         new = sample if dist <= step else tree[near] + delta * step / dist
@@ -104,6 +105,7 @@ def plan_reach(scene: Scene, arm: str, target: int, context, rng: np.random.Gene
                 node = parents[node]
             return path[::-1]
         if hit == NO_CONTACT:
+            tree[len(nodes)] = new
             nodes.append(new)
             parents.append(near)
     return None
