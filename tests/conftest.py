@@ -21,8 +21,8 @@ def made_once(tmp_path_factory):
     """``made_once(name, make)``: a folder that ``make(folder)`` fills once per test session,
     however many pytest-xdist workers ask for it: the first takes the lock and makes it, the
     others wait and read it. (A module's fixture is made once per worker, and the suite's
-    costliest ones, a run or a planner's search, were made twice.) A ``make`` that fails
-    leaves the folder to the next. Tests read the folder; they copy it to change it."""
+    costliest ones, its runs, were made twice.) A ``make`` that fails leaves the folder to
+    the next. Tests read the folder; they copy it to change it."""
     from harness.experiment import FileLock
     root = tmp_path_factory.getbasetemp()
     if os.environ.get("PYTEST_XDIST_WORKER"):

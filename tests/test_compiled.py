@@ -319,8 +319,10 @@ def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
 
 
 def test_an_unreadable_cache_entry_is_discarded_in_one_line_and_the_kernel_compiled_afresh(tmp_path):
-    """A truncated .nbi and .nbc of the step loop (a full disk, a copy cut short): the run
-    goes on with one line saying so, and its trials are the ones the intact cache gives."""
+    """A truncated .nbi and .nbc of the last step's TD update (a full disk, a copy cut
+    short): the run goes on with one line saying so, and its trials are the ones the intact
+    cache gives. (The step loop's entries are read the same way; its kernel took 7 s to
+    compile afresh, the TD update's a second.)"""
     import subprocess
     import sys
     if os.environ.get("NUMBA_CACHE_DIR") or numba.config.DISABLE_JIT:
@@ -330,9 +332,9 @@ def test_an_unreadable_cache_entry_is_discarded_in_one_line_and_the_kernel_compi
             "print([(r.steps, r.outcome) for r in (a.run_trial() for _ in range(3))])")
     agent = Agent(Config(max_steps=50), np.random.default_rng(4), engine=compiled.ENGINE)
     expected = str([(r.steps, r.outcome) for r in (agent.run_trial() for _ in range(3))]) + "\n"
-    # (in this process: the step loop's kernels are in the cache folder, loaded or compiled)
+    # (in this process: the trial's kernels are in the cache folder, loaded or compiled)
     shutil.copytree(numba.config.CACHE_DIR, tmp_path / "cache")
-    damaged = [p for p in (tmp_path / "cache").rglob("step_loop._run_steps-*")]
+    damaged = [p for p in (tmp_path / "cache").rglob("step_loop._td_update-*")]
     assert {p.suffix for p in damaged} == {".nbi", ".nbc"}
     for path in damaged:
         path.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
@@ -341,5 +343,5 @@ def test_an_unreadable_cache_entry_is_discarded_in_one_line_and_the_kernel_compi
     assert run.returncode == 0, run.stderr
     assert run.stdout == expected
     lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and "could not be read" in lines[0] and "_run_steps" in lines[0], lines
+    assert len(lines) == 1 and "could not be read" in lines[0] and "_td_update" in lines[0], lines
     assert "Traceback" not in run.stderr

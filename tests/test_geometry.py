@@ -29,13 +29,16 @@ def test_1_every_target_is_reachable_in_every_context(t):
     """A planner path with all 9 obstacles present touches the target and nothing else,
     and so (obstacles only add contacts) does it in each of the 512 contexts: checked."""
     rng = np.random.default_rng(t)
-    found = []
-    for arm in kin.ARMS:
+    # The arm on the target's side first (+y is the robot's right), the other if it fails:
+    # a search that fails takes all its 4,000 nodes.
+    arms = sorted(kin.ARMS, key=lambda arm: (SCENE.target_centres[t][1] > 0) == (arm == "left"))
+    for arm in arms:
         path = planning.plan_reach(SCENE, arm, t, ALL, rng)
         if path is not None:
-            found.append(arm)
             assert all(planning.path_contact(SCENE, arm, path, ctx) == t for ctx in CONTEXTS)
-    assert found, f"target {t} unreachable with all obstacles present"
+            break
+    else:
+        pytest.fail(f"target {t} unreachable with all obstacles present")
 
 
 @pytest.mark.parametrize("t", range(N_TARGETS))

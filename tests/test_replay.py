@@ -75,7 +75,7 @@ def test_chromium_draws_the_robot_and_the_objects(replay_file):
                         "--no-first-run", "--disable-background-networking",
                         "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader",
                         f"--user-data-dir={profile}", "--window-size=1000,700",
-                        "--virtual-time-budget=8000", f"--screenshot={shot}", f"file://{html}"],
+                        "--virtual-time-budget=2000", f"--screenshot={shot}", f"file://{html}"],
                        capture_output=True, timeout=180, check=True)
     import matplotlib.image as mpimg
     image = (mpimg.imread(shot)[..., :3] * 255).astype(int)

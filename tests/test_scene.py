@@ -172,7 +172,9 @@ def reach_paths():
     rng = np.random.default_rng(0)
     out = {}
     for t in range(N_TARGETS):
-        for arm in kin.ARMS:
+        # the arm on the target's side first (+y is the robot's right): a failed search
+        # takes all its 4,000 nodes
+        for arm in sorted(kin.ARMS, key=lambda a: (SCENE.target_centres[t][1] > 0) == (a == "left")):
             path = planning.plan_reach(SCENE, arm, t, ALL, rng)
             if path is not None:
                 out[t] = (arm, path)
@@ -189,11 +191,8 @@ def densify(path, step=0.02):
 
 
 @pytest.fixture(scope="module")
-def paths(made_once):
-    """reach_paths(), searched once for the session (the planner takes seconds)."""
-    folder = made_once("reach-paths", lambda out: (out / "paths.pkl").write_bytes(
-        pickle.dumps(reach_paths())))
-    return pickle.loads((folder / "paths.pkl").read_bytes())
+def paths():
+    return reach_paths()
 
 
 def events_rendering_every_step(arm, qs, context):
