@@ -319,29 +319,29 @@ def test_the_compiled_cache_is_keyed_by_every_compiled_module(tmp_path):
 
 
 def test_an_unreadable_cache_entry_is_discarded_in_one_line_and_the_kernel_compiled_afresh(tmp_path):
-    """A truncated .nbi and .nbc of the last step's TD update (a full disk, a copy cut
-    short): the run goes on with one line saying so, and its trials are the ones the intact
-    cache gives. (The step loop's entries are read the same way; its kernel took 7 s to
-    compile afresh, the TD update's a second.)"""
+    """A truncated .nbi and .nbc of the contact kernel (a full disk, a copy cut short): the
+    process goes on with one line saying so, and its answers are the ones the intact cache
+    gives. (Every kernel's entries are read the same way; the step loop's took 7 s to
+    compile afresh, the contact's under a second.)"""
     import subprocess
     import sys
     if os.environ.get("NUMBA_CACHE_DIR") or numba.config.DISABLE_JIT:
         pytest.skip("needs the project's own numba cache folder")
-    code = ("import numpy as np, compiled; from cgrail import Agent, Config; "
-            "a = Agent(Config(max_steps=50), np.random.default_rng(4), engine=compiled.ENGINE); "
-            "print([(r.steps, r.outcome) for r in (a.run_trial() for _ in range(3))])")
-    agent = Agent(Config(max_steps=50), np.random.default_rng(4), engine=compiled.ENGINE)
-    expected = str([(r.steps, r.outcome) for r in (agent.run_trial() for _ in range(3))]) + "\n"
-    # (in this process: the trial's kernels are in the cache folder, loaded or compiled)
+    code = ("import numpy as np; from compiled import world; from scene import Scene; s = Scene(); "
+            "print([world.contact(s, c + 0.1, c, np.ones(9)) for c in s.target_centres])")
+    scene = Scene()
+    expected = str([world.contact(scene, c + 0.1, c, np.ones(9)) for c in scene.target_centres])
+    assert str(NO_CONTACT) not in expected     # each segment ends in a target's centre
+    # (in this process: the contact kernel is in the cache folder, loaded or compiled)
     shutil.copytree(numba.config.CACHE_DIR, tmp_path / "cache")
-    damaged = [p for p in (tmp_path / "cache").rglob("step_loop._td_update-*")]
+    damaged = [p for p in (tmp_path / "cache").rglob("world._first_contact-*")]
     assert {p.suffix for p in damaged} == {".nbi", ".nbc"}
     for path in damaged:
         path.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
     run = subprocess.run([sys.executable, "-c", code], cwd=cache.ROOT, capture_output=True,
                          text=True, env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache")))
     assert run.returncode == 0, run.stderr
-    assert run.stdout == expected
+    assert run.stdout == expected + "\n"
     lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and "could not be read" in lines[0] and "_td_update" in lines[0], lines
+    assert len(lines) == 1 and "could not be read" in lines[0] and "_first_contact" in lines[0], lines
     assert "Traceback" not in run.stderr
