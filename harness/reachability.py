@@ -335,12 +335,21 @@ def read_known_ceilings(path: str = KNOWN_CEILINGS) -> dict:
 
 def known_ceilings(config: SceneConfig, step: float = GRID_STEP,
                    path: str = KNOWN_CEILINGS) -> list[dict] | None:
-    """The stored ceilings of the scene with exactly these settings at grid ``step``, or
-    None: a scene nobody has analysed (or a named one since changed) is computed afresh."""
+    """The stored ceilings of the scene with these settings at grid ``step``, or None: a
+    scene nobody has analysed (or a named one since changed) is computed afresh. A stored
+    scene that differs only in the boxes' presence probability gives the combinations in
+    which each target is reachable (the flood fill does not depend on it), and the
+    ceilings are worked out from them at this probability."""
     key = scene_key(config)
-    for entry in read_known_ceilings(path).values():
-        if entry["scene"] == key and entry["grid_step"] == step:
+    stored = [entry for entry in read_known_ceilings(path).values() if entry["grid_step"] == step]
+    for entry in stored:
+        if entry["scene"] == key:
             return entry["ceilings"]
+    for entry in stored:
+        if {**entry["scene"], "obstacle_prob": key["obstacle_prob"]} == key:
+            return [ceiling_row(row["target"], [tuple(int(b) for b in own)
+                                                for own in row["reachable_with"]],
+                                config.obstacle_prob) for row in entry["ceilings"]]
     return None
 
 

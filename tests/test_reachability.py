@@ -110,12 +110,27 @@ def test_a_run_reuses_the_stored_ceilings_and_computes_those_of_an_unanalysed_sc
     monkeypatch.setattr(R, "ceilings", lambda scene: computed.append(scene.config) or ["new"])
     store = str(tmp_path / "ceilings.json")
     main = SceneConfig()
-    R.remember_ceilings("main", main, [{"target": 0}], path=store)
-    assert R.scene_ceilings(main, path=store) == [{"target": 0}] and computed == []
-    other = SceneConfig(obstacle_prob=0.3)              # the same geometry, another p: a key
-    assert R.scene_ceilings(other, path=store) == ["new"] and computed == [other]
+    rows = [R.ceiling_row(0, [(0, 0, 0), (0, 1, 0)], main.obstacle_prob)]
+    R.remember_ceilings("main", main, rows, path=store)
+    assert R.scene_ceilings(main, path=store) == rows and computed == []
+    # The same geometry, another presence probability: the stored reachable combinations
+    # at the new p, no flood fill.
+    other = SceneConfig(obstacle_prob=0.3)
+    assert R.scene_ceilings(other, path=store) == [R.ceiling_row(0, [(0, 0, 0), (0, 1, 0)], 0.3)]
+    assert computed == []
+    moved = SceneConfig(target_radius=0.05)              # another geometry: computed
+    assert R.scene_ceilings(moved, path=store) == ["new"] and computed == [moved]
     assert R.known_ceilings(main, step=R.GRID_STEP / 2, path=store) is None   # the step too
     assert R.scene_ceilings(main, path=str(tmp_path / "none.json")) == ["new"]  # no store
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_a_stored_scene_at_its_own_probability_gives_its_stored_ceilings_from_its_combinations(name):
+    """The ceilings worked out from the stored combinations are the stored ones, bit for bit."""
+    entry = R.read_known_ceilings()[name]
+    for row in entry["ceilings"]:
+        own = [tuple(int(b) for b in combo) for combo in row["reachable_with"]]
+        assert R.ceiling_row(row["target"], own, entry["scene"]["obstacle_prob"]) == row
 
 
 def test_a_results_folder_keeps_its_ceilings_and_names_the_scene_they_belong_to(
