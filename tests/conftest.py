@@ -38,3 +38,11 @@ def made_once(tmp_path_factory):
                 done.touch()
         return folder
     return made
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject.toml): one worker more than the cores. Many of the long tests
+    wait (on a run's subprocesses and its workers' start, a scheduler's timeout, a stopped
+    run's settling, Chromium), and a spare worker keeps the cores busy meanwhile
+    (docs/performance.md: the suite on 2 cores with 2 and 3 workers)."""
+    return (os.cpu_count() or 1) + 1

@@ -329,7 +329,7 @@ def stopped_mid_sweep(out, how, to_group):
     while any(alive(pid) for pid in helpers) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(alive(pid) for pid in helpers), "a process of the run outlived its main"
-    time.sleep(3)
+    time.sleep(1)         # a writer left alive would checkpoint within it (every 0.1-0.3 s)
     assert folder_state(out) == after_kill, "something wrote into the folder after the kill"
     assert not any(experiment.run_finished(out, system, 0) for system in SWEEP_SYSTEMS), \
         "the sweep ended before the kill"
