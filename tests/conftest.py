@@ -46,3 +46,14 @@ def pytest_xdist_auto_num_workers(config):
     run's settling, Chromium), and a spare worker keeps the cores busy meanwhile
     (docs/performance.md: the suite on 2 cores with 2 and 3 workers)."""
     return (os.cpu_count() or 1) + 1
+
+
+def pytest_collection_modifyitems(items):
+    """The tests marked ``long(seconds)`` first, the longest first, then the others in their
+    order: pytest-xdist hands the tests out one at a time (pyproject.toml), so the long
+    ones start on every worker at once and the short ones fill the end (collected in file
+    order, the tutorial and the wheel came last, on two workers, while the third waited)."""
+    def seconds(item):
+        mark = item.get_closest_marker("long")
+        return mark.args[0] if mark else 0
+    items.sort(key=seconds, reverse=True)       # stable: the short ones keep their order

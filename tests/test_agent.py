@@ -4,6 +4,7 @@ import dataclasses
 import inspect
 import math
 import os
+import pickle
 import re
 import textwrap
 
@@ -87,8 +88,11 @@ def run(system, trials, seed=0, **overrides):
 
 
 @pytest.fixture(scope="module")
-def runs():
-    return {system: run(system, 1200) for system in ("bandit", "c_transfer", "smart_c_bandit")}
+def runs(made_once):
+    """1,200 trials of three systems, run once for the session."""
+    folder = made_once("agent-runs", lambda out: (out / "runs.pkl").write_bytes(pickle.dumps(
+        {system: run(system, 1200) for system in ("bandit", "c_transfer", "smart_c_bandit")})))
+    return pickle.loads((folder / "runs.pkl").read_bytes())
 
 
 def test_records_carry_the_fields_of_the_log():

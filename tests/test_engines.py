@@ -39,6 +39,7 @@ def count(records, field, predicate=bool) -> int:
     return sum(1 for r in records if predicate(getattr(r, field)))
 
 
+@pytest.mark.long(20)
 @pytest.mark.parametrize("system", SYSTEMS)
 def test_each_system_logs_the_same_300_trials_from_seed_0_on_both_engines(system):
     logs = {}
@@ -75,6 +76,7 @@ def stretch(made_once):
     return pickle.loads((made_once("engines-stretch", make) / "stretch.pkl").read_bytes())
 
 
+@pytest.mark.long(8)
 def test_a_stretch_with_a_split_transfer_trials_and_a_copy_logs_the_same(stretch):
     _, records = stretch
     plain, fast = records["plain"], records["compiled"]
@@ -101,6 +103,7 @@ def test_held_out_trials_give_the_same_outcomes_on_both_engines(stretch):
     assert 0 < sum(gm for *_, gm, _ in plain) < len(plain)       # successes and failures
 
 
+@pytest.mark.long(8)
 def test_run_paper_runs_the_plain_model_end_to_end_to_the_compiled_engines_results(tmp_path):
     """``run_paper.py --engine plain``: a whole run (training, held-out evaluations, the
     final evaluation, the summary) on the model itself, its final.json the compiled run's,

@@ -64,6 +64,7 @@ def test_pie_side_targets_are_never_blocked_by_other_targets_boxes(t, arm):
         assert alone == crowded == (own != (1, 1, 1))
 
 
+@pytest.mark.long(5)
 def test_pie_ceilings_at_its_presence_probability():
     p = PIE.config.obstacle_prob
     found = R.ceilings(PIE)
@@ -83,6 +84,7 @@ def test_ceiling_values_from_reachable_combinations():
     assert R.ceiling_values([], 0.3) == (0.0, 0.0)
 
 
+@pytest.mark.long(10)
 def test_the_flood_fill_agrees_with_the_planner_on_the_pie():
     """Where the RRT finds a path, the flood fill must say reachable; it finds the open
     single-box contexts and nothing in the sealed one."""

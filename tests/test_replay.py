@@ -62,6 +62,7 @@ def test_html_is_self_contained_with_one_track_per_trial_and_all_frames(replay_f
     assert text.count("<li data-trial=") == len(trials)
 
 
+@pytest.mark.long(6)
 def test_chromium_draws_the_robot_and_the_objects(replay_file):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
@@ -114,6 +115,7 @@ def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
     assert "--regenerate" in err and "final.json stays" in err      # not a dead end
 
 
+@pytest.mark.long(8)
 def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_file, tmp_path, capsys):
     """Results folders commit final.json, not the checkpoint: the replay reruns the seed and
     replays only once the rerun reproduces the committed final.json (its log's sha256)."""
@@ -175,6 +177,7 @@ def test_a_present_checkpoint_is_verified_against_final_json_before_the_replay(
     assert not (tmp_path / "r.html").exists()
 
 
+@pytest.mark.long(12)
 def test_the_replay_is_the_same_bytes_and_the_default_file_is_replaced_only_if_asked(
         replay_file, tmp_path, capsys):
     """meshcat's time-based ids made every replay differ, and the default file (committed for
@@ -471,6 +474,7 @@ def test_the_committed_folder_refuses_a_missing_system_and_a_stage_past_its_end(
     assert _tree_digest(folder) == before
 
 
+@pytest.mark.long(12)
 def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_replaced(
         replay_file, tmp_path, capsys):
     """--at replays the rerun agent at each stage in the same contexts; a rerun that stops
@@ -550,6 +554,7 @@ def _trial_times(text):
     return [(float(a), float(b)) for a, b in re.findall(r'<li data-trial="\d+"[^>]*>([\d.]+)-([\d.]+) s:', text)]
 
 
+@pytest.mark.long(10)
 @pytest.mark.parametrize("kind", sorted(COMMITTED))
 def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, tmp_path):
     """Each committed replay (issue 35) is self-contained and under 5 MB; in Chromium it

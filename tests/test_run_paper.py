@@ -140,6 +140,7 @@ def test_a_switch_given_as_no_reaches_the_run_as_false(tmp_path):
     assert held["configs"]["c_grail"]["inherit_at_split"] is False
 
 
+@pytest.mark.long(12)
 def test_tiny_sweep_writes_every_output_and_refuses_another_experiment(tmp_path):
     out = str(tmp_path / "res")
     result = cli(*TINY, "--out", out)
@@ -174,6 +175,7 @@ def test_tiny_sweep_writes_every_output_and_refuses_another_experiment(tmp_path)
     assert (stray / "notes.txt").read_text() == "mine"
 
 
+@pytest.mark.long(4)
 def test_scene_and_numbers_chosen_on_the_command_line_reach_the_runs(tmp_path):
     out = str(tmp_path / "pie")
     args = ["--systems", "c_grail,smart_c_bandit", "--seeds", "1", "--trials", "60",
@@ -208,6 +210,7 @@ def prepared(out, args=TINY):
     return exp
 
 
+@pytest.mark.long(6)
 def test_an_output_folder_that_cannot_be_created_is_named(tmp_path, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
@@ -241,6 +244,7 @@ def test_a_second_invocation_on_the_same_folder_refuses(tmp_path):
     assert not os.path.exists(os.path.join(out, "runs"))     # nothing computed
 
 
+@pytest.mark.long(12)
 def test_an_unreachable_dask_scheduler_is_named_quickly_and_nothing_is_written(tmp_path):
     pytest.importorskip("dask.distributed")
     out = str(tmp_path / "res")
@@ -337,6 +341,7 @@ def stopped_mid_sweep(out, how, to_group):
     return proc.returncode, stderr.read()
 
 
+@pytest.mark.long(16)
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
         tmp_path, uninterrupted_sweep, how):
@@ -362,6 +367,7 @@ def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
         assert a == b
 
 
+@pytest.mark.long(6)
 @pytest.mark.parametrize("how,code", [(signal.SIGINT, 130), (signal.SIGHUP, 129)],
                          ids=["SIGINT", "SIGHUP"])
 def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftovers(
@@ -377,6 +383,7 @@ def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftover
     assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl"))
 
 
+@pytest.mark.long(6)
 def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
     out = str(tmp_path / "res")
     exp_args = TINY[:]
@@ -408,6 +415,7 @@ def test_held_out_evaluation_leaves_the_agent_untouched():
     assert pickle.dumps(agent) == before
 
 
+@pytest.mark.long(12)
 def test_dask_backend_gives_results_identical_to_loky(tmp_path):
     pytest.importorskip("dask.distributed")
     args = ["--systems", "bandit,smart_c_bandit", "--seeds", "1", "--trials", "80",
@@ -805,6 +813,7 @@ def test_an_out_through_a_dangling_symlink_or_a_loop_is_named(tmp_path, capsys):
     assert not os.path.exists(tmp_path / "nowhere")
 
 
+@pytest.mark.long(8)
 def test_a_resume_removes_a_killed_mains_leftovers_caps_the_workers_and_recomputes_a_bad_cache(
         finished_folder, tmp_path, capsys):
     """A kill during figure writing left fig3_performance.png.tmpNNNN for good; --jobs 1000
@@ -843,6 +852,7 @@ def test_plots_of_a_folder_without_logs_name_regenerate(finished_folder, tmp_pat
     assert folder_state(clone) == before
 
 
+@pytest.mark.long(5)
 def test_a_closed_stdout_ends_the_command_quietly(finished_folder, tmp_path):
     """run_paper.py ... | head -1 gave BrokenPipeError, exit 1."""
     out = copy_of_folder(finished_folder, tmp_path / "res")
@@ -928,6 +938,7 @@ def test_the_held_out_figure_says_what_it_shows_and_loses_no_title_to_a_warning_
     assert "no final evaluation (--final-eval-trials 0)" in plots.held_out_caption(summary["evaluation"])
 
 
+@pytest.mark.long(4)
 def test_ctrl_c_of_a_run_computed_by_the_main_itself_in_its_final_evaluation(tmp_path):
     """--jobs 1 (and a single run, whose one worker is the main since --jobs is capped):
     a stop signal raised inside a compiled kernel's call crashed numba, a segmentation

@@ -18,6 +18,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 COMMITTED = DOCS / "tutorial_files"
 IMAGE_LINK = re.compile(r"^!\[[^\]]*\]\(([^)\s]+\.png)\)", re.MULTILINE)
@@ -50,6 +52,7 @@ def committed_bytes() -> dict:
             for p in [*COMMITTED.glob("*"), DOCS / "tutorial.md"]}
 
 
+@pytest.mark.long(25)
 def test_the_tutorial_runs_and_its_figures_keep_their_names_and_sizes(tmp_path):
     render = render_module()
     figures = tmp_path / "figures"

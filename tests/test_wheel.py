@@ -49,13 +49,22 @@ def run(*args, cwd, timeout=300):
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """(the fresh environment's python, a folder outside the repository)."""
+def installed(made_once):
+    """(the fresh environment's python, a folder outside the repository, its site-packages),
+    installed once for the session."""
     setuptools = pytest.importorskip("setuptools")
     if int(setuptools.__version__.split(".")[0]) < 70:
         pytest.fail(f"building the wheel needs setuptools>=70.1 (it has bdist_wheel), found "
                     f"{setuptools.__version__}: pip install -e '.[test]'")
-    tmp = tmp_path_factory.mktemp("wheel")
+    tmp = made_once("wheel", install)
+    python = str(tmp / "env" / "bin" / "python")
+    site_packages = run(python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))",
+                        cwd=tmp).strip()
+    return python, tmp / "elsewhere", site_packages
+
+
+def install(tmp):
+    """Build the wheel from a copy of the checkout and install it into ``tmp/env``."""
     source = tmp / "source"           # a copy: the build writes build/ and *.egg-info there
     source.mkdir()
     for package in PACKAGES:
@@ -75,9 +84,7 @@ def installed(tmp_path_factory):
     (wheel,) = glob.glob(str(tmp / "dist" / "cgrail-*.whl"))
     run(sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index",
         "-q", wheel, cwd=tmp)
-    elsewhere = tmp / "elsewhere"
-    elsewhere.mkdir()
-    return python, elsewhere, site_packages
+    (tmp / "elsewhere").mkdir()
 
 
 def test_the_wheel_lists_every_module_of_the_checkout():
@@ -87,6 +94,7 @@ def test_the_wheel_lists_every_module_of_the_checkout():
     assert listed["packages"] == list(PACKAGES)
 
 
+@pytest.mark.long(5)
 def test_every_module_imports_from_the_installed_wheel(installed):
     python, elsewhere, site_packages = installed
     code = ("import importlib, sys\n"
@@ -98,6 +106,7 @@ def test_every_module_imports_from_the_installed_wheel(installed):
         assert path == os.path.join(site_packages, module_file(name)), f"{name} came from {path}"
 
 
+@pytest.mark.long(20)
 def test_the_installed_run_paper_helps_and_runs_from_another_folder(installed):
     python, elsewhere, _ = installed
     assert "--set FIELD=VALUE" in run(python, "-m", "run_paper", "--help", cwd=elsewhere)
