@@ -343,7 +343,7 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
     viewer.animator.playing = true;
   }}
   items.forEach(function (li, i) {{ li.style.cursor = "pointer"; li.onclick = function () {{ seek(i); }}; }});
-  var asked = /trial=(\d+)/.exec(window.location.hash), pending = -1;
+  var asked = /trial=(\\d+)/.exec(window.location.hash), pending = -1;
   if (asked && +asked[1] < starts.length) pending = +asked[1];
   function mark() {{
     var actions = viewer.animator ? viewer.animator.actions : [];
