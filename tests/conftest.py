@@ -1,5 +1,6 @@
 import os
 import shutil
+import subprocess
 import sys
 
 import pytest
@@ -57,3 +58,17 @@ def pytest_collection_modifyitems(items):
         mark = item.get_closest_marker("long")
         return mark.args[0] if mark else 0
     items.sort(key=seconds, reverse=True)       # stable: the short ones keep their order
+
+
+def pytest_configure(config):
+    """Before pytest-xdist starts its workers, numba's kernels compiled once, in two
+    processes side by side (tests/compile_kernels.py): in a fresh clone, whose cache is
+    empty, every worker and every run's subprocess compiled the same kernels at once. A
+    failure here is left to the tests, which compile what they need themselves."""
+    if hasattr(config, "workerinput") or not config.getoption("numprocesses", None) \
+            or os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        return
+    script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "compile_kernels.py")
+    for part in [subprocess.Popen([sys.executable, script, part], stdout=subprocess.DEVNULL)
+                 for part in ("trial", "world")]:
+        part.wait()
