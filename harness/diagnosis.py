@@ -33,7 +33,7 @@ import compiled
 import kinematics as kin
 from actor_critic import Expert
 from cgrail import SYSTEM_TITLES, Agent, Config, ContextRecord
-from harness import analysis
+from harness import analysis, plots
 from harness.experiment import Experiment, load_run
 from harness.plots import GOAL_COLOURS, SYSTEM_COLOURS
 from harness.reachability import (boxes_in_words, combination_name, combinations, context_of,
@@ -211,9 +211,7 @@ def paths_figure(scene: Scene, target: int, seed: int, path: str, attempts: int 
     """Where the experts of one arm go: the scoop's paths of the no-box expert and of each
     one-box expert trained from its copy, seen from the front (y, z) and from above (y, x),
     with the target's boxes. It shows the routes a split hands on (docs/diagnosis.md)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = plots.pyplot()
     arm = reaching_arms(scene, target)[0]
     agent = Agent(Config(), np.random.default_rng([seed, target, 7]), scene, compiled.ENGINE)
     none = context_of(target, (0, 0, 0), 0)
@@ -343,9 +341,7 @@ def contexts_figure(folder: str, path: str) -> str:
     folder (read from its summary.json), pooled over seeds."""
     import json
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = plots.pyplot()
 
     with open(f"{folder}/summary.json") as f:
         systems = json.load(f)["systems"]

@@ -14,24 +14,29 @@ import os
 import sys
 import textwrap
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+import kinematics as kin
+from cgrail import SYSTEM_TITLES
+from harness import analysis
+from harness import reachability
+from harness import experiment as ex
+from harness.experiment import Experiment, load_run
+from scene import MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene, SceneConfig
 
-import kinematics as kin  # noqa: E402
-from cgrail import SYSTEM_TITLES  # noqa: E402
-from harness import analysis  # noqa: E402
-from harness import reachability  # noqa: E402
-from harness import experiment as ex  # noqa: E402
-from harness.experiment import Experiment, load_run  # noqa: E402
-from scene import (MAIN_SCENE, N_OBSTACLES, N_TARGETS, SCENES, TARGET_NAMES, Scene,  # noqa: E402
-                   SceneConfig)
+
+def pyplot():
+    """matplotlib's pyplot on the file-only Agg backend, imported at the first figure: every
+    run_paper.py that draws none (a run's workers, --no-figures, a refused command) starts
+    0.4 s sooner."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
 
 
 def _save(fig, path: str, dpi: int) -> str:
+    plt = pyplot()
     if fig.get_layout_engine() is None:           # a figure may bring its own layout
         fig.tight_layout()
     ex.save_atomically(path, lambda f: fig.savefig(f, format="png", dpi=dpi))  # never half
@@ -51,6 +56,8 @@ def _box_faces(lo, hi):
 def scene_figures(out_dir: str, scene: Scene | None = None, name: str = MAIN_SCENE) -> list[str]:
     """Write the camera frame (all obstacles present) and a 3-D view; return the paths
     (``scene_camera.png``, ``scene_3d.png``; ``scene_<name>_...`` for another scene)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    plt = pyplot()
     scene = scene or Scene()
     prefix = f"scene_{name}"
     os.makedirs(out_dir, exist_ok=True)
@@ -121,6 +128,7 @@ def write_outputs(out: str, exp: Experiment, figures: bool = True) -> list[str]:
 
 def _system_panels(summary):
     """One panel per system, two columns: (figure, its panels, the systems in order)."""
+    plt = pyplot()
     systems = list(summary["systems"])
     cols = 2 if len(systems) > 1 else 1
     rows = int(np.ceil(len(systems) / cols))
@@ -181,6 +189,7 @@ def performance_figure(out: str, summary: dict) -> str:
 
 def contexts_figure(out: str, summary: dict) -> str:
     """Number of contexts per goal at the end of the runs (mean over seeds, per-seed dots)."""
+    plt = pyplot()
     systems = list(summary["systems"])
     fig, ax = plt.subplots(figsize=(7.5, 4))
     width = 0.8 / N_TARGETS
@@ -268,6 +277,7 @@ def goal1_figure(out: str, system: str, seed: int, run: dict, trials: int) -> st
     discovery splits them all) and the transfers that copied a source expert into it
     (ticks); beneath each, on its own row and one scale for every system, the goal
     selector's intrinsic-motivation signal Q there."""
+    plt = pyplot()
     n = analysis.ATTEMPTS_WINDOW
     sel = run["target"] == 0
     trial, gm, q = run["trial"][sel], run["gm"][sel], run["motivation"][sel]
