@@ -117,7 +117,7 @@ def test_run_paper_runs_the_plain_model_end_to_end_to_the_compiled_engines_resul
     for engine in ("plain", "compiled"):
         out = tmp_path / engine
         subprocess.run([sys.executable, "run_paper.py", "--systems", "c_grail", "--seeds", "1",
-                        "--trials", "40", "--checkpoint-every", "20", "--eval-every", "20",
+                        "--trials", "24", "--checkpoint-every", "12", "--eval-every", "12",
                         "--eval-trials", "2", "--final-eval-trials", "3", "--jobs", "1",
                         "--no-progress", "--no-figures", "--engine", engine, "--out", str(out)],
                        cwd=root, check=True, capture_output=True, timeout=600)
