@@ -32,7 +32,7 @@ from harness import reachability
 from harness import replay_scenes as rs
 from harness.replay_scenes import ReplayedTrial
 from harness.experiment import CheckpointError, ResultsError, held_out_trials, load_agent
-from scene import N_OBSTACLES, N_TARGETS, TARGET_NAMES, Scene
+from scene import N_OBSTACLES, N_TARGETS, Scene
 
 FPS = int(round(1 / kin.DT))
 PAUSE_FRAMES = 10          # still frames after each trial
@@ -599,13 +599,13 @@ def scenes_main(args) -> int:
     """replay.py --systems / --at / --split (harness/replay_scenes.py): a comparison, or
     stages and a split, written as one HTML file like the final agent's replay."""
     try:
-        return _scenes(args, rs)
+        return _scenes(args)
     except (CheckpointError, ResultsError) as exc:
         print(f"replay.py: error: {exc}", file=sys.stderr)
         return 2
 
 
-def _scenes(args, rs) -> int:
+def _scenes(args) -> int:
     def refuse(message):
         raise rs.ReplayInputError(message)
     if not os.path.isdir(args.results):
@@ -647,7 +647,7 @@ def _scenes(args, rs) -> int:
         agents = {}
         for system in systems:
             print(f"{system} seed {args.seed}: its final agent")
-            agents[system] = _final_agent(args.results, system, args.seed, rs)
+            agents[system] = _final_agent(args.results, system, args.seed)
         trials, header = rs.comparison(agents, args.replay_seed, args.trials_per_goal,
                                        {s: rs.final_rates(args.results, s, args.seed) for s in systems})
         title = f"{' vs '.join(rs.system_name(s) for s in systems)}: the same contexts"
@@ -677,7 +677,7 @@ def _scenes(args, rs) -> int:
     return 0
 
 
-def _final_agent(folder: str, system: str, seed: int, rs):
+def _final_agent(folder: str, system: str, seed: int):
     """A finished run's final agent: its checkpoint if present (checked against final.json),
     else the seed rerun to the end (checked the same way, nothing written)."""
     if os.path.exists(ex.checkpoint_path(folder, system, seed)):

@@ -341,15 +341,14 @@ def known_ceilings(config: SceneConfig, step: float = GRID_STEP,
     which each target is reachable (the flood fill does not depend on it), and the
     ceilings are worked out from them at this probability."""
     key = scene_key(config)
-    stored = [entry for entry in read_known_ceilings(path).values() if entry["grid_step"] == step]
-    for entry in stored:
+    for entry in read_known_ceilings(path).values():
+        if entry["grid_step"] != step or {**entry["scene"], "obstacle_prob": key["obstacle_prob"]} != key:
+            continue
         if entry["scene"] == key:
             return entry["ceilings"]
-    for entry in stored:
-        if {**entry["scene"], "obstacle_prob": key["obstacle_prob"]} == key:
-            return [ceiling_row(row["target"], [tuple(int(b) for b in own)
-                                                for own in row["reachable_with"]],
-                                config.obstacle_prob) for row in entry["ceilings"]]
+        return [ceiling_row(row["target"], [tuple(int(b) for b in own)
+                                            for own in row["reachable_with"]],
+                            config.obstacle_prob) for row in entry["ceilings"]]
     return None
 
 

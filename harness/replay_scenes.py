@@ -11,7 +11,7 @@
   with the parent context's expert (the agent just before that trial) and with the new
   context's expert (the agent at the last stage).
 
-Each returns :class:`replay.ReplayedTrial` s labelled with their system, stage and note, and
+Each returns :class:`ReplayedTrial` s labelled with their system, stage and note, and
 the lines the legend prints above them. Harness code: it only reads the agent (learning off).
 """
 from __future__ import annotations
@@ -23,14 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 
 import kinematics as kin
-from cgrail import CM, GM
+from cgrail import CM, GM, SYSTEM_TITLES
 from harness import experiment as ex
 from harness import reachability
+from harness.analysis import PAPER_GOAL_NAMES
 from harness.experiment import ResultsError
-from scene import N_TARGETS, TARGET_NAMES
-
-NAMES = {"c_grail": "C-GRAIL", "bandit": "Bandit", "smart_c_bandit": "Smart C-Bandit",
-         "c_transfer": "C-Transfer"}
+from scene import N_TARGETS
 CANDIDATES_PER_GOAL = 60       # contexts drawn per goal for a comparison, before the choice
 SNAPSHOT_EVERY = 500           # a rerun keeps its state this often (a split's "before")
 
@@ -60,9 +58,8 @@ class ReplayedTrial:
         boxes = [tuple(int(b) for b in self.phi[3 * g:3 * g + 3]) for g in range(N_TARGETS)]
         others = [f"goal {g + 1}: {reachability.boxes_in_words(boxes[g])}"
                   for g in range(N_TARGETS) if g != t and any(boxes[g])]
-        return (f"goal {t + 1} ({TARGET_NAMES[t]}), {reachability.boxes_in_words(boxes[t])}; "
+        return (f"{goal_name(t)}, {reachability.boxes_in_words(boxes[t])}; "
                 f"{'; '.join(others) or 'no other box'}; {kin.ARMS[self.arm]} arm: {self.outcome}")
-
 
 
 class ReplayInputError(ResultsError):
@@ -76,11 +73,12 @@ def box_name(k: int) -> str:
 
 
 def system_name(system: str) -> str:
-    return NAMES.get(system, system)
+    return SYSTEM_TITLES.get(system, system)
 
 
 def goal_name(target: int) -> str:
-    return f"goal {target + 1} ({TARGET_NAMES[target]})"
+    """A goal as the paper numbers it: "goal 1 (left)"."""
+    return PAPER_GOAL_NAMES[target]
 
 
 # --------------------------------------------------------------------------- parsing
@@ -121,7 +119,7 @@ def check_stages(stages: list[int], trials: int) -> None:
 def check_split(folder: str, system: str, seed: int, goal: int) -> None:
     """ReplayInputError unless goal ``goal`` (1-3, the paper's numbering) ever split in the
     run: its final.json's ucf for that goal names the boxes added."""
-    if goal not in range(1, len(TARGET_NAMES) + 1):
+    if goal not in range(1, N_TARGETS + 1):
         raise ReplayInputError(f"--split {goal}: a goal is 1, 2 or 3 (left, centre, right)")
     final = ex.read_json_or_refuse(ex.final_path(folder, system, seed))
     summary = next((g for g in final.get("goals", []) if g["target"] == goal - 1), None)
@@ -144,7 +142,8 @@ def rerun(folder: str, system: str, seed: int, until: int, split_target: int | N
     Where the rerun reaches the run's end it is checked against final.json (the trial, the
     log's sha256, the goals' summaries); ResultsError if it differs.
 
-    Returns {"agents": {trial: agent}, "checked": bool, "split": {...} or None}."""
+    Returns {"agents": {trial: agent}, "checked": bool, "split": {...} or None, "trials":
+    the run's length}."""
     exp = ex.Experiment.load(folder)
     agent = ex.fresh_state(exp, system, seed)["agent"]
     log, agents, split, snapshot = [], {}, None, None
