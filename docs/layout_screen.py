@@ -1,4 +1,4 @@
-"""Issue 24's layout screening (docs/experiments.md, section 8): the numbers of its tables.
+"""The layout screens of docs/experiments.md, sections 8 and 9: the numbers of their tables.
 
     python docs/layout_screen.py caps                  # table 8a: where each arm enters a midline target
     python docs/layout_screen.py stack -15,25,65       # 8b: three midline targets, reachability
@@ -13,6 +13,10 @@
     python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
     python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
     python docs/layout_screen.py home -1.0,0.4,0.6,1.0   # 8h: each arm from scratch, another start posture
+    python docs/layout_screen.py pair y 0                # 9: two task-related boxes per target, split in y
+    python docs/layout_screen.py pair z 0 -0.005         # 9: ... split in z (the centre target 5 mm low)
+    python docs/layout_screen.py pair y 0.015            # 9: ... with a 1.5 cm gap between the two
+    python docs/layout_screen.py pair y 0 0 floods       # 9: ... and the flood fill's ceilings (2-3 min)
 
 Screening only: it builds candidate ``SceneConfig`` objects and runs the project's own tools
 on them (``reachability.analyse``, ``diagnosis.tested_capacity``, the agent's step loop).
@@ -287,6 +291,98 @@ def home(angles) -> None:
             print(f"target {target + 1}, {kin.ARMS[arm]} arm: " + "; ".join(cells))
 
 
+# Section 9: two task-related boxes per target (the paper's goal 1: "two task-related
+# obstacles ... four different contexts"), the third box near the target on no arm's path.
+PAIR_SIDE = (-0.22, -0.19, 0.22)     # the left target: only the left arm reaches it (from behind)
+PAIR_CENTRE = SEALED_TARGETS[1]      # both arms reach its front cap
+PAIR_THIRD = {"side": ((0.045, -0.02, -0.04), (0.065, 0.02, 0.0)),     # in front of it, low
+              "centre": ((-0.075, -0.02, -0.04), (-0.055, 0.02, 0.0))}  # behind it, low
+
+
+def pair_boxes(centre, arms, axis: int, split: float, gap: float, grow: float = 0.01) -> tuple:
+    """The two task-related boxes of a target: the bounding box of the part of the sphere
+    that ``arms`` reach (reachability's grid), grown by ``grow``, its top no higher than the
+    sphere's (the camera keeps the disc), cut in two across ``axis`` (0 x, 1 y, 2 z) at
+    ``split`` from the centre, ``gap`` apart; returned (below the cut, above it)."""
+    c = np.asarray(centre, float)
+    cap = np.concatenate([shell(arm, c, RADIUS) for arm in arms])
+    lo, hi = cap.min(0) - grow, cap.max(0) + grow
+    hi[2] = min(hi[2], RADIUS)
+    below_hi, above_lo = hi.copy(), lo.copy()
+    below_hi[axis], above_lo[axis] = split - gap / 2, split + gap / 2
+    box = lambda l, h: (tuple(map(float, c + l)), tuple(map(float, c + h)))  # noqa: E731
+    return box(lo, below_hi), box(above_lo, hi)
+
+
+def pair_scene(axis: int, gap: float = 0.0, centre_split: float = 0.0, p: float = 0.15) -> SceneConfig:
+    """Bits left / right: the two task-related boxes (below / above the cut), middle: the third."""
+    side_lo, side_hi = pair_boxes(PAIR_SIDE, ["left"], axis, 0.0, gap)
+    centre_lo, centre_hi = pair_boxes(PAIR_CENTRE, list(kin.ARMS), axis, centre_split, gap)
+    near = lambda c, key: tuple(tuple(map(float, np.asarray(c) + v)) for v in PAIR_THIRD[key])  # noqa: E731
+    left = (side_lo, near(PAIR_SIDE, "side"), side_hi)
+    if axis == 1:      # the right target's boxes mirror the left's, "left" staying on the robot's left
+        boxes = mirrored_boxes(left, (centre_lo, near(PAIR_CENTRE, "centre"), centre_hi))
+    else:              # a cut in x or z is its own mirror image: low stays bit 0
+        mirror = lambda lo, hi: ((lo[0], -hi[1], lo[2]), (hi[0], -lo[1], hi[2]))  # noqa: E731
+        boxes = left + (centre_lo, near(PAIR_CENTRE, "centre"), centre_hi) + tuple(mirror(*b) for b in left)
+    right = (PAIR_SIDE[0], -PAIR_SIDE[1], PAIR_SIDE[2])
+    return SceneConfig(target_centres=(PAIR_SIDE, PAIR_CENTRE, right), boxes=boxes, obstacle_prob=p)
+
+
+def context_blind(agent: Agent, scene: Scene, target: int, arm: int, attempts: int,
+                  rng: np.random.Generator) -> np.ndarray:
+    """One expert trained on ``target`` in contexts drawn at the scene's presence probability
+    (the Bandit's situation); per attempt (success, left box present, right box present)."""
+    expert, out = Expert(arm, -1), np.empty((attempts, 3), np.int8)
+    for i in range(attempts):
+        context = scene.sample_context(rng)
+        attempt = agent.act(expert, context, learn=True)
+        gm = int(attempt.touched == target)
+        agent.learn_last_step(expert, attempt, gm, learn=True)
+        out[i] = gm, context[3 * target], context[3 * target + 2]
+    return out
+
+
+def pair(axis: str, gap: float = 0.0, centre_split: float = 0.0, floods: bool = False,
+         seeds: int = 3, attempts: int = 1000) -> None:
+    """Items 1-3 of the screen, per target and arm: the ceilings (``floods``), each context's
+    expert as C-GRAIL starts it (the no-box one from scratch, each one-box one and the two-box
+    one from a copy of it: the third box present throughout, so that it shows if it is ever in
+    the way), its success in its first 200 attempts and its last 200; the context-blind expert's
+    success over its last 1,000 of 3,000 attempts, per combination of the two boxes."""
+    config = pair_scene("xyz".index(axis), gap, centre_split)
+    scene = Scene(config)
+    if floods:
+        for a in reachability.analyse(scene):
+            third_free = all(a.floods[(own, o)][arm].touches[a.target]
+                             == a.floods[((own[0], 0, own[2]), o)][arm].touches[a.target]
+                             for own in reachability.combinations() for o in (0, 1) for arm in kin.ARMS)
+            print(f"target {a.target + 1}: context-blind {a.ceiling_blind:.3f}, context-aware "
+                  f"{a.ceiling_aware:.4f}; open with every other box present: "
+                  f"{[reachability.combination_name(o) for o in a.open_with]}; the middle box "
+                  f"changes no flood: {third_free}")
+    print("| target, arm, seed | none | left | right | left + right | context-blind: none, left, right, both |")
+    print("|---|---|---|---|---|---|")
+    for target in (0, 1):
+        for arm in diagnosis.reaching_arms(scene, target):
+            for seed in range(seeds):
+                agent = Agent(Config(), np.random.default_rng([seed, 17, target]), scene, compiled.ENGINE)
+                base = Expert(arm, -1)
+                none = diagnosis.train_in_context(agent, base, target,
+                                                  reachability.context_of(target, (0, 1, 0), 0), attempts)
+                cells = [f"{none.final_success():.0%}"]
+                for own in ((1, 1, 0), (0, 1, 1), (1, 1, 1)):
+                    t = diagnosis.train_in_context(agent, diagnosis.copy_of(agent, base), target,
+                                                   reachability.context_of(target, own, 0), attempts)
+                    cells.append(f"{t.success[:200].mean():.0%} -> {t.final_success():.0%}")
+                blind = context_blind(agent, scene, target, arm, 3 * attempts,
+                                      np.random.default_rng([seed, 6]))[-attempts:]
+                by = [blind[(blind[:, 1] == a) & (blind[:, 2] == b), 0].mean()
+                      for a, b in ((0, 0), (1, 0), (0, 1), (1, 1))]
+                cells.append(f"{blind[:, 0].mean():.0%}: " + ", ".join(f"{v:.0%}" for v in by))
+                print(f"| {target + 1}, {kin.ARMS[arm]}, {seed} | " + " | ".join(cells) + " |", flush=True)
+
+
 def numbers(text: str) -> list[float]:
     return [float(v) for v in text.split(",")]
 
@@ -314,5 +410,8 @@ if __name__ == "__main__":
         enclosed(numbers(rest[0]), *map(float, rest[1:]))
     elif command == "home":
         home(numbers(rest[0]))
+    elif command == "pair":
+        pair(rest[0], float(rest[1]) if len(rest) > 1 else 0.0,
+             float(rest[2]) if len(rest) > 2 else 0.0, "floods" in rest[3:])
     else:
-        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed, crossing, raised, home)")
+        sys.exit(f"layout_screen.py: unknown command {command!r} (caps, stack, capacity, nobox, shared, usual, enclosed, crossing, raised, home, pair)")
