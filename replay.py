@@ -378,6 +378,7 @@ def rebuild_if_absent(folder: str, system: str, seed: int) -> None:
     """A finished run whose checkpoint a clone does not hold (results folders commit only
     final.json) is rerun from its seed, and kept only if it reproduces the committed
     final.json, the sha256 of its whole per-trial log included."""
+    ex.refuse_legacy_checkpoint(folder, system, seed)     # never rebuilt over silently
     final = ex.final_path(folder, system, seed)
     if os.path.exists(ex.checkpoint_path(folder, system, seed)) or not os.path.exists(final):
         return
@@ -401,7 +402,8 @@ def check_run_is_held(folder: str, system: str, seed: int) -> None:
 def verified_agent(folder: str, system: str, seed: int):
     """The run's agent from its checkpoint; a finished run's checkpoint is first checked
     against its final.json (experiment.verify_checkpoint: the final trial, the log's sha256,
-    the goals)."""
+    the goals); an earlier version's pickle is refused unread."""
+    ex.refuse_legacy_checkpoint(folder, system, seed)
     final = ex.final_path(folder, system, seed)
     if os.path.exists(final) and os.path.exists(ex.checkpoint_path(folder, system, seed)):
         exp = ex.Experiment.load(folder)
@@ -680,6 +682,7 @@ def _scenes(args) -> int:
 def _final_agent(folder: str, system: str, seed: int):
     """A finished run's final agent: its checkpoint if present (checked against final.json),
     else the seed rerun to the end (checked the same way, nothing written)."""
+    ex.refuse_legacy_checkpoint(folder, system, seed)
     if os.path.exists(ex.checkpoint_path(folder, system, seed)):
         return verified_agent(folder, system, seed)
     trials = ex.Experiment.load(folder).trials

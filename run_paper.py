@@ -30,7 +30,7 @@ import threading
 import time
 
 from cgrail import SYSTEMS, Config
-from harness import analysis
+from harness import analysis, checkpoint
 from harness import experiment as ex
 from harness import plots
 from harness.experiment import CheckpointError, Experiment, ResultsError
@@ -178,11 +178,13 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
     ex.make_run_dir(out, system, seed)
     with here, ex.RunLock(out, system, seed):
         ex.remove_temporary_files(ex.run_dir(out, system, seed))    # a killed writer's
+        ex.refuse_legacy_checkpoint(out, system, seed)
         resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
         with watch("state"):
             state = ex.load_checkpoint(out, system, seed) if resumed else \
                 ex.fresh_state(exp, system, seed)
         agent, log = state["agent"], state["log"]
+        log_text = checkpoint.LogText()            # each checkpoint encodes its new rows
         agent.engine = ex.ENGINES[exp.engine]      # a resumed agent runs on the engine asked
         start = agent.trial
         state["started_at"].append(start)          # 0, then each resume's checkpoint
@@ -200,7 +202,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
                 with watch("checkpoints"):
                     if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
                         ex.check_learning(agent, exp, system, seed)     # never a NaN saved
-                        write(ex.save_checkpoint, out, state)
+                        write(ex.save_checkpoint, out, state, log_text)
                     if agent.trial % PROGRESS_EVERY == 0 or agent.trial == exp.trials:
                         write(ex.write_progress, out, system, seed, agent.trial)
 
@@ -233,6 +235,7 @@ def divergence_named(agent, exp: Experiment, system: str, seed: int):
 
 def checkpointed_trials(out: str, system: str, seed: int) -> int:
     """Trials a resumed run starts from: its checkpoint's (0 without one)."""
+    ex.refuse_legacy_checkpoint(out, system, seed)
     if not os.path.exists(ex.checkpoint_path(out, system, seed)):
         return 0
     return ex.load_checkpoint(out, system, seed)["agent"].trial
@@ -630,7 +633,8 @@ def regenerate_locked(folder: str, exp: Experiment, systems: tuple | None, paral
         f"{here.get('code')}; each rerun is kept only if it reproduces the committed final.json"]
     wanted = selected_runs(folder, exp, systems, seeds, first_seed)
     missing = [(s, k) for s, k in wanted if ex.log_digest(ex.log_path(folder, s, k)) is None
-               or not os.path.exists(ex.checkpoint_path(folder, s, k))]
+               or not os.path.exists(ex.checkpoint_path(folder, s, k))
+               or os.path.lexists(ex.legacy_checkpoint_path(folder, s, k))]   # replaced unread
     present = [run for run in wanted if run not in missing]
     for system, seed in present:
         ex.verify_finished_run(folder, exp, system, seed)
@@ -704,6 +708,8 @@ def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
                            "compute other numbers")
     for path in (ex.log_path, ex.checkpoint_path):
         shutil.move(path(tmp, system, seed), path(folder, system, seed))
+    with contextlib.suppress(FileNotFoundError):     # an earlier version's, now replaced
+        os.remove(ex.legacy_checkpoint_path(folder, system, seed))
     return f"{system} seed {seed}: regenerated, identical to the committed final.json (log sha256 {committed['log_sha256'][:12]}...)"
 
 

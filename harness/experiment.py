@@ -7,7 +7,8 @@ layout of a results folder,
     <out>/.lock                      held by the run_paper.py that computes into the folder
     <out>/runs/<system>-seed<k>/
         .lock                        held by the task that computes the run
-        checkpoint.pkl               the run's whole state (agent, Generator, log so far, held-out)
+        checkpoint.npz               the run's whole state (agent, Generator, log so far, held-out),
+                                     as data only (harness/checkpoint.py: reading it runs no code)
         progress.txt                 trials done, for the progress bar
         timing.json                  where the task's time went (python -m harness.bench --account reads it)
         log.csv.gz                   one line per trial (cgrail.TrialRecord)
@@ -32,7 +33,6 @@ import json
 import math
 import operator
 import os
-import pickle
 import re
 import time
 import tokenize
@@ -42,10 +42,10 @@ import numpy as np
 
 import compiled
 from cgrail import GM, PLAIN, SYSTEMS, Agent, Attempt, Config, Goal, TrialRecord
-from harness import ROOT
+from harness import ROOT, checkpoint
 from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
-FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
+FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
 # What the code hash covers: the simulation and the algorithm.
@@ -54,6 +54,8 @@ CODE_FILES = ("cgrail.py", "actor_critic.py", "kinematics.py", "scene.py", "chec
                 ("__init__.py", "cache.py", "chain.py", "world.py", "step_loop.py", "engine.py")))
 # What runs the agent (cgrail.Engine): the same results on either (tests/test_engines.py).
 ENGINES = {"compiled": compiled.ENGINE, "plain": PLAIN}
+CHECKPOINT = "checkpoint.npz"       # harness/checkpoint.py's format
+LEGACY_CHECKPOINT = "checkpoint.pkl"  # earlier versions' pickle: refused unread (it can run code)
 TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 EVALUATION_PROGRESS_EVERY = 2_000   # held-out attempts between progress reports (about 2 s)
@@ -184,7 +186,11 @@ def run_dir(out: str, system: str, seed: int) -> str:
 
 
 def checkpoint_path(out: str, system: str, seed: int) -> str:
-    return os.path.join(run_dir(out, system, seed), "checkpoint.pkl")
+    return os.path.join(run_dir(out, system, seed), CHECKPOINT)
+
+
+def legacy_checkpoint_path(out: str, system: str, seed: int) -> str:
+    return os.path.join(run_dir(out, system, seed), LEGACY_CHECKPOINT)
 
 
 def log_path(out: str, system: str, seed: int) -> str:
@@ -352,9 +358,10 @@ def fresh_state(exp: Experiment, system: str, seed: int) -> dict:
 STATE_FIELDS = {"agent": Agent, "log": list, "evaluation": list, "started_at": list}
 
 
-def save_checkpoint(out: str, state: dict) -> None:
-    save_atomically(checkpoint_path(out, state["system"], state["seed"]),
-                    lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
+def save_checkpoint(out: str, state: dict, log_text: checkpoint.LogText | None = None) -> None:
+    """Write a run's checkpoint (``log_text``: the run's, which encodes only new rows)."""
+    data = checkpoint.dumps(state, log_text)
+    save_atomically(checkpoint_path(out, state["system"], state["seed"]), lambda f: f.write(data))
 
 
 def checkpoint_advice(out: str, system: str, seed: int) -> str:
@@ -365,12 +372,27 @@ def checkpoint_advice(out: str, system: str, seed: int) -> str:
     return "delete that file and run the same command again: that run restarts from its seed"
 
 
+def refuse_legacy_checkpoint(out: str, system: str, seed: int) -> None:
+    """A CheckpointError if the run holds an earlier version's checkpoint.pkl: a pickle,
+    which can run any code as it is read, so it is never read; --regenerate replaces it."""
+    path = legacy_checkpoint_path(out, system, seed)
+    if os.path.lexists(path):
+        raise CheckpointError(f"checkpoint {path} is an earlier version's pickle, never read "
+                              "(reading one can run any code); " + (
+                                  f"rebuild the run with python run_paper.py --regenerate {out}, "
+                                  "which replaces it" if run_finished(out, system, seed) else
+                                  "delete that file and run the same command again: that run "
+                                  "restarts from its seed"))
+
+
 def load_checkpoint(out: str, system: str, seed: int) -> dict:
-    """Read a run's checkpoint; a clear CheckpointError naming the file otherwise."""
+    """Read a run's checkpoint (data only: harness/checkpoint.py); a clear CheckpointError
+    naming the file otherwise, and for an earlier version's pickle, which is never read."""
+    refuse_legacy_checkpoint(out, system, seed)
     path = checkpoint_path(out, system, seed)
     try:
         with open(path, "rb") as f:
-            state = pickle.load(f)
+            state = checkpoint.load(f, ENGINES)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({exc!r}); "
                               + checkpoint_advice(out, system, seed)) from None
@@ -388,6 +410,7 @@ def load_checkpoint(out: str, system: str, seed: int) -> dict:
 
 def load_agent(out: str, system: str, seed: int) -> Agent:
     """The agent of a saved run's checkpoint (its final one once the run has finished)."""
+    refuse_legacy_checkpoint(out, system, seed)
     if not os.path.exists(checkpoint_path(out, system, seed)):
         held = saved_runs(out)
         raise CheckpointError(
@@ -404,7 +427,7 @@ def saved_runs(out: str) -> dict[str, list[int]]:
     held: dict[str, list[int]] = {}
     for name in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
         system, _, seed = name.rpartition("-seed")
-        if seed.isdigit() and os.path.exists(os.path.join(runs, name, "checkpoint.pkl")):
+        if seed.isdigit() and os.path.exists(os.path.join(runs, name, CHECKPOINT)):
             held.setdefault(system, []).append(int(seed))
     return {system: sorted(seeds) for system, seeds in held.items()}
 
@@ -453,6 +476,7 @@ def verify_finished_run(out: str, exp: Experiment, system: str, seed: int) -> No
     before they are used (:func:`verify_log`, :func:`verify_checkpoint`)."""
     final = read_json_or_refuse(final_path(out, system, seed))
     verify_log(out, system, seed, final)
+    refuse_legacy_checkpoint(out, system, seed)
     if os.path.exists(checkpoint_path(out, system, seed)):
         verify_checkpoint(out, exp, system, seed, final)
 
@@ -505,7 +529,7 @@ def verify_checkpoint(out: str, exp: Experiment, system: str, seed: int, final: 
               "goals": final.get("goals")}
     found = first_difference(held, wanted)
     if found:
-        raise ResultsError(f"{run_name(out, system, seed)}: checkpoint.pkl is not the final "
+        raise ResultsError(f"{run_name(out, system, seed)}: {CHECKPOINT} is not the final "
                            "state final.json describes: " + difference_text(
                                found, "checkpoint", "final.json") + "; delete the checkpoint "
                            f"and rebuild it with python run_paper.py --regenerate {out}")

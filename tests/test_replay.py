@@ -107,7 +107,7 @@ def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     broken = tmp_path / "broken"
     shutil.copytree(folder, broken, ignore=shutil.ignore_patterns("*.html"))
-    ckpt = broken / "runs" / "c_grail-seed0" / "checkpoint.pkl"
+    ckpt = broken / "runs" / "c_grail-seed0" / "checkpoint.npz"
     ckpt.write_bytes(b"not a pickle")
     assert replay.main([str(broken)]) == 2
     err = capsys.readouterr().err
@@ -121,7 +121,7 @@ def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_fi
     replays only once the rerun reproduces the committed final.json (its log's sha256)."""
     folder = str(replay_file[0].parent)
     clone = tmp_path / "clone"
-    shutil.copytree(folder, clone, ignore=shutil.ignore_patterns("*.html", "checkpoint.pkl",
+    shutil.copytree(folder, clone, ignore=shutil.ignore_patterns("*.html", "checkpoint.npz",
                                                                  "log.csv.gz"))
     assert replay.main([str(clone), "--out", str(tmp_path / "r.html")]) == 0
     out = capsys.readouterr().out
@@ -133,13 +133,13 @@ def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_fi
         np.testing.assert_array_equal(a.q_trajectory, b.q_trajectory)
     tampered = tmp_path / "tampered"
     shutil.copytree(clone, tampered)
-    os.remove(tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl")
+    os.remove(tampered / "runs" / "c_grail-seed0" / "checkpoint.npz")
     final = tampered / "runs" / "c_grail-seed0" / "final.json"
     final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
     assert replay.main([str(tampered), "--out", str(tmp_path / "t.html")]) == 2
     err = capsys.readouterr().err
     assert "rerun differs" in err and not (tmp_path / "t.html").exists()
-    assert not (tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl").exists()
+    assert not (tampered / "runs" / "c_grail-seed0" / "checkpoint.npz").exists()
 
 
 def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(replay_file, tmp_path, capsys):
@@ -150,7 +150,7 @@ def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(repla
     import run_paper
     folder = tmp_path / "other-code"
     shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns(
-        "*.html", "checkpoint.pkl", "log.csv.gz"))
+        "*.html", "checkpoint.npz", "log.csv.gz"))
     meta = json.loads((folder / "experiment.json").read_text())
     (folder / "experiment.json").write_text(json.dumps({**meta, "code": "0" * 16}))
     assert run_paper.main(["--regenerate", str(folder), "--systems", "c_grail", "--jobs", "1",
@@ -172,7 +172,7 @@ def test_a_present_checkpoint_is_verified_against_final_json_before_the_replay(
     final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
     assert replay.main([str(edited), "--out", str(tmp_path / "r.html")]) == 2
     err = capsys.readouterr().err
-    assert "c_grail seed 0" in err and "checkpoint.pkl is not the final state" in err
+    assert "c_grail seed 0" in err and "checkpoint.npz is not the final state" in err
     assert "log_sha256: " in err and " (checkpoint) vs 0" in err
     assert not (tmp_path / "r.html").exists()
 

@@ -18,7 +18,7 @@ import pytest
 import compiled
 import run_paper
 from cgrail import SYSTEMS, Agent, Config
-from harness import experiment
+from harness import checkpoint, experiment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # A final evaluation of 4 attempts per goal: the default 1,000 took most of a tiny run.
@@ -321,7 +321,7 @@ def stopped_mid_sweep(out, how, to_group):
                              "--out", out], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=stderr, start_new_session=True)
     deadline = time.time() + 300
-    while not glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl")) and time.time() < deadline:
+    while not glob.glob(os.path.join(out, "runs", "*", "checkpoint.npz")) and time.time() < deadline:
         time.sleep(0.01)
     time.sleep(0.3)
     helpers = child_processes(proc.pid)            # the workers and loky's helpers
@@ -351,8 +351,8 @@ def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
     if how == signal.SIGTERM:                       # stopped cleanly: one line, no leftovers
         assert stderr.startswith("run_paper.py: stopped by SIGTERM at ") and stderr.count("\n") == 1
         assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
-    saved = {system: pickle.load(open(path, "rb"))["agent"].trial for system in SWEEP_SYSTEMS
-             for path in glob.glob(experiment.checkpoint_path(out, system, 0))}
+    saved = {system: experiment.load_checkpoint(out, system, 0)["agent"].trial
+             for system in SWEEP_SYSTEMS if os.path.exists(experiment.checkpoint_path(out, system, 0))}
     assert saved and all(0 < trial < SWEEP_TRIALS for trial in saved.values())
     result = cli(*SWEEP, "--out", out)               # the same command resumes
     assert result.returncode == 0, result.stderr
@@ -380,7 +380,7 @@ def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftover
     assert stderr.startswith(f"run_paper.py: stopped by {name} at ") and stderr.count("\n") == 1
     assert f"runs finished) in {out}; run the same command again to resume" in stderr
     assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
-    assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl"))
+    assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.npz"))
 
 
 @pytest.mark.long(6)
@@ -390,14 +390,14 @@ def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
     assert cli(*exp_args, "--no-figures", "--out", out).returncode == 0
     folder = os.path.join(out, "runs", "bandit-seed0")
     os.remove(os.path.join(folder, "final.json"))            # pretend it was unfinished
-    ckpt = os.path.join(folder, "checkpoint.pkl")
+    ckpt = os.path.join(folder, "checkpoint.npz")
     with open(ckpt, "wb") as f:
         f.write(b"not a pickle")
     result = cli(*exp_args, "--out", out)
     assert result.returncode == 2                            # a bad file given: input error
     assert ckpt in result.stderr and "corrupt" in result.stderr
     assert open(ckpt, "rb").read() == b"not a pickle"       # never silently overwritten
-    whole = open(os.path.join(out, "runs", "c_grail-seed0", "checkpoint.pkl"), "rb").read()
+    whole = open(os.path.join(out, "runs", "c_grail-seed0", "checkpoint.npz"), "rb").read()
     with open(ckpt, "wb") as f:                              # a truncated one
         f.write(whole[:len(whole) // 2])
     assert run_paper.main([*exp_args, "--out", out]) == 2
@@ -561,7 +561,7 @@ def test_regenerate_verifies_the_runs_present_against_their_final_json(finished_
     edit_final(edited, 0, lambda f: f["goals"][0].update(contexts=99))
     assert regenerate(edited) == 2
     err = capsys.readouterr().err
-    assert "c_grail seed 0" in err and "checkpoint.pkl is not the final state" in err
+    assert "c_grail seed 0" in err and "checkpoint.npz is not the final state" in err
     assert "goals[0].contexts: " in err and " (checkpoint) vs 99 (final.json)" in err
     assert regenerate(finished_folder) == 0                  # the genuine ones pass
     assert capsys.readouterr().out.count("both match its final.json") == 2
@@ -569,7 +569,7 @@ def test_regenerate_verifies_the_runs_present_against_their_final_json(finished_
 
 def test_a_rerun_that_differs_names_the_first_differing_field(finished_folder, tmp_path, capsys):
     """Not two equal hashes printed as "a difference": the field that differs, both values."""
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     edit_final(clone, 0, lambda f: f["final_evaluation"].update(trials_per_goal=4))
     assert regenerate(clone, "--seeds", "1") == 2
     err = capsys.readouterr().err
@@ -585,7 +585,7 @@ def test_a_folder_whose_finished_runs_lack_their_logs_is_refused_naming_regenera
         finished_folder, tmp_path, capsys):
     """run_paper.py --out on a committed folder (final.json, no logs) took the runs as
     finished and failed in the analysis: FileNotFoundError."""
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     before = folder_state(clone)
     assert run_paper.main([*FINISHED, "--out", clone]) == 2
     err = capsys.readouterr().err
@@ -615,7 +615,7 @@ def test_regenerate_refuses_a_path_that_is_not_a_results_folder(tmp_path, capsys
 
 def test_regenerate_honours_seeds_and_first_seed_and_refuses_other_options(
         finished_folder, tmp_path, capsys):
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     assert regenerate(clone, "--first-seed", "1") == 0
     assert "c_grail seed 1: regenerated" in capsys.readouterr().out
     assert not os.path.exists(experiment.log_path(clone, "c_grail", 0))     # seed 0 left alone
@@ -641,7 +641,7 @@ def test_regenerate_holds_the_folders_lock_and_removes_a_killed_ones_temporary_f
         finished_folder, tmp_path, capsys, monkeypatch):
     """Two --regenerate of one folder both computed; a killed one left .regenerate-XXXX
     (1.7 MB) beside the folder for good; an unwritable parent gave an OSError traceback."""
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     with experiment.FolderLock(clone):                      # another run_paper.py computes
         assert regenerate(clone, "--first-seed", "1") == 2
     err = capsys.readouterr().err
@@ -669,20 +669,20 @@ def test_regenerate_holds_the_folders_lock_and_removes_a_killed_ones_temporary_f
 
 
 def test_checkpoint_errors_exit_2_naming_every_bad_file(finished_folder, tmp_path, capsys):
-    """A pickle with the right header and no agent gave KeyError: 'agent'; a bad checkpoint
+    """A checkpoint with the right header and no agent gave KeyError: 'agent'; a bad checkpoint
     exited 1, naming the first bad file only."""
     out = copy_of_folder(finished_folder, tmp_path / "res")
     crafted = experiment.checkpoint_path(out, "c_grail", 0)
     junk = experiment.checkpoint_path(out, "c_grail", 1)
     for seed in (0, 1):
         os.remove(experiment.final_path(out, "c_grail", seed))       # unfinished: resumed
-    pickle.dump({"format_version": experiment.FORMAT_VERSION, "system": "c_grail", "seed": 0},
-                open(crafted, "wb"))
+    open(crafted, "wb").write(checkpoint.dumps(
+        {"format_version": experiment.FORMAT_VERSION, "system": "c_grail", "seed": 0, "log": []}))
     open(junk, "wb").write(b"not a pickle")
     assert run_paper.main([*FINISHED, "--out", out]) == 2
     err = capsys.readouterr().err
     assert "2 bad checkpoints" in err and crafted in err and junk in err
-    assert "is not a run's state (its agent, log, evaluation, started_at missing" in err
+    assert "is not a run's state (its agent, evaluation, started_at missing" in err
     assert "Traceback" not in err and err.count("\n") == 1
 
 
@@ -843,7 +843,7 @@ def test_plots_of_a_folder_without_logs_name_regenerate(finished_folder, tmp_pat
     """python -m harness.plots results results/sealed, the README's command, in a fresh
     clone: FileNotFoundError on a log."""
     from harness import plots
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     before = folder_state(clone)
     assert plots.main(["results", clone]) == 2
     err = capsys.readouterr().err
