@@ -17,6 +17,7 @@ JavaScript and every command: no server, no network.
 from __future__ import annotations
 
 import argparse
+import json
 import contextlib
 import os
 import signal
@@ -277,6 +278,14 @@ def numbered_meshcat_ids():
         meshcat.geometry.uuid = saved
 
 
+def script_json(value) -> str:
+    """``value`` as JSON to put inside a <script>: ``<``, ``>`` and ``&`` escaped
+    (``\\u003c``...), so that no text from a results folder (a caption) can close the script
+    or open another (the OWASP rule for JSON embedded in HTML)."""
+    return (json.dumps(value).replace("<", "\\u003c").replace(">", "\\u003e")
+            .replace("&", "\\u0026"))
+
+
 def replay_html(trials: list[ReplayedTrial], scene: Scene, header=(),
                 title: str = "C-GRAIL replay") -> str:
     """One self-contained HTML page (meshcat viewer inlined) playing the trials; the same
@@ -284,7 +293,6 @@ def replay_html(trials: list[ReplayedTrial], scene: Scene, header=(),
     is compared, how the contexts were chosen, whether the states were checked). The trial
     playing is marked in the legend and named in a caption above the view."""
     import html
-    import json
 
     import meshcat
     from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
@@ -330,7 +338,7 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
 <script>
 // The trial playing now: marked in the legend (data-now, li.now) and named in the caption.
 (function () {{
-  var starts = {json.dumps(starts)}, captions = {json.dumps(captions)}, fps = {FPS};
+  var starts = {script_json(starts)}, captions = {script_json(captions)}, fps = {FPS};
   var legend = document.getElementById("legend"), caption = document.getElementById("caption");
   var items = legend.querySelectorAll("li"), shown = -1;
   // A trial's line, clicked, plays from that trial; #trial=N in the address opens there.
@@ -651,7 +659,8 @@ def _scenes(args) -> int:
             print(f"{system} seed {args.seed}: its final agent")
             agents[system] = _final_agent(args.results, system, args.seed)
         trials, header = rs.comparison(agents, args.replay_seed, args.trials_per_goal,
-                                       {s: rs.final_rates(args.results, s, args.seed) for s in systems})
+                                       {s: rs.final_rates(args.results, s, args.seed, agents[s])
+                                        for s in systems})
         title = f"{' vs '.join(rs.system_name(s) for s in systems)}: the same contexts"
         scene = agents[systems[0]].scene
     else:
@@ -660,7 +669,8 @@ def _scenes(args) -> int:
         target = None if args.split is None else args.split - 1
         run = rs.rerun(args.results, args.system, args.seed, stages[-1], target, keep=tuple(stages))
         trials, header = [], []
-        rates = rs.final_rates(args.results, args.system, args.seed) if run["checked"] else {}
+        rates = (rs.final_rates(args.results, args.system, args.seed, run["agents"][exp.trials])
+                 if run["checked"] else {})
         if args.at is not None or args.split is None:
             trials, header = rs.stages(run, args.system, stages, args.replay_seed,
                                        args.trials_per_goal, rates)

@@ -40,6 +40,7 @@ from typing import Iterator
 
 import numpy as np
 
+import checks as check
 import compiled
 from cgrail import GM, PLAIN, SYSTEMS, Agent, Attempt, Config, Goal, TrialRecord
 from harness import ROOT, checkpoint
@@ -128,8 +129,26 @@ class Experiment:
 
     @classmethod
     def load(cls, out: str) -> "Experiment":
-        """The Experiment stored in a results folder's experiment.json."""
+        """The Experiment stored in a results folder's experiment.json, each value's kind
+        checked (a ValueError or KeyError names the first wrong one: a results folder is
+        data from elsewhere)."""
         held = read_json(experiment_path(out))
+        if not isinstance(held, dict):
+            raise ValueError("experiment.json must hold an object")
+        for name, low in (("trials", 1), ("checkpoint_every", 1), ("eval_every", 0),
+                          ("eval_trials", 0), ("final_eval_trials", 0)):
+            check.whole(name, held[name], low)
+        for name, values, kind in (("seeds", held["seeds"], int), ("systems", held["systems"], str),
+                                   ("overrides", held["overrides"], list)):
+            if not isinstance(values, list) or not all(type(v) is kind for v in values):
+                raise ValueError(f"{name} must be a list of {kind.__name__}s, got {short(values)}")
+        for seed in held["seeds"]:
+            check.whole("seeds", seed, 0)
+        for system in held["systems"]:
+            check.choice("systems", system, tuple(SYSTEMS))
+        check.choice("scene_name", held["scene_name"], tuple(SCENES))
+        if not all(len(o) == 2 and type(o[0]) is str for o in held["overrides"]):
+            raise ValueError(f"overrides must be [field, value] pairs, got {short(held['overrides'])}")
         return cls(systems=tuple(held["systems"]), seeds=tuple(held["seeds"]),
                    trials=held["trials"], checkpoint_every=held["checkpoint_every"],
                    eval_every=held["eval_every"], eval_trials=held["eval_trials"],
@@ -450,7 +469,7 @@ def first_difference(a, b, path: str = ""):
             if found:
                 return found
         return None if len(a) == len(b) else (f"{path} (its length)", len(a), len(b))
-    if a == b and isinstance(a, bool) == isinstance(b, bool):     # true is not 1 in JSON
+    if a == b and type(a) is type(b):     # true is not 1, nor 1.0 (a count) 1, in JSON
         return None
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return None
@@ -534,6 +553,20 @@ def verify_checkpoint(out: str, exp: Experiment, system: str, seed: int, final: 
                                found, "checkpoint", "final.json") + "; delete the checkpoint "
                            f"and rebuild it with python run_paper.py --regenerate {out}")
     return state
+
+
+def verify_final_evaluation(out: str, system: str, seed: int, final: dict, agent: Agent) -> dict:
+    """A finished run's final_evaluation as final.json holds it, verified against the final
+    ``agent``'s, recomputed from its own stream (:func:`final_evaluation`), before its
+    numbers are shown; ResultsError naming the run and the first differing field otherwise."""
+    again = json.loads(json.dumps(final_evaluation(agent, Experiment.load(out), seed)))
+    found = first_difference(again, final.get("final_evaluation", ABSENT), "final_evaluation")
+    if found:
+        raise ResultsError(f"{run_name(out, system, seed)}: final.json's final_evaluation is "
+                           "not the final agent's: " + difference_text(
+                               found, "recomputed", "final.json") + "; restore the run's "
+                           "final.json (it was edited), or rerun it")
+    return again
 
 
 def read_json_or_refuse(path: str):

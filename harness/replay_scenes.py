@@ -121,8 +121,16 @@ def check_split(folder: str, system: str, seed: int, goal: int) -> None:
     run: its final.json's ucf for that goal names the boxes added."""
     if goal not in range(1, N_TARGETS + 1):
         raise ReplayInputError(f"--split {goal}: a goal is 1, 2 or 3 (left, centre, right)")
-    final = ex.read_json_or_refuse(ex.final_path(folder, system, seed))
-    summary = next((g for g in final.get("goals", []) if g["target"] == goal - 1), None)
+    path = ex.final_path(folder, system, seed)
+    final, goals = ex.read_json_or_refuse(path), None
+    if isinstance(final, dict):
+        goals = final.get("goals")
+    if not isinstance(goals, list) or not all(
+            isinstance(g, dict) and type(g.get("target")) is int and isinstance(g.get("ucf"), list)
+            for g in goals):
+        raise ResultsError(f"{path}: its goals are not a list of goal summaries (each with an "
+                           "integer target and a list ucf)")
+    summary = next((g for g in goals if g["target"] == goal - 1), None)
     if summary is None:
         raise ReplayInputError(f"--split {goal}: {system} seed {seed} never discovered "
                                f"{goal_name(goal - 1)}, so it never split")
@@ -333,10 +341,11 @@ def split(run: dict, system: str, target: int, after_at: int, replay_seed: int,
     return trials, header
 
 
-def final_rates(folder: str, system: str, seed: int) -> dict:
-    """{target: {own boxes "010": (attempts, successes)}} of a run's final.json."""
+def final_rates(folder: str, system: str, seed: int, agent) -> dict:
+    """{target: {own boxes "010": (attempts, successes)}} of a run's final.json, its
+    final_evaluation first verified against the final ``agent``'s, recomputed
+    (experiment.verify_final_evaluation): what a caption says of it is what was measured."""
     final = ex.read_json_or_refuse(ex.final_path(folder, system, seed))
-    evaluation = final.get("final_evaluation", {})
-    return {t: g.get("by_own_boxes", {}) for t, g in
-            zip(evaluation.get("targets", []), evaluation.get("goals", []))}
+    evaluation = ex.verify_final_evaluation(folder, system, seed, final, agent)
+    return {t: g["by_own_boxes"] for t, g in zip(evaluation["targets"], evaluation["goals"])}
 
