@@ -182,8 +182,16 @@ def dumps(state: dict, log_text: LogText | None = None) -> bytes:
 def load(file, engines: dict) -> dict:
     """A run's state from a checkpoint file (a path or a binary file); FormatError or
     numpy's and json's own errors for anything else (a pickle is refused unread)."""
-    with np.load(file, allow_pickle=False) as npz:
-        arrays = {name: npz[name] for name in npz.files}
+    try:
+        with np.load(file, allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except ValueError as exc:
+        if "pickle" not in str(exc):
+            raise
+        raise FormatError("it holds pickled objects, refused unread (reading a pickle can run "
+                          "any code)") from None
+    if not isinstance(arrays, dict):
+        raise FormatError("a single array, not this format's entries")
     texts = {}
     for name in (STRUCTURE, "log"):
         if name not in arrays or arrays[name].dtype != np.uint8 or arrays[name].ndim != 1:

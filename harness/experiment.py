@@ -413,7 +413,8 @@ def load_checkpoint(out: str, system: str, seed: int) -> dict:
         with open(path, "rb") as f:
             state = checkpoint.load(f, ENGINES)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({exc!r}); "
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({type(exc).__name__}: "
+                              f"{exc}); "
                               + checkpoint_advice(out, system, seed)) from None
     if (not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION
             or state.get("system") != system or state.get("seed") != seed):

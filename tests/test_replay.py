@@ -588,3 +588,50 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     assert red.sum() > 300 and blue.sum() > 300           # the targets and the robot drawn
     rows = np.nonzero(red)[0]
     assert rows.mean() < 0.5 * image.shape[0]             # the targets in front, up in view
+
+
+# --------------------------------------------------------------------------- a folder from elsewhere
+EVIL = "</script><script>document.title='PWNED'</script><script>"
+
+
+def test_a_caption_from_a_results_folder_cannot_close_the_script(replay_file):
+    """A caption holding </script><script>... went unescaped into the page's captions = [...]
+    (headless Chromium ran it): JSON inside <script> escapes <, > and &."""
+    import copy
+    import json
+    html, trials = replay_file
+    agent = replay.load_agent(str(html.parent), "c_grail", 0)
+    plain = replay.replay_html(trials, agent.scene)
+    crafted = [copy.copy(t) for t in trials]
+    crafted[0].detail, crafted[1].note = EVIL, "a & b <i>"
+    text = replay.replay_html(crafted, agent.scene)
+    assert "document.title='PWNED'</script>" not in text and "<script>document" not in text
+    assert text.count("<script") == plain.count("<script")
+    assert text.count("</script") == plain.count("</script")
+    captions = json.loads(re.search(r"captions = (\[.*?\]), fps", text).group(1))
+    assert EVIL in captions[0] and "a & b <i>" in captions[1]       # the same text, shown
+    assert "\\u003c/script\\u003e" in text and "a \\u0026 b \\u003ci\\u003e" in text
+
+
+@pytest.mark.long(4)
+def test_a_final_evaluation_is_verified_before_its_numbers_are_shown(replay_file, tmp_path, capsys):
+    """An edited final.json's final_evaluation (a script, or a count made a float) reached
+    the captions unchecked: it is recomputed from the final agent and compared first."""
+    import json
+    folder = tmp_path / "res"
+    shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    path = folder / "runs" / "c_grail-seed0" / "final.json"
+    committed = path.read_text()
+    own = next(iter(json.loads(committed)["final_evaluation"]["goals"][0]["by_own_boxes"]))
+    for edit, shown in ((EVIL, EVIL[:20]), (None, ".0 (final.json)")):
+        final = json.loads(committed)
+        counts = final["final_evaluation"]["goals"][0]["by_own_boxes"][own]
+        counts[1] = edit if edit is not None else float(counts[1])
+        path.write_text(json.dumps(final))
+        assert replay.main([str(folder), "--at", "150", "--out", str(tmp_path / "x.html")]) == 2
+        err = capsys.readouterr().err
+        assert "final.json's final_evaluation is not the final agent's: final_evaluation.goals[0]" \
+               f".by_own_boxes.{own}[1]: " in err and shown in err, err
+        assert err.count("\n") == 1 and not (tmp_path / "x.html").exists()
+    path.write_text(committed)
+    assert replay.main([str(folder), "--at", "150", "--out", str(tmp_path / "x.html")]) == 0
