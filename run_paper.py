@@ -145,12 +145,8 @@ class MainProcess:
         worker of another machine cannot tell, and goes on."""
         if self.host != socket.gethostname() or os.getppid() == self.pid:
             return
-        try:
-            os.kill(self.pid, 0)            # signal 0: does the process exist?
-        except ProcessLookupError:
-            raise MainProcessGone(f"run_paper.py (pid {self.pid}) has ended") from None
-        except PermissionError:
-            pass                            # it exists, as another user's process
+        if not ex.process_alive(self.pid):
+            raise MainProcessGone(f"run_paper.py (pid {self.pid}) has ended")
 
 
 # --------------------------------------------------------------------------- one run
@@ -578,6 +574,7 @@ def results_folder(folder: str) -> Experiment:
     if not os.path.isfile(path):
         raise ResultsError(f"{folder} is not a results folder of run_paper.py (it holds no "
                            "experiment.json)")
+    ex.refuse_links(folder)
     try:
         return ex.Experiment.load(folder)
     except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -707,6 +704,8 @@ def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
                            "file was edited, or this checkout's code or this machine's libraries "
                            "compute other numbers")
     for path in (ex.log_path, ex.checkpoint_path):
+        if os.path.islink(path(folder, system, seed)):   # replaced, never moved into its target
+            os.unlink(path(folder, system, seed))
         shutil.move(path(tmp, system, seed), path(folder, system, seed))
     with contextlib.suppress(FileNotFoundError):     # an earlier version's, now replaced
         os.remove(ex.legacy_checkpoint_path(folder, system, seed))

@@ -57,7 +57,9 @@ CODE_FILES = ("cgrail.py", "actor_critic.py", "kinematics.py", "scene.py", "chec
 ENGINES = {"compiled": compiled.ENGINE, "plain": PLAIN}
 CHECKPOINT = "checkpoint.npz"       # harness/checkpoint.py's format
 LEGACY_CHECKPOINT = "checkpoint.pkl"  # earlier versions' pickle: refused unread (it can run code)
-TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
+# A file being written is <path>.cgrail-tmp<pid> until it is renamed: this tool's own prefix,
+# so that a user's "notes.tmp7" is never taken for one (remove_temporary_files).
+TEMPORARY = ".cgrail-tmp"
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 EVALUATION_PROGRESS_EVERY = 2_000   # held-out attempts between progress reports (about 2 s)
 # The paper's protocol (section V-B), and a first look: C-GRAIL and the context-blind Bandit
@@ -245,7 +247,10 @@ def save_atomically(path: str, write) -> None:
     """
     tmp = f"{path}{TEMPORARY}{os.getpid()}"
     try:
-        with open(tmp, "wb") as f:
+        with contextlib.suppress(FileNotFoundError):   # a dead writer's of this pid, or a link:
+            os.unlink(tmp)                             # the file is made anew, never followed
+        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666),
+                       "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
@@ -253,16 +258,34 @@ def save_atomically(path: str, write) -> None:
     except OSError as exc:
         raise ResultsError(f"cannot write {path}: {exc.strerror or exc}") from None
     finally:                      # a failed or interrupted write (Ctrl-C) leaves nothing
-        if os.path.exists(tmp):
+        if os.path.lexists(tmp):
             os.remove(tmp)
 
 
 def remove_temporary_files(folder: str) -> None:
-    """Remove the temporary files (``*.tmp<pid>``) that a killed writer left in ``folder``;
-    only a holder of the folder's lock calls it, when no other process can be writing."""
-    for name in os.listdir(folder) if os.path.isdir(folder) else ():
-        if re.fullmatch(rf".+{re.escape(TEMPORARY)}\d+", name):
-            os.remove(os.path.join(folder, name))
+    """Remove the temporary files that a killed writer of this tool left in ``folder``: only
+    regular files named ``<name>.cgrail-tmp<pid>`` (:data:`TEMPORARY`) whose process has
+    ended, and never in a folder that is a symlink (it leads outside the results). Only a
+    holder of the folder's lock calls it."""
+    if os.path.islink(folder) or not os.path.isdir(folder):
+        return
+    for entry in os.scandir(folder):
+        found = re.fullmatch(rf".+{re.escape(TEMPORARY)}(\d+)", entry.name)
+        pid = int(found[1]) if found else None
+        if found and entry.is_file(follow_symlinks=False) and (    # this process is not
+                pid == os.getpid() or not process_alive(pid)):      # writing one now
+            os.remove(entry.path)
+
+
+def process_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (another user's counts)."""
+    try:
+        os.kill(pid, 0)                     # signal 0: does the process exist?
+    except (ProcessLookupError, OverflowError):      # none, or a number no pid can be
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def write_json(path: str, data) -> None:
@@ -756,6 +779,7 @@ def prepare(out: str, exp: Experiment) -> None:
     if link:
         raise ResultsError(f"cannot create {out}: {link}")
     wanted = exp.fingerprint()
+    refuse_links(out)
     if os.path.exists(path):
         try:
             held = read_json(path)
@@ -782,6 +806,21 @@ def prepare(out: str, exp: Experiment) -> None:
     except OSError as exc:
         raise ResultsError(f"cannot create {out}: {exc.strerror or exc}") from None
     write_json(path, wanted)
+
+
+def refuse_links(out: str) -> None:
+    """ResultsError if the folder's ``runs`` or a run's folder in it is a symlink: what is
+    written and deleted there would be elsewhere, outside the folder (its target is named)."""
+    runs = os.path.join(out, "runs")
+    inside = [runs]
+    if os.path.isdir(runs) and not os.path.islink(runs):
+        inside += sorted(entry.path for entry in os.scandir(runs))
+    for path in inside:
+        if os.path.islink(path):
+            raise ResultsError(
+                f"{path} is a symlink to {os.path.realpath(path)}: a run's files are written and "
+                "deleted inside its results folder, never through a link to elsewhere; put a "
+                "copy of the folder it leads to in its place, or choose another folder")
 
 
 def broken_link(path: str) -> str | None:
@@ -825,8 +864,9 @@ class FileLock:
 
     def __enter__(self):
         import fcntl
-        try:
-            self._file = open(self.path, "a+")
+        try:                      # never a link's target: the lock is the folder's own file
+            self._file = os.fdopen(os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW,
+                                           0o666), "a+")
         except OSError as exc:
             raise ResultsError(f"cannot create the lock {self.path}: {exc.strerror or exc}") from None
         deadline = time.monotonic() + self.wait

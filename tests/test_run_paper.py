@@ -350,13 +350,13 @@ def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
     assert code == (-9 if how == signal.SIGKILL else 143)
     if how == signal.SIGTERM:                       # stopped cleanly: one line, no leftovers
         assert stderr.startswith("run_paper.py: stopped by SIGTERM at ") and stderr.count("\n") == 1
-        assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+        assert not glob.glob(os.path.join(out, "**", "*.cgrail-tmp*"), recursive=True)
     saved = {system: experiment.load_checkpoint(out, system, 0)["agent"].trial
              for system in SWEEP_SYSTEMS if os.path.exists(experiment.checkpoint_path(out, system, 0))}
     assert saved and all(0 < trial < SWEEP_TRIALS for trial in saved.values())
     result = cli(*SWEEP, "--out", out)               # the same command resumes
     assert result.returncode == 0, result.stderr
-    assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+    assert not glob.glob(os.path.join(out, "**", "*.cgrail-tmp*"), recursive=True)
     for system in SWEEP_SYSTEMS:
         assert log_text(out, system) == log_text(uninterrupted_sweep, system)
         a = json.load(open(experiment.final_path(uninterrupted_sweep, system, 0)))
@@ -379,7 +379,7 @@ def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftover
     name = signal.Signals(how).name
     assert stderr.startswith(f"run_paper.py: stopped by {name} at ") and stderr.count("\n") == 1
     assert f"runs finished) in {out}; run the same command again to resume" in stderr
-    assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+    assert not glob.glob(os.path.join(out, "**", "*.cgrail-tmp*"), recursive=True)
     assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.npz"))
 
 
@@ -503,7 +503,9 @@ def test_a_run_has_one_writer_at_a_time(tmp_path):
 def test_temporary_files_go_with_an_interrupted_write_and_a_killed_writers_are_removed(tmp_path):
     folder = tmp_path / "run"
     folder.mkdir()
-    for name in ("checkpoint.pkl.tmp123", "progress.txt.tmp9", "notes.tmp", "log.csv.gz"):
+    dead = ended_process_pid()
+    for name in (f"checkpoint.npz.cgrail-tmp{dead}", f"progress.txt.cgrail-tmp{os.getpid()}",
+                 "notes.tmp", "log.csv.gz"):
         (folder / name).write_text("x")
     experiment.remove_temporary_files(str(folder))
     assert sorted(os.listdir(folder)) == ["log.csv.gz", "notes.tmp"]
@@ -821,8 +823,9 @@ def test_a_resume_removes_a_killed_mains_leftovers_caps_the_workers_and_recomput
     [] an AttributeError)."""
     from harness import plots
     out = copy_of_folder(finished_folder, tmp_path / "res")
-    leftovers = [os.path.join(out, "fig3_performance.png.tmp4242"),
-                 os.path.join(experiment.run_dir(out, "c_grail", 1), "progress.txt.tmp77")]
+    dead = ended_process_pid()
+    leftovers = [os.path.join(out, f"fig3_performance.png.cgrail-tmp{dead}"),
+                 os.path.join(experiment.run_dir(out, "c_grail", 1), f"progress.txt.cgrail-tmp{dead}")]
     for path in leftovers:
         open(path, "wb").close()
     cache = os.path.join(out, "reachability.json")

@@ -154,3 +154,67 @@ def test_a_checkpoint_makes_only_the_projects_classes_refusing_others_by_name(va
     assert says in str(refused.value)
     with pytest.raises(checkpoint.FormatError, match="cannot be stored as data"):
         checkpoint.dumps({"agent": io.BytesIO(), "log": []})
+
+
+def ended_pid():
+    """The pid of a process that has ended (and been reaped)."""
+    import subprocess
+    done = subprocess.Popen(["true"])
+    done.wait()
+    return done.pid
+
+
+def tree(folder):
+    """Every file under ``folder`` with its bytes: what must not change."""
+    return {os.path.join(base, name): open(os.path.join(base, name), "rb").read()
+            for base, _, names in os.walk(folder) for name in names}
+
+
+def test_only_this_tools_temporary_files_of_an_ended_process_are_removed(finished, tmp_path):
+    """remove_leftovers deleted every name matching .+\\.tmp\\d+: a user's mynotes.tmp7 and
+    thesis.tex.tmp2024 went with a resume."""
+    import subprocess
+    out = copy_of(finished, tmp_path / "res")
+    run = experiment.run_dir(out, "c_grail", 1)
+    live = subprocess.Popen(["sleep", "60"])
+    try:
+        kept = [os.path.join(out, "mynotes.tmp7"), os.path.join(run, "thesis.tex.tmp2024"),
+                os.path.join(run, f"final.json.cgrail-tmp{live.pid}")]      # a writer alive
+        gone = [os.path.join(out, f"summary.json.cgrail-tmp{ended_pid()}"),
+                os.path.join(run, f"progress.txt.cgrail-tmp{ended_pid()}")]
+        for path in kept + gone:
+            open(path, "w").write("mine")
+        link = os.path.join(run, f"x.cgrail-tmp{ended_pid()}")          # no file of ours
+        os.symlink(os.path.join(tmp_path, "elsewhere"), link)
+        assert run_paper.main([*FINISHED, "--no-figures", "--out", out]) == 0
+        assert all(open(path).read() == "mine" for path in kept)
+        assert not any(os.path.exists(path) for path in gone)
+        assert os.path.islink(link)
+    finally:
+        live.kill()
+        live.wait()
+
+
+@pytest.mark.parametrize("linked", ["runs", "runs/c_grail-seed1"])
+def test_a_symlinked_runs_or_run_folder_is_refused_naming_where_it_points(
+        finished, tmp_path, capsys, linked):
+    """A folder whose runs/ was a symlink had its checkpoints, logs and final.json written
+    where it pointed, with exit 0; a symlinked run folder had its *.tmpN files deleted."""
+    out = copy_of(finished, tmp_path / "res")
+    inside, elsewhere = os.path.join(out, linked), str(tmp_path / "elsewhere")
+    shutil.move(inside, elsewhere)
+    os.symlink(elsewhere, inside)
+    theirs = os.path.join(elsewhere, "thesis.tex.tmp2024")
+    open(theirs, "w").write("mine")
+    open(os.path.join(elsewhere, f"notes.cgrail-tmp{ended_pid()}"), "w").write("mine too")
+    before = tree(elsewhere)
+    for command in (lambda: run_paper.main([*FINISHED, "--out", out]),
+                    lambda: run_paper.main(["--regenerate", out, "--jobs", "1", "--no-progress"]),
+                    lambda: replay.main([out, "--seed", "1", "--out", str(tmp_path / "r.html")])):
+        assert command() == 2
+        err = capsys.readouterr().err
+        assert f"{inside} is a symlink to {elsewhere}: a run's files are written and deleted " \
+               "inside its results folder, never through a link to elsewhere" in err, err
+        assert err.count("\n") == 1 and "Traceback" not in err
+    experiment.remove_temporary_files(os.path.join(out, "runs", "c_grail-seed1"))
+    assert tree(elsewhere) == before
