@@ -49,10 +49,28 @@ from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
-# What the code hash covers: the simulation and the algorithm.
+# What the code hash covers: every file whose code changes a run's numbers, so that a resume
+# never mixes two versions: the simulation, the algorithm, its compiled engine (tested equal
+# to the model, but it is what runs, and a kernel's edit that breaks the equality changes the
+# numbers), the held-out trials and fresh state (this file), the state a resume reads back
+# (harness/checkpoint.py), and of run_paper.py the function that runs a run's trials. Every
+# other project file a run imports is in NOT_HASHED, with why: tests/test_shared_folder.py
+# walks a run's imports, so that the next file that changes the numbers cannot be missed.
 CODE_FILES = ("cgrail.py", "actor_critic.py", "kinematics.py", "scene.py", "checks.py",
               *(os.path.join("compiled", name) for name in
-                ("__init__.py", "cache.py", "chain.py", "world.py", "step_loop.py", "engine.py")))
+                ("__init__.py", "cache.py", "chain.py", "world.py", "step_loop.py", "engine.py")),
+              os.path.join("harness", "experiment.py"), os.path.join("harness", "checkpoint.py"))
+CODE_FUNCTIONS = {"run_paper.py": ("advance_run",)}     # a file's functions hashed, not the file
+NOT_HASHED = {
+    "run_paper.py": "the command line around advance_run (CODE_FUNCTIONS), which runs the trials",
+    os.path.join("harness", "__init__.py"): "the repository's path",
+    os.path.join("harness", "analysis.py"): "summary.json and comparison.md, read from the "
+                                            "runs' final.json and logs at each invocation",
+    os.path.join("harness", "plots.py"): "the figures, drawn from the same at each invocation",
+    os.path.join("harness", "reachability.py"): "the scene's ceilings for comparison.md, cached "
+                                                "in reachability.json with the scene they are of",
+    os.path.join("harness", "planning.py"): "reachability's IK and RRT checks",
+}
 # What runs the agent (cgrail.Engine): the same results on either (tests/test_engines.py).
 ENGINES = {"compiled": compiled.ENGINE, "plain": PLAIN}
 CHECKPOINT = "checkpoint.npz"       # harness/checkpoint.py's format
@@ -172,7 +190,21 @@ def code_hash(here: str | None = None) -> str:
     for name in CODE_FILES:
         with open(os.path.join(here, name), encoding="utf-8") as f:
             h.update(code_text(f.read()).encode())
+    for name, functions in CODE_FUNCTIONS.items():
+        with open(os.path.join(here, name), encoding="utf-8") as f:
+            source = f.read()
+        for function in functions:
+            h.update(code_text(function_source(source, function)).encode())
     return h.hexdigest()[:16]
+
+
+def function_source(source: str, name: str) -> str:
+    """The text of the module-level function ``name`` of ``source`` (its decorators aside);
+    a ValueError if there is none (CODE_FUNCTIONS names one that was renamed)."""
+    for node in ast.parse(source).body:
+        if isinstance(node, ast.FunctionDef) and node.name == name:
+            return "\n".join(source.splitlines()[node.lineno - 1:node.end_lineno])
+    raise ValueError(f"no function {name} to hash (experiment.CODE_FUNCTIONS)")
 
 
 def code_text(source: str) -> str:

@@ -444,7 +444,7 @@ def test_a_log_row_is_the_record_as_a_tuple():
 def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     import shutil
     here = experiment.ROOT
-    for name in experiment.CODE_FILES:
+    for name in (*experiment.CODE_FILES, *experiment.CODE_FUNCTIONS):
         os.makedirs(os.path.dirname(tmp_path / name), exist_ok=True)
         shutil.copy(os.path.join(here, name), tmp_path / name)
     original = experiment.code_hash(str(tmp_path))
@@ -456,6 +456,21 @@ def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     (tmp_path / "actor_critic.py").write_text(edited)
     assert experiment.code_hash(str(tmp_path)) == original
     (tmp_path / "actor_critic.py").write_text(source.replace("RBF_PER_DIM = 5 ", "RBF_PER_DIM = 6 ", 1))
+    assert experiment.code_hash(str(tmp_path)) != original
+    (tmp_path / "actor_critic.py").write_text(source)
+    # the held-out trials (issue 42: a resume mixed two versions of them), and of run_paper.py
+    # the loop of a run's trials, not its command line
+    held_out = (tmp_path / "harness" / "experiment.py").read_text()
+    (tmp_path / "harness" / "experiment.py").write_text(held_out.replace(
+        "            phi = agent.scene.sample_context(rng)\n",
+        "            rng.random()\n            phi = agent.scene.sample_context(rng)\n", 1))
+    assert experiment.code_hash(str(tmp_path)) != original
+    (tmp_path / "harness" / "experiment.py").write_text(held_out)
+    cli_source = (tmp_path / "run_paper.py").read_text()
+    (tmp_path / "run_paper.py").write_text(cli_source.replace("PROGRESS_EVERY = ", "UNUSED = 1\nPROGRESS_EVERY = ", 1))
+    assert experiment.code_hash(str(tmp_path)) == original
+    (tmp_path / "run_paper.py").write_text(cli_source.replace("                log.append(ex.log_row(record))",
+                                                              "                log.append(ex.log_row(record))\n                agent.rng.random()", 1))
     assert experiment.code_hash(str(tmp_path)) != original
 
 

@@ -218,3 +218,32 @@ def test_a_symlinked_runs_or_run_folder_is_refused_naming_where_it_points(
         assert err.count("\n") == 1 and "Traceback" not in err
     experiment.remove_temporary_files(os.path.join(out, "runs", "c_grail-seed1"))
     assert tree(elsewhere) == before
+
+
+def test_every_project_file_a_run_imports_is_hashed_or_said_why_not(tmp_path):
+    """A resume mixed two versions of the held-out trials: harness/experiment.py was not
+    hashed. A run computed in a fresh interpreter: every project file it has imported is in
+    the code hash (experiment.CODE_FILES, CODE_FUNCTIONS) or in NOT_HASHED, with why."""
+    import subprocess
+    import sys
+    root = experiment.ROOT
+    program = (
+        "import json, os, sys, run_paper\n"
+        "from harness import experiment\n"
+        f"_, exp = run_paper.experiment_from_args(run_paper.build_parser().parse_args({FINISHED!r}))\n"
+        f"out = {str(tmp_path / 'r')!r}\n"
+        "experiment.prepare(out, exp)\n"
+        "run_paper.advance_run(out, 'c_grail', 0, exp)\n"
+        f"root = {root!r}\n"
+        "files = {os.path.relpath(m.__file__, root) for m in list(sys.modules.values())\n"
+        "         if getattr(m, '__file__', None) and os.path.abspath(m.__file__).startswith(root + os.sep)}\n"
+        "print(json.dumps(sorted(files)))\n")
+    done = subprocess.run([sys.executable, "-c", program], cwd=root, capture_output=True,
+                          text=True, timeout=300, env={**os.environ, "PYTHONPATH": root})
+    assert done.returncode == 0, done.stderr
+    imported = set(json.loads(done.stdout.splitlines()[-1]))
+    hashed = set(experiment.CODE_FILES) | set(experiment.CODE_FUNCTIONS)
+    assert {"cgrail.py", os.path.join("harness", "experiment.py"), "run_paper.py"} <= imported
+    assert imported - hashed - set(experiment.NOT_HASHED) == set(), "hash them, or say why not"
+    assert set(experiment.CODE_FILES) <= imported                      # none hashed for nothing
+    assert not set(experiment.CODE_FILES) & set(experiment.NOT_HASHED)
