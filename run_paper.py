@@ -279,8 +279,8 @@ def capped_jobs(jobs: int, runs: int) -> int:
 
 
 def parallel_backend(backend: str, jobs: int, scheduler: str | None):
-    """(joblib.Parallel, context) on loky (local), or on a dask / ray cluster (optional
-    extras). A cluster is reached here, before anything is written. loky's workers are tied
+    """(joblib.Parallel, context) on loky (local), or on a dask cluster (an optional
+    extra). A cluster is reached here, before anything is written. loky's workers are tied
     to this process from their start (:meth:`MainProcess.adopt` as their initializer): an
     idle one, which never ran a task, dies with it too."""
     import joblib
@@ -310,16 +310,6 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
         stack.callback(client.close)
         stack.enter_context(joblib.parallel_config(backend="dask"))
         return joblib.Parallel(return_as="generator_unordered"), stack
-    if backend == "ray":
-        try:
-            import ray
-            from ray.util.joblib import register_ray
-        except ImportError:
-            raise UsageError("--backend ray needs the ray extra: pip install -e '.[ray]'") from None
-        register_ray()
-        within(SCHEDULER_TIMEOUT, lambda: ray.init(address=scheduler, ignore_reinit_error=True),
-               f"--scheduler {scheduler}", "no ray cluster answered")
-        return joblib.Parallel(return_as="generator_unordered"), joblib.parallel_config(backend="ray")
     raise UsageError(f"unknown backend {backend!r}")
 
 
@@ -395,18 +385,17 @@ def start_resource_trackers() -> None:
 
 
 # The form of a cluster's address for each backend: its scheme and its other words.
-ADDRESS_FORMS = {"dask": ("tcp", ()), "ray": ("ray", ("auto",))}
+ADDRESS_FORMS = {"dask": ("tcp", ())}
 
 
 def scheduler_address(backend: str, address: str | None) -> str | None:
     """``--scheduler`` checked against the backend's form (:data:`ADDRESS_FORMS`):
     tcp://HOST:PORT or HOST:PORT for dask (the scheduler's address, not its dashboard's
-    http:// one), ray://HOST:PORT, HOST:PORT or auto for ray; None when not given (a local
-    cluster)."""
+    http:// one); None when not given (a local cluster)."""
     if address is None:
         return None
     if backend not in ADDRESS_FORMS:
-        raise UsageError(f"--scheduler {address}: a scheduler needs --backend dask or ray "
+        raise UsageError(f"--scheduler {address}: a scheduler needs --backend dask "
                          f"(--backend {backend} runs on this machine)")
     scheme, words = ADDRESS_FORMS[backend]
     if address in words:
@@ -843,11 +832,10 @@ def build_parser() -> argparse.ArgumentParser:
                    f"scene (scene.obstacle_prob=0.2); a switch reads {'/'.join(SWITCH_WORDS)}, a "
                    "number also nan and inf, and each field refuses what it does not allow; "
                    "repeatable")
-    p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
-                   help="joblib backend: loky (local processes), dask or ray (clusters; optional extras)")
+    p.add_argument("--backend", choices=["loky", "dask"], default="loky",
+                   help="joblib backend: loky (local processes) or dask (a cluster; the dask extra)")
     p.add_argument("--scheduler", help="with --backend dask, the scheduler's address "
-                   "tcp://HOST:PORT or HOST:PORT; with ray, ray://HOST:PORT, HOST:PORT or auto "
-                   "(default: start a local cluster)")
+                   "tcp://HOST:PORT or HOST:PORT (default: start a local cluster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="write summary.json and "
                    "comparison.md, draw no figures (python -m harness.plots results OUT draws "

@@ -76,14 +76,11 @@ def log_text(out, system, seed=0):
     # folders and clusters
     (["--out", ""], "--out must name a folder, got an empty string"),
     (["--scheduler", "localhost:8786"], "--scheduler localhost:8786: a scheduler needs "
-                                        "--backend dask or ray (--backend loky runs on this "
-                                        "machine)"),
+                                        "--backend dask (--backend loky runs on this machine)"),
     (["--backend", "dask", "--scheduler", "localhost:nonsense"],
      "--scheduler localhost:nonsense: expected tcp://HOST:PORT or HOST:PORT"),
     (["--backend", "dask", "--scheduler", "http://127.0.0.1:8787"],
      "expected tcp://HOST:PORT or HOST:PORT (http:// is the dashboard's address"),
-    (["--backend", "ray", "--scheduler", "ray://head"], "expected ray://HOST:PORT or HOST:PORT "
-                                                        "or auto"),
 ])
 def test_bad_input_exits_2_with_a_clear_message(tmp_path, capsys, args, message):
     out = [] if "--out" in args else ["--out", str(tmp_path / "x")]
@@ -92,6 +89,16 @@ def test_bad_input_exits_2_with_a_clear_message(tmp_path, capsys, args, message)
     assert err.startswith("run_paper.py: error: ") and err.count("\n") == 1
     assert message in err
     assert not (tmp_path / "x").exists()
+
+
+def test_the_untested_ray_backend_is_no_longer_offered(capsys):
+    """--backend ray was offered untested (issue 42): a local ray cluster failed to start
+    here (its GCS unreachable after 60 s), so the option went, with its extra."""
+    with pytest.raises(SystemExit) as stop:
+        run_paper.build_parser().parse_args(["--backend", "ray"])
+    assert stop.value.code == 2
+    assert "argument --backend: invalid choice: 'ray' (choose from 'loky', 'dask')" in capsys.readouterr().err
+    assert "ray" not in open(os.path.join(ROOT, "pyproject.toml")).read().replace("cosmic-ray", "")
 
 
 def test_bad_input_from_the_command_line_gets_no_traceback(tmp_path):
@@ -752,17 +759,16 @@ def test_a_scheduler_address_where_something_else_answers_is_refused_within_the_
 
 
 def test_a_cluster_call_is_given_the_limit_and_its_error_is_named():
-    """ray.init is bounded so (ray itself is not installed by the test extras)."""
+    """A call that may wait without end (replay.py --live's meshcat server) is bounded so."""
     start = time.time()
-    with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: no ray cluster "
-                                                   r"answered within 0.2 s$"):
-        run_paper.within(0.2, lambda: time.sleep(5), "--scheduler ray://h:1", "no ray cluster answered")
+    with pytest.raises(run_paper.UsageError, match=r"^--live: no server answered within 0.2 s$"):
+        run_paper.within(0.2, lambda: time.sleep(5), "--live", "no server answered")
     assert time.time() - start < 1
 
     def refused():
         raise ConnectionError("refused")
-    with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: ConnectionError: refused$"):
-        run_paper.within(1, refused, "--scheduler ray://h:1", "no ray cluster answered")
+    with pytest.raises(run_paper.UsageError, match=r"^--live: ConnectionError: refused$"):
+        run_paper.within(1, refused, "--live", "no server answered")
     assert run_paper.within(1, lambda: 7, "x", "y") == 7
 
 
