@@ -150,3 +150,20 @@ def test_a_results_folder_keeps_its_ceilings_and_names_the_scene_they_belong_to(
 def test_the_command_refuses_an_unknown_scene(capsys):
     assert R.main(["--scene", "nowhere"]) == 2
     assert "--scene must be one of" in capsys.readouterr().err
+
+
+def test_the_flood_starts_from_the_scenes_own_start_posture():
+    """A flood from kinematics.HOME instead of the scene's home_angles passed the whole suite
+    and the golden log (issue 42's surviving mutant). A box walls the default posture's scoop
+    in: flooded from there nothing is reached; a scene whose arm starts elsewhere, beside
+    the same box, reaches the centre target."""
+    scoop = kin.scoop_point("left", kin.HOME_ANGLES)
+    walls = list(SceneConfig().boxes)
+    walls[0] = (tuple(scoop - 0.03), tuple(scoop + 0.03))       # a 6 cm box around it
+    only_it = np.zeros(N_OBSTACLES, np.uint8)
+    only_it[0] = 1
+    walled = R.flood_fill(Scene(SceneConfig(boxes=tuple(walls))), "left", only_it, stop_at=1)
+    assert walled.free_nodes == 1 and not any(walled.touches)
+    elsewhere = SceneConfig(boxes=tuple(walls), home_angles=(-0.5, 0.5, 0.5, 1.0))
+    assert not np.allclose(kin.scoop_point("left", np.array(elsewhere.home_angles)), scoop, atol=0.1)
+    assert R.flood_fill(Scene(elsewhere), "left", only_it, stop_at=1).reachable(1)
