@@ -518,7 +518,7 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool,
 
 
 def remove_leftovers(out: str, exp: Experiment) -> None:
-    """Remove the temporary files (``*.tmp<pid>``) of the folder itself (the figures and
+    """Remove the temporary files (``*.cgrail-tmp<pid>``) of the folder itself (the figures and
     summaries the main writes) and of each run's folder that no task holds; the caller
     holds the folder's lock, so no other main is writing them."""
     ex.remove_temporary_files(out)

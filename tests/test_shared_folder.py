@@ -247,3 +247,20 @@ def test_every_project_file_a_run_imports_is_hashed_or_said_why_not(tmp_path):
     assert imported - hashed - set(experiment.NOT_HASHED) == set(), "hash them, or say why not"
     assert set(experiment.CODE_FILES) <= imported                      # none hashed for nothing
     assert not set(experiment.CODE_FILES) & set(experiment.NOT_HASHED)
+
+
+@pytest.mark.parametrize("edit, says", [
+    ({"trials": "40"}, "trials must be a positive integer, got '40'"),
+    ({"seeds": [0, -1]}, "seeds must be an integer >= 0, got -1"),
+    ({"systems": ["c_grail", 3]}, "systems must be a list of strs, got [\"c_grail\", 3]"),
+    ({"scene_name": "moon"}, "scene_name must be one of"),
+    ({"overrides": [["noise_sd"]]}, "overrides must be [field, value] pairs"),
+])
+def test_every_number_of_experiment_json_is_checked_by_kind(finished, tmp_path, edit, says):
+    out = copy_of(finished, tmp_path / "res")
+    path = experiment.experiment_path(out)
+    held = json.load(open(path))
+    json.dump({**held, **edit}, open(path, "w"))
+    with pytest.raises(experiment.ResultsError, match=None) as refused:
+        run_paper.results_folder(out)
+    assert f"{path} is not an experiment.json of run_paper.py (ValueError: {says}" in str(refused.value)
