@@ -12,7 +12,9 @@ generator, and an engine chosen by name. Anything else is refused by name.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import io
 import json
 from collections import deque
@@ -29,6 +31,7 @@ STRUCTURE = "structure"            # the npz entry of the JSON (as uint8 bytes)
 # their constructor (their checks run), the others get their fields as data.
 CLASSES = {cls.__name__: cls for cls in (Agent, Expert, Goal, ContextRecord, Config, SceneConfig)}
 BIT_GENERATORS = {"PCG64": np.random.PCG64}   # numpy.random.default_rng's
+SCALARS = {type(None), bool, int, float, str}   # JSON's own values
 PLAIN = ("evaluation", "started_at")   # a state's values that are JSON as they are (and the log)
 
 
@@ -62,20 +65,18 @@ def encode(value, writer: _Writer):
     scalar, generator, engine, scene, object). An object met twice is refused: its copies
     would part when read back."""
     kind = type(value)
-    if value is None or kind in (bool, int, float, str):
+    if kind in SCALARS:
         return value
     if kind is not tuple:                                    # a tuple cannot change
         if id(value) in writer.seen:
             raise FormatError(f"a {kind.__name__} held twice in the state (its copies would part)")
         writer.seen[id(value)] = value
-    if kind is list:
-        return [encode(v, writer) for v in value]
-    if kind is tuple:
-        return {"tuple": [encode(v, writer) for v in value]}
-    if kind is deque:
-        if value.maxlen is not None:
+    if kind in (list, tuple, deque):
+        if kind is deque and value.maxlen is not None:
             raise FormatError("a deque with a maxlen")
-        return {"deque": [encode(v, writer) for v in value]}
+        # a run's windows and keys hold plain values: as they are, without a call each
+        items = list(value) if set(map(type, value)) <= SCALARS else [encode(v, writer) for v in value]
+        return items if kind is list else {kind.__name__: items}
     if kind is dict:
         return {"dict": [[encode(k, writer), encode(v, writer)] for k, v in value.items()]}
     if kind is np.ndarray:
@@ -164,13 +165,28 @@ class LogText:
         return ("[" + ",".join(self.parts) + "]").encode()
 
 
+@contextlib.contextmanager
+def gc_paused():
+    """The cyclic garbage collector off: encoding or decoding a run's state makes some 10^5
+    small containers, and the collector's passes over the run's heap they set off took
+    most of the time (0.26 s of 0.30 for a C-Transfer checkpoint at 15,000 trials)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def dumps(state: dict, log_text: LogText | None = None) -> bytes:
     """The checkpoint file's bytes for a run's ``state`` (``log_text``: the run's own, so
     that each checkpoint encodes only its new rows). The log, the evaluations and the
     trials started from are plain JSON already; the rest is :func:`encode`'d."""
     writer = _Writer()
-    structure = {"format": FORMAT, **{k: v if k in PLAIN else encode(v, writer)
-                                      for k, v in state.items() if k != "log"}}
+    with gc_paused():
+        structure = {"format": FORMAT, **{k: v if k in PLAIN else encode(v, writer)
+                                          for k, v in state.items() if k != "log"}}
     entries = {STRUCTURE: json.dumps(structure, separators=(",", ":")).encode(),
                "log": (log_text or LogText())(state["log"])}
     buffer = io.BytesIO()
@@ -202,6 +218,7 @@ def load(file, engines: dict) -> dict:
         raise FormatError(f"not a {FORMAT!r} file")
     if type(texts["log"]) is not list or any(type(row) is not list for row in texts["log"]):
         raise FormatError("a log that is not a list of rows")
-    state = {k: v if k in PLAIN else decode(v, arrays, engines) for k, v in structure.items()}
-    state["log"] = [tuple(row) for row in texts["log"]]
+    with gc_paused():
+        state = {k: v if k in PLAIN else decode(v, arrays, engines) for k, v in structure.items()}
+        state["log"] = [tuple(row) for row in texts["log"]]
     return state
