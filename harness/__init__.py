@@ -4,6 +4,7 @@ apart from the algorithm (``cgrail.py``, ``actor_critic.py``) and the world
 (``compiled/``) beside them can be.
 
 - ``experiment``: a results folder (fingerprint, logs, checkpoints, timing, held-out trials);
+- ``checkpoint``: a run's state as data only (a checkpoint that cannot run code);
 - ``analysis``, ``plots``: ``summary.json``, ``comparison.md`` and the figures;
 - ``reachability``, ``planning``, ``diagnosis``: the scenes' geometry (ceilings, IK and RRT
   checks) and the per-context diagnosis of a run;

@@ -264,3 +264,27 @@ def test_every_number_of_experiment_json_is_checked_by_kind(finished, tmp_path, 
     with pytest.raises(experiment.ResultsError, match=None) as refused:
         run_paper.results_folder(out)
     assert f"{path} is not an experiment.json of run_paper.py (ValueError: {says}" in str(refused.value)
+
+
+@pytest.mark.long(6)
+def test_a_comparison_shows_only_a_verified_final_evaluation(made_once, tmp_path, capsys):
+    """replay.py F --systems c_grail,bandit put an edited final.json's by_own_boxes into the
+    captions unchecked: each system's final evaluation is recomputed and compared first."""
+    def make(folder):
+        args = ["--systems", "c_grail,bandit", "--seeds", "1", "--trials", "120", "--checkpoint-every",
+                "120", "--eval-every", "0", "--final-eval-trials", "4", "--jobs", "1", "--no-progress"]
+        _, exp = run_paper.experiment_from_args(run_paper.build_parser().parse_args(args))
+        experiment.prepare(str(folder / "res"), exp)
+        for system, seed in exp.runs():
+            run_paper.advance_run(str(folder / "res"), system, seed, exp)
+    out = copy_of(made_once("shared-two-systems", make) / "res", tmp_path / "res")
+    page = str(tmp_path / "x.html")
+    path = experiment.final_path(out, "bandit", 0)
+    final = json.load(open(path))
+    counts = next(iter(final["final_evaluation"]["goals"][0]["by_own_boxes"].values()))
+    counts[1] = "</script><script>document.title='PWNED'</script><script>"
+    json.dump(final, open(path, "w"))
+    assert replay.main([out, "--systems", "c_grail,bandit", "--out", page]) == 2
+    err = capsys.readouterr().err
+    assert "bandit seed 0" in err and "final.json's final_evaluation is not the final agent's" in err
+    assert not os.path.exists(page)
