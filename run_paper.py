@@ -30,7 +30,7 @@ import threading
 import time
 
 from cgrail import SYSTEMS, Config
-from harness import analysis
+from harness import analysis, checkpoint
 from harness import experiment as ex
 from harness import plots
 from harness.experiment import CheckpointError, Experiment, ResultsError
@@ -145,12 +145,8 @@ class MainProcess:
         worker of another machine cannot tell, and goes on."""
         if self.host != socket.gethostname() or os.getppid() == self.pid:
             return
-        try:
-            os.kill(self.pid, 0)            # signal 0: does the process exist?
-        except ProcessLookupError:
-            raise MainProcessGone(f"run_paper.py (pid {self.pid}) has ended") from None
-        except PermissionError:
-            pass                            # it exists, as another user's process
+        if not ex.process_alive(self.pid):
+            raise MainProcessGone(f"run_paper.py (pid {self.pid}) has ended")
 
 
 # --------------------------------------------------------------------------- one run
@@ -178,11 +174,13 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
     ex.make_run_dir(out, system, seed)
     with here, ex.RunLock(out, system, seed):
         ex.remove_temporary_files(ex.run_dir(out, system, seed))    # a killed writer's
+        ex.refuse_legacy_checkpoint(out, system, seed)
         resumed = os.path.exists(ex.checkpoint_path(out, system, seed))
         with watch("state"):
             state = ex.load_checkpoint(out, system, seed) if resumed else \
                 ex.fresh_state(exp, system, seed)
         agent, log = state["agent"], state["log"]
+        log_text = checkpoint.LogText()            # each checkpoint encodes its new rows
         agent.engine = ex.ENGINES[exp.engine]      # a resumed agent runs on the engine asked
         start = agent.trial
         state["started_at"].append(start)          # 0, then each resume's checkpoint
@@ -200,7 +198,7 @@ def advance_run(out: str, system: str, seed: int, exp: Experiment,
                 with watch("checkpoints"):
                     if agent.trial % exp.checkpoint_every == 0 or agent.trial == exp.trials:
                         ex.check_learning(agent, exp, system, seed)     # never a NaN saved
-                        write(ex.save_checkpoint, out, state)
+                        write(ex.save_checkpoint, out, state, log_text)
                     if agent.trial % PROGRESS_EVERY == 0 or agent.trial == exp.trials:
                         write(ex.write_progress, out, system, seed, agent.trial)
 
@@ -233,6 +231,7 @@ def divergence_named(agent, exp: Experiment, system: str, seed: int):
 
 def checkpointed_trials(out: str, system: str, seed: int) -> int:
     """Trials a resumed run starts from: its checkpoint's (0 without one)."""
+    ex.refuse_legacy_checkpoint(out, system, seed)
     if not os.path.exists(ex.checkpoint_path(out, system, seed)):
         return 0
     return ex.load_checkpoint(out, system, seed)["agent"].trial
@@ -280,8 +279,8 @@ def capped_jobs(jobs: int, runs: int) -> int:
 
 
 def parallel_backend(backend: str, jobs: int, scheduler: str | None):
-    """(joblib.Parallel, context) on loky (local), or on a dask / ray cluster (optional
-    extras). A cluster is reached here, before anything is written. loky's workers are tied
+    """(joblib.Parallel, context) on loky (local), or on a dask cluster (an optional
+    extra). A cluster is reached here, before anything is written. loky's workers are tied
     to this process from their start (:meth:`MainProcess.adopt` as their initializer): an
     idle one, which never ran a task, dies with it too."""
     import joblib
@@ -311,16 +310,6 @@ def parallel_backend(backend: str, jobs: int, scheduler: str | None):
         stack.callback(client.close)
         stack.enter_context(joblib.parallel_config(backend="dask"))
         return joblib.Parallel(return_as="generator_unordered"), stack
-    if backend == "ray":
-        try:
-            import ray
-            from ray.util.joblib import register_ray
-        except ImportError:
-            raise UsageError("--backend ray needs the ray extra: pip install -e '.[ray]'") from None
-        register_ray()
-        within(SCHEDULER_TIMEOUT, lambda: ray.init(address=scheduler, ignore_reinit_error=True),
-               f"--scheduler {scheduler}", "no ray cluster answered")
-        return joblib.Parallel(return_as="generator_unordered"), joblib.parallel_config(backend="ray")
     raise UsageError(f"unknown backend {backend!r}")
 
 
@@ -396,18 +385,17 @@ def start_resource_trackers() -> None:
 
 
 # The form of a cluster's address for each backend: its scheme and its other words.
-ADDRESS_FORMS = {"dask": ("tcp", ()), "ray": ("ray", ("auto",))}
+ADDRESS_FORMS = {"dask": ("tcp", ())}
 
 
 def scheduler_address(backend: str, address: str | None) -> str | None:
     """``--scheduler`` checked against the backend's form (:data:`ADDRESS_FORMS`):
     tcp://HOST:PORT or HOST:PORT for dask (the scheduler's address, not its dashboard's
-    http:// one), ray://HOST:PORT, HOST:PORT or auto for ray; None when not given (a local
-    cluster)."""
+    http:// one); None when not given (a local cluster)."""
     if address is None:
         return None
     if backend not in ADDRESS_FORMS:
-        raise UsageError(f"--scheduler {address}: a scheduler needs --backend dask or ray "
+        raise UsageError(f"--scheduler {address}: a scheduler needs --backend dask "
                          f"(--backend {backend} runs on this machine)")
     scheme, words = ADDRESS_FORMS[backend]
     if address in words:
@@ -530,7 +518,7 @@ def run(out: str, exp: Experiment, parallel, context, progress: bool,
 
 
 def remove_leftovers(out: str, exp: Experiment) -> None:
-    """Remove the temporary files (``*.tmp<pid>``) of the folder itself (the figures and
+    """Remove the temporary files (``*.cgrail-tmp<pid>``) of the folder itself (the figures and
     summaries the main writes) and of each run's folder that no task holds; the caller
     holds the folder's lock, so no other main is writing them."""
     ex.remove_temporary_files(out)
@@ -575,6 +563,7 @@ def results_folder(folder: str) -> Experiment:
     if not os.path.isfile(path):
         raise ResultsError(f"{folder} is not a results folder of run_paper.py (it holds no "
                            "experiment.json)")
+    ex.refuse_links(folder)
     try:
         return ex.Experiment.load(folder)
     except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -630,7 +619,8 @@ def regenerate_locked(folder: str, exp: Experiment, systems: tuple | None, paral
         f"{here.get('code')}; each rerun is kept only if it reproduces the committed final.json"]
     wanted = selected_runs(folder, exp, systems, seeds, first_seed)
     missing = [(s, k) for s, k in wanted if ex.log_digest(ex.log_path(folder, s, k)) is None
-               or not os.path.exists(ex.checkpoint_path(folder, s, k))]
+               or not os.path.exists(ex.checkpoint_path(folder, s, k))
+               or os.path.lexists(ex.legacy_checkpoint_path(folder, s, k))]   # replaced unread
     present = [run for run in wanted if run not in missing]
     for system, seed in present:
         ex.verify_finished_run(folder, exp, system, seed)
@@ -703,7 +693,11 @@ def adopt_run(tmp: str, folder: str, system: str, seed: int) -> str:
                            "file was edited, or this checkout's code or this machine's libraries "
                            "compute other numbers")
     for path in (ex.log_path, ex.checkpoint_path):
+        if os.path.islink(path(folder, system, seed)):   # replaced, never moved into its target
+            os.unlink(path(folder, system, seed))
         shutil.move(path(tmp, system, seed), path(folder, system, seed))
+    with contextlib.suppress(FileNotFoundError):     # an earlier version's, now replaced
+        os.remove(ex.legacy_checkpoint_path(folder, system, seed))
     return f"{system} seed {seed}: regenerated, identical to the committed final.json (log sha256 {committed['log_sha256'][:12]}...)"
 
 
@@ -838,11 +832,10 @@ def build_parser() -> argparse.ArgumentParser:
                    f"scene (scene.obstacle_prob=0.2); a switch reads {'/'.join(SWITCH_WORDS)}, a "
                    "number also nan and inf, and each field refuses what it does not allow; "
                    "repeatable")
-    p.add_argument("--backend", choices=["loky", "dask", "ray"], default="loky",
-                   help="joblib backend: loky (local processes), dask or ray (clusters; optional extras)")
+    p.add_argument("--backend", choices=["loky", "dask"], default="loky",
+                   help="joblib backend: loky (local processes) or dask (a cluster; the dask extra)")
     p.add_argument("--scheduler", help="with --backend dask, the scheduler's address "
-                   "tcp://HOST:PORT or HOST:PORT; with ray, ray://HOST:PORT, HOST:PORT or auto "
-                   "(default: start a local cluster)")
+                   "tcp://HOST:PORT or HOST:PORT (default: start a local cluster)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="write summary.json and "
                    "comparison.md, draw no figures (python -m harness.plots results OUT draws "

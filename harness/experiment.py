@@ -7,7 +7,8 @@ layout of a results folder,
     <out>/.lock                      held by the run_paper.py that computes into the folder
     <out>/runs/<system>-seed<k>/
         .lock                        held by the task that computes the run
-        checkpoint.pkl               the run's whole state (agent, Generator, log so far, held-out)
+        checkpoint.npz               the run's whole state (agent, Generator, log so far, held-out),
+                                     as data only (harness/checkpoint.py: reading it runs no code)
         progress.txt                 trials done, for the progress bar
         timing.json                  where the task's time went (python -m harness.bench --account reads it)
         log.csv.gz                   one line per trial (cgrail.TrialRecord)
@@ -32,7 +33,6 @@ import json
 import math
 import operator
 import os
-import pickle
 import re
 import time
 import tokenize
@@ -40,21 +40,44 @@ from typing import Iterator
 
 import numpy as np
 
+import checks as check
 import compiled
 from cgrail import GM, PLAIN, SYSTEMS, Agent, Attempt, Config, Goal, TrialRecord
-from harness import ROOT
+from harness import ROOT, checkpoint
 from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 
-FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
+FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
-# What the code hash covers: the simulation and the algorithm.
+# What the code hash covers: every file whose code changes a run's numbers, so that a resume
+# never mixes two versions: the simulation, the algorithm, its compiled engine (tested equal
+# to the model, but it is what runs, and a kernel's edit that breaks the equality changes the
+# numbers), the held-out trials and fresh state (this file), the state a resume reads back
+# (harness/checkpoint.py), and of run_paper.py the function that runs a run's trials. Every
+# other project file a run imports is in NOT_HASHED, with why: tests/test_shared_folder.py
+# walks a run's imports, so that the next file that changes the numbers cannot be missed.
 CODE_FILES = ("cgrail.py", "actor_critic.py", "kinematics.py", "scene.py", "checks.py",
               *(os.path.join("compiled", name) for name in
-                ("__init__.py", "cache.py", "chain.py", "world.py", "step_loop.py", "engine.py")))
+                ("__init__.py", "cache.py", "chain.py", "world.py", "step_loop.py", "engine.py")),
+              os.path.join("harness", "experiment.py"), os.path.join("harness", "checkpoint.py"))
+CODE_FUNCTIONS = {"run_paper.py": ("advance_run",)}     # a file's functions hashed, not the file
+NOT_HASHED = {
+    "run_paper.py": "the command line around advance_run (CODE_FUNCTIONS), which runs the trials",
+    os.path.join("harness", "__init__.py"): "the repository's path",
+    os.path.join("harness", "analysis.py"): "summary.json and comparison.md, read from the "
+                                            "runs' final.json and logs at each invocation",
+    os.path.join("harness", "plots.py"): "the figures, drawn from the same at each invocation",
+    os.path.join("harness", "reachability.py"): "the scene's ceilings for comparison.md, cached "
+                                                "in reachability.json with the scene they are of",
+    os.path.join("harness", "planning.py"): "reachability's IK and RRT checks",
+}
 # What runs the agent (cgrail.Engine): the same results on either (tests/test_engines.py).
 ENGINES = {"compiled": compiled.ENGINE, "plain": PLAIN}
-TEMPORARY = ".tmp"        # a file being written is <path>.tmp<pid> until it is renamed
+CHECKPOINT = "checkpoint.npz"       # harness/checkpoint.py's format
+LEGACY_CHECKPOINT = "checkpoint.pkl"  # earlier versions' pickle: refused unread (it can run code)
+# A file being written is <path>.cgrail-tmp<pid> until it is renamed: this tool's own prefix,
+# so that a user's "notes.tmp7" is never taken for one (remove_temporary_files).
+TEMPORARY = ".cgrail-tmp"
 RUN_LOCK_WAIT = 30.0      # s a task waits for the lock of its run (see RunLock)
 EVALUATION_PROGRESS_EVERY = 2_000   # held-out attempts between progress reports (about 2 s)
 # The paper's protocol (section V-B), and a first look: C-GRAIL and the context-blind Bandit
@@ -126,8 +149,26 @@ class Experiment:
 
     @classmethod
     def load(cls, out: str) -> "Experiment":
-        """The Experiment stored in a results folder's experiment.json."""
+        """The Experiment stored in a results folder's experiment.json, each value's kind
+        checked (a ValueError or KeyError names the first wrong one: a results folder is
+        data from elsewhere)."""
         held = read_json(experiment_path(out))
+        if not isinstance(held, dict):
+            raise ValueError("experiment.json must hold an object")
+        for name, low in (("trials", 1), ("checkpoint_every", 1), ("eval_every", 0),
+                          ("eval_trials", 0), ("final_eval_trials", 0)):
+            check.whole(name, held[name], low)
+        for name, values, kind in (("seeds", held["seeds"], int), ("systems", held["systems"], str),
+                                   ("overrides", held["overrides"], list)):
+            if not isinstance(values, list) or not all(type(v) is kind for v in values):
+                raise ValueError(f"{name} must be a list of {kind.__name__}s, got {short(values)}")
+        for seed in held["seeds"]:
+            check.whole("seeds", seed, 0)
+        for system in held["systems"]:
+            check.choice("systems", system, tuple(SYSTEMS))
+        check.choice("scene_name", held["scene_name"], tuple(SCENES))
+        if not all(len(o) == 2 and type(o[0]) is str for o in held["overrides"]):
+            raise ValueError(f"overrides must be [field, value] pairs, got {short(held['overrides'])}")
         return cls(systems=tuple(held["systems"]), seeds=tuple(held["seeds"]),
                    trials=held["trials"], checkpoint_every=held["checkpoint_every"],
                    eval_every=held["eval_every"], eval_trials=held["eval_trials"],
@@ -149,7 +190,21 @@ def code_hash(here: str | None = None) -> str:
     for name in CODE_FILES:
         with open(os.path.join(here, name), encoding="utf-8") as f:
             h.update(code_text(f.read()).encode())
+    for name, functions in CODE_FUNCTIONS.items():
+        with open(os.path.join(here, name), encoding="utf-8") as f:
+            source = f.read()
+        for function in functions:
+            h.update(code_text(function_source(source, function)).encode())
     return h.hexdigest()[:16]
+
+
+def function_source(source: str, name: str) -> str:
+    """The text of the module-level function ``name`` of ``source`` (its decorators aside);
+    a ValueError if there is none (CODE_FUNCTIONS names one that was renamed)."""
+    for node in ast.parse(source).body:
+        if isinstance(node, ast.FunctionDef) and node.name == name:
+            return "\n".join(source.splitlines()[node.lineno - 1:node.end_lineno])
+    raise ValueError(f"no function {name} to hash (experiment.CODE_FUNCTIONS)")
 
 
 def code_text(source: str) -> str:
@@ -184,7 +239,11 @@ def run_dir(out: str, system: str, seed: int) -> str:
 
 
 def checkpoint_path(out: str, system: str, seed: int) -> str:
-    return os.path.join(run_dir(out, system, seed), "checkpoint.pkl")
+    return os.path.join(run_dir(out, system, seed), CHECKPOINT)
+
+
+def legacy_checkpoint_path(out: str, system: str, seed: int) -> str:
+    return os.path.join(run_dir(out, system, seed), LEGACY_CHECKPOINT)
 
 
 def log_path(out: str, system: str, seed: int) -> str:
@@ -220,7 +279,10 @@ def save_atomically(path: str, write) -> None:
     """
     tmp = f"{path}{TEMPORARY}{os.getpid()}"
     try:
-        with open(tmp, "wb") as f:
+        with contextlib.suppress(FileNotFoundError):   # a dead writer's of this pid, or a link:
+            os.unlink(tmp)                             # the file is made anew, never followed
+        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666),
+                       "wb") as f:
             write(f)
             f.flush()
             os.fsync(f.fileno())
@@ -228,16 +290,34 @@ def save_atomically(path: str, write) -> None:
     except OSError as exc:
         raise ResultsError(f"cannot write {path}: {exc.strerror or exc}") from None
     finally:                      # a failed or interrupted write (Ctrl-C) leaves nothing
-        if os.path.exists(tmp):
+        if os.path.lexists(tmp):
             os.remove(tmp)
 
 
 def remove_temporary_files(folder: str) -> None:
-    """Remove the temporary files (``*.tmp<pid>``) that a killed writer left in ``folder``;
-    only a holder of the folder's lock calls it, when no other process can be writing."""
-    for name in os.listdir(folder) if os.path.isdir(folder) else ():
-        if re.fullmatch(rf".+{re.escape(TEMPORARY)}\d+", name):
-            os.remove(os.path.join(folder, name))
+    """Remove the temporary files that a killed writer of this tool left in ``folder``: only
+    regular files named ``<name>.cgrail-tmp<pid>`` (:data:`TEMPORARY`) whose process has
+    ended, and never in a folder that is a symlink (it leads outside the results). Only a
+    holder of the folder's lock calls it."""
+    if os.path.islink(folder) or not os.path.isdir(folder):
+        return
+    for entry in os.scandir(folder):
+        found = re.fullmatch(rf".+{re.escape(TEMPORARY)}(\d+)", entry.name)
+        pid = int(found[1]) if found else None
+        if found and entry.is_file(follow_symlinks=False) and (    # this process is not
+                pid == os.getpid() or not process_alive(pid)):      # writing one now
+            os.remove(entry.path)
+
+
+def process_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (another user's counts)."""
+    try:
+        os.kill(pid, 0)                     # signal 0: does the process exist?
+    except (ProcessLookupError, OverflowError):      # none, or a number no pid can be
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def write_json(path: str, data) -> None:
@@ -352,9 +432,10 @@ def fresh_state(exp: Experiment, system: str, seed: int) -> dict:
 STATE_FIELDS = {"agent": Agent, "log": list, "evaluation": list, "started_at": list}
 
 
-def save_checkpoint(out: str, state: dict) -> None:
-    save_atomically(checkpoint_path(out, state["system"], state["seed"]),
-                    lambda f: pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL))
+def save_checkpoint(out: str, state: dict, log_text: checkpoint.LogText | None = None) -> None:
+    """Write a run's checkpoint (``log_text``: the run's, which encodes only new rows)."""
+    data = checkpoint.dumps(state, log_text)
+    save_atomically(checkpoint_path(out, state["system"], state["seed"]), lambda f: f.write(data))
 
 
 def checkpoint_advice(out: str, system: str, seed: int) -> str:
@@ -365,14 +446,30 @@ def checkpoint_advice(out: str, system: str, seed: int) -> str:
     return "delete that file and run the same command again: that run restarts from its seed"
 
 
+def refuse_legacy_checkpoint(out: str, system: str, seed: int) -> None:
+    """A CheckpointError if the run holds an earlier version's checkpoint.pkl: a pickle,
+    which can run any code as it is read, so it is never read; --regenerate replaces it."""
+    path = legacy_checkpoint_path(out, system, seed)
+    if os.path.lexists(path):
+        raise CheckpointError(f"checkpoint {path} is an earlier version's pickle, never read "
+                              "(reading one can run any code); " + (
+                                  f"rebuild the run with python run_paper.py --regenerate {out}, "
+                                  "which replaces it" if run_finished(out, system, seed) else
+                                  "delete that file and run the same command again: that run "
+                                  "restarts from its seed"))
+
+
 def load_checkpoint(out: str, system: str, seed: int) -> dict:
-    """Read a run's checkpoint; a clear CheckpointError naming the file otherwise."""
+    """Read a run's checkpoint (data only: harness/checkpoint.py); a clear CheckpointError
+    naming the file otherwise, and for an earlier version's pickle, which is never read."""
+    refuse_legacy_checkpoint(out, system, seed)
     path = checkpoint_path(out, system, seed)
     try:
         with open(path, "rb") as f:
-            state = pickle.load(f)
+            state = checkpoint.load(f, ENGINES)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({exc!r}); "
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({type(exc).__name__}: "
+                              f"{exc}); "
                               + checkpoint_advice(out, system, seed)) from None
     if (not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION
             or state.get("system") != system or state.get("seed") != seed):
@@ -388,6 +485,7 @@ def load_checkpoint(out: str, system: str, seed: int) -> dict:
 
 def load_agent(out: str, system: str, seed: int) -> Agent:
     """The agent of a saved run's checkpoint (its final one once the run has finished)."""
+    refuse_legacy_checkpoint(out, system, seed)
     if not os.path.exists(checkpoint_path(out, system, seed)):
         held = saved_runs(out)
         raise CheckpointError(
@@ -404,7 +502,7 @@ def saved_runs(out: str) -> dict[str, list[int]]:
     held: dict[str, list[int]] = {}
     for name in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
         system, _, seed = name.rpartition("-seed")
-        if seed.isdigit() and os.path.exists(os.path.join(runs, name, "checkpoint.pkl")):
+        if seed.isdigit() and os.path.exists(os.path.join(runs, name, CHECKPOINT)):
             held.setdefault(system, []).append(int(seed))
     return {system: sorted(seeds) for system, seeds in held.items()}
 
@@ -427,7 +525,7 @@ def first_difference(a, b, path: str = ""):
             if found:
                 return found
         return None if len(a) == len(b) else (f"{path} (its length)", len(a), len(b))
-    if a == b and isinstance(a, bool) == isinstance(b, bool):     # true is not 1 in JSON
+    if a == b and type(a) is type(b):     # true is not 1, nor 1.0 (a count) 1, in JSON
         return None
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return None
@@ -453,6 +551,7 @@ def verify_finished_run(out: str, exp: Experiment, system: str, seed: int) -> No
     before they are used (:func:`verify_log`, :func:`verify_checkpoint`)."""
     final = read_json_or_refuse(final_path(out, system, seed))
     verify_log(out, system, seed, final)
+    refuse_legacy_checkpoint(out, system, seed)
     if os.path.exists(checkpoint_path(out, system, seed)):
         verify_checkpoint(out, exp, system, seed, final)
 
@@ -505,11 +604,25 @@ def verify_checkpoint(out: str, exp: Experiment, system: str, seed: int, final: 
               "goals": final.get("goals")}
     found = first_difference(held, wanted)
     if found:
-        raise ResultsError(f"{run_name(out, system, seed)}: checkpoint.pkl is not the final "
+        raise ResultsError(f"{run_name(out, system, seed)}: {CHECKPOINT} is not the final "
                            "state final.json describes: " + difference_text(
                                found, "checkpoint", "final.json") + "; delete the checkpoint "
                            f"and rebuild it with python run_paper.py --regenerate {out}")
     return state
+
+
+def verify_final_evaluation(out: str, system: str, seed: int, final: dict, agent: Agent) -> dict:
+    """A finished run's final_evaluation as final.json holds it, verified against the final
+    ``agent``'s, recomputed from its own stream (:func:`final_evaluation`), before its
+    numbers are shown; ResultsError naming the run and the first differing field otherwise."""
+    again = json.loads(json.dumps(final_evaluation(agent, Experiment.load(out), seed)))
+    found = first_difference(again, final.get("final_evaluation", ABSENT), "final_evaluation")
+    if found:
+        raise ResultsError(f"{run_name(out, system, seed)}: final.json's final_evaluation is "
+                           "not the final agent's: " + difference_text(
+                               found, "recomputed", "final.json") + "; restore the run's "
+                           "final.json (it was edited), or rerun it")
+    return again
 
 
 def read_json_or_refuse(path: str):
@@ -698,6 +811,7 @@ def prepare(out: str, exp: Experiment) -> None:
     if link:
         raise ResultsError(f"cannot create {out}: {link}")
     wanted = exp.fingerprint()
+    refuse_links(out)
     if os.path.exists(path):
         try:
             held = read_json(path)
@@ -724,6 +838,21 @@ def prepare(out: str, exp: Experiment) -> None:
     except OSError as exc:
         raise ResultsError(f"cannot create {out}: {exc.strerror or exc}") from None
     write_json(path, wanted)
+
+
+def refuse_links(out: str) -> None:
+    """ResultsError if the folder's ``runs`` or a run's folder in it is a symlink: what is
+    written and deleted there would be elsewhere, outside the folder (its target is named)."""
+    runs = os.path.join(out, "runs")
+    inside = [runs]
+    if os.path.isdir(runs) and not os.path.islink(runs):
+        inside += sorted(entry.path for entry in os.scandir(runs))
+    for path in inside:
+        if os.path.islink(path):
+            raise ResultsError(
+                f"{path} is a symlink to {os.path.realpath(path)}: a run's files are written and "
+                "deleted inside its results folder, never through a link to elsewhere; put a "
+                "copy of the folder it leads to in its place, or choose another folder")
 
 
 def broken_link(path: str) -> str | None:
@@ -767,8 +896,9 @@ class FileLock:
 
     def __enter__(self):
         import fcntl
-        try:
-            self._file = open(self.path, "a+")
+        try:                      # never a link's target: the lock is the folder's own file
+            self._file = os.fdopen(os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW,
+                                           0o666), "a+")
         except OSError as exc:
             raise ResultsError(f"cannot create the lock {self.path}: {exc.strerror or exc}") from None
         deadline = time.monotonic() + self.wait

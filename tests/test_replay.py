@@ -107,7 +107,7 @@ def test_replay_names_what_is_wrong(replay_file, tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     broken = tmp_path / "broken"
     shutil.copytree(folder, broken, ignore=shutil.ignore_patterns("*.html"))
-    ckpt = broken / "runs" / "c_grail-seed0" / "checkpoint.pkl"
+    ckpt = broken / "runs" / "c_grail-seed0" / "checkpoint.npz"
     ckpt.write_bytes(b"not a pickle")
     assert replay.main([str(broken)]) == 2
     err = capsys.readouterr().err
@@ -121,7 +121,7 @@ def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_fi
     replays only once the rerun reproduces the committed final.json (its log's sha256)."""
     folder = str(replay_file[0].parent)
     clone = tmp_path / "clone"
-    shutil.copytree(folder, clone, ignore=shutil.ignore_patterns("*.html", "checkpoint.pkl",
+    shutil.copytree(folder, clone, ignore=shutil.ignore_patterns("*.html", "checkpoint.npz",
                                                                  "log.csv.gz"))
     assert replay.main([str(clone), "--out", str(tmp_path / "r.html")]) == 0
     out = capsys.readouterr().out
@@ -133,13 +133,13 @@ def test_a_clone_without_checkpoints_rebuilds_the_run_before_replaying(replay_fi
         np.testing.assert_array_equal(a.q_trajectory, b.q_trajectory)
     tampered = tmp_path / "tampered"
     shutil.copytree(clone, tampered)
-    os.remove(tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl")
+    os.remove(tampered / "runs" / "c_grail-seed0" / "checkpoint.npz")
     final = tampered / "runs" / "c_grail-seed0" / "final.json"
     final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
     assert replay.main([str(tampered), "--out", str(tmp_path / "t.html")]) == 2
     err = capsys.readouterr().err
     assert "rerun differs" in err and not (tmp_path / "t.html").exists()
-    assert not (tampered / "runs" / "c_grail-seed0" / "checkpoint.pkl").exists()
+    assert not (tampered / "runs" / "c_grail-seed0" / "checkpoint.npz").exists()
 
 
 def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(replay_file, tmp_path, capsys):
@@ -150,7 +150,7 @@ def test_regenerate_checks_the_log_not_the_code_and_refuses_other_settings(repla
     import run_paper
     folder = tmp_path / "other-code"
     shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns(
-        "*.html", "checkpoint.pkl", "log.csv.gz"))
+        "*.html", "checkpoint.npz", "log.csv.gz"))
     meta = json.loads((folder / "experiment.json").read_text())
     (folder / "experiment.json").write_text(json.dumps({**meta, "code": "0" * 16}))
     assert run_paper.main(["--regenerate", str(folder), "--systems", "c_grail", "--jobs", "1",
@@ -172,7 +172,7 @@ def test_a_present_checkpoint_is_verified_against_final_json_before_the_replay(
     final.write_text(final.read_text().replace('"log_sha256": "', '"log_sha256": "0'))
     assert replay.main([str(edited), "--out", str(tmp_path / "r.html")]) == 2
     err = capsys.readouterr().err
-    assert "c_grail seed 0" in err and "checkpoint.pkl is not the final state" in err
+    assert "c_grail seed 0" in err and "checkpoint.npz is not the final state" in err
     assert "log_sha256: " in err and " (checkpoint) vs 0" in err
     assert not (tmp_path / "r.html").exists()
 
@@ -588,3 +588,50 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     assert red.sum() > 300 and blue.sum() > 300           # the targets and the robot drawn
     rows = np.nonzero(red)[0]
     assert rows.mean() < 0.5 * image.shape[0]             # the targets in front, up in view
+
+
+# --------------------------------------------------------------------------- a folder from elsewhere
+EVIL = "</script><script>document.title='PWNED'</script><script>"
+
+
+def test_a_caption_from_a_results_folder_cannot_close_the_script(replay_file):
+    """A caption holding </script><script>... went unescaped into the page's captions = [...]
+    (headless Chromium ran it): JSON inside <script> escapes <, > and &."""
+    import copy
+    import json
+    html, trials = replay_file
+    agent = replay.load_agent(str(html.parent), "c_grail", 0)
+    plain = replay.replay_html(trials, agent.scene)
+    crafted = [copy.copy(t) for t in trials]
+    crafted[0].detail, crafted[1].note = EVIL, "a & b <i>"
+    text = replay.replay_html(crafted, agent.scene)
+    assert "document.title='PWNED'</script>" not in text and "<script>document" not in text
+    assert text.count("<script") == plain.count("<script")
+    assert text.count("</script") == plain.count("</script")
+    captions = json.loads(re.search(r"captions = (\[.*?\]), fps", text).group(1))
+    assert EVIL in captions[0] and "a & b <i>" in captions[1]       # the same text, shown
+    assert "\\u003c/script\\u003e" in text and "a \\u0026 b \\u003ci\\u003e" in text
+
+
+@pytest.mark.long(4)
+def test_a_final_evaluation_is_verified_before_its_numbers_are_shown(replay_file, tmp_path, capsys):
+    """An edited final.json's final_evaluation (a script, or a count made a float) reached
+    the captions unchecked: it is recomputed from the final agent and compared first."""
+    import json
+    folder = tmp_path / "res"
+    shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
+    path = folder / "runs" / "c_grail-seed0" / "final.json"
+    committed = path.read_text()
+    own = next(iter(json.loads(committed)["final_evaluation"]["goals"][0]["by_own_boxes"]))
+    for edit, shown in ((EVIL, EVIL[:20]), (None, ".0 (final.json)")):
+        final = json.loads(committed)
+        counts = final["final_evaluation"]["goals"][0]["by_own_boxes"][own]
+        counts[1] = edit if edit is not None else float(counts[1])
+        path.write_text(json.dumps(final))
+        assert replay.main([str(folder), "--at", "150", "--out", str(tmp_path / "x.html")]) == 2
+        err = capsys.readouterr().err
+        assert "final.json's final_evaluation is not the final agent's: final_evaluation.goals[0]" \
+               f".by_own_boxes.{own}[1]: " in err and shown in err, err
+        assert err.count("\n") == 1 and not (tmp_path / "x.html").exists()
+    path.write_text(committed)
+    assert replay.main([str(folder), "--at", "150", "--out", str(tmp_path / "x.html")]) == 0

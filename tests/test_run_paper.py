@@ -18,7 +18,7 @@ import pytest
 import compiled
 import run_paper
 from cgrail import SYSTEMS, Agent, Config
-from harness import experiment
+from harness import checkpoint, experiment
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # A final evaluation of 4 attempts per goal: the default 1,000 took most of a tiny run.
@@ -76,14 +76,11 @@ def log_text(out, system, seed=0):
     # folders and clusters
     (["--out", ""], "--out must name a folder, got an empty string"),
     (["--scheduler", "localhost:8786"], "--scheduler localhost:8786: a scheduler needs "
-                                        "--backend dask or ray (--backend loky runs on this "
-                                        "machine)"),
+                                        "--backend dask (--backend loky runs on this machine)"),
     (["--backend", "dask", "--scheduler", "localhost:nonsense"],
      "--scheduler localhost:nonsense: expected tcp://HOST:PORT or HOST:PORT"),
     (["--backend", "dask", "--scheduler", "http://127.0.0.1:8787"],
      "expected tcp://HOST:PORT or HOST:PORT (http:// is the dashboard's address"),
-    (["--backend", "ray", "--scheduler", "ray://head"], "expected ray://HOST:PORT or HOST:PORT "
-                                                        "or auto"),
 ])
 def test_bad_input_exits_2_with_a_clear_message(tmp_path, capsys, args, message):
     out = [] if "--out" in args else ["--out", str(tmp_path / "x")]
@@ -92,6 +89,16 @@ def test_bad_input_exits_2_with_a_clear_message(tmp_path, capsys, args, message)
     assert err.startswith("run_paper.py: error: ") and err.count("\n") == 1
     assert message in err
     assert not (tmp_path / "x").exists()
+
+
+def test_the_untested_ray_backend_is_no_longer_offered(capsys):
+    """--backend ray was offered untested (issue 42): a local ray cluster failed to start
+    here (its GCS unreachable after 60 s), so the option went, with its extra."""
+    with pytest.raises(SystemExit) as stop:
+        run_paper.build_parser().parse_args(["--backend", "ray"])
+    assert stop.value.code == 2
+    assert "argument --backend: invalid choice: 'ray' (choose from 'loky', 'dask')" in capsys.readouterr().err
+    assert "ray" not in open(os.path.join(ROOT, "pyproject.toml")).read().replace("cosmic-ray", "")
 
 
 def test_bad_input_from_the_command_line_gets_no_traceback(tmp_path):
@@ -321,7 +328,7 @@ def stopped_mid_sweep(out, how, to_group):
                              "--out", out], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=stderr, start_new_session=True)
     deadline = time.time() + 300
-    while not glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl")) and time.time() < deadline:
+    while not glob.glob(os.path.join(out, "runs", "*", "checkpoint.npz")) and time.time() < deadline:
         time.sleep(0.01)
     time.sleep(0.3)
     helpers = child_processes(proc.pid)            # the workers and loky's helpers
@@ -350,13 +357,13 @@ def test_a_killed_main_leaves_no_writer_and_the_rerun_resumes_to_identical_logs(
     assert code == (-9 if how == signal.SIGKILL else 143)
     if how == signal.SIGTERM:                       # stopped cleanly: one line, no leftovers
         assert stderr.startswith("run_paper.py: stopped by SIGTERM at ") and stderr.count("\n") == 1
-        assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
-    saved = {system: pickle.load(open(path, "rb"))["agent"].trial for system in SWEEP_SYSTEMS
-             for path in glob.glob(experiment.checkpoint_path(out, system, 0))}
+        assert not glob.glob(os.path.join(out, "**", "*.cgrail-tmp*"), recursive=True)
+    saved = {system: experiment.load_checkpoint(out, system, 0)["agent"].trial
+             for system in SWEEP_SYSTEMS if os.path.exists(experiment.checkpoint_path(out, system, 0))}
     assert saved and all(0 < trial < SWEEP_TRIALS for trial in saved.values())
     result = cli(*SWEEP, "--out", out)               # the same command resumes
     assert result.returncode == 0, result.stderr
-    assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
+    assert not glob.glob(os.path.join(out, "**", "*.cgrail-tmp*"), recursive=True)
     for system in SWEEP_SYSTEMS:
         assert log_text(out, system) == log_text(uninterrupted_sweep, system)
         a = json.load(open(experiment.final_path(uninterrupted_sweep, system, 0)))
@@ -379,8 +386,8 @@ def test_ctrl_c_or_a_closed_terminal_stops_the_run_with_one_line_and_no_leftover
     name = signal.Signals(how).name
     assert stderr.startswith(f"run_paper.py: stopped by {name} at ") and stderr.count("\n") == 1
     assert f"runs finished) in {out}; run the same command again to resume" in stderr
-    assert not glob.glob(os.path.join(out, "**", "*.tmp*"), recursive=True)
-    assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.pkl"))
+    assert not glob.glob(os.path.join(out, "**", "*.cgrail-tmp*"), recursive=True)
+    assert glob.glob(os.path.join(out, "runs", "*", "checkpoint.npz"))
 
 
 @pytest.mark.long(6)
@@ -390,14 +397,14 @@ def test_corrupt_checkpoint_is_reported_and_kept(tmp_path, capsys):
     assert cli(*exp_args, "--no-figures", "--out", out).returncode == 0
     folder = os.path.join(out, "runs", "bandit-seed0")
     os.remove(os.path.join(folder, "final.json"))            # pretend it was unfinished
-    ckpt = os.path.join(folder, "checkpoint.pkl")
+    ckpt = os.path.join(folder, "checkpoint.npz")
     with open(ckpt, "wb") as f:
         f.write(b"not a pickle")
     result = cli(*exp_args, "--out", out)
     assert result.returncode == 2                            # a bad file given: input error
     assert ckpt in result.stderr and "corrupt" in result.stderr
     assert open(ckpt, "rb").read() == b"not a pickle"       # never silently overwritten
-    whole = open(os.path.join(out, "runs", "c_grail-seed0", "checkpoint.pkl"), "rb").read()
+    whole = open(os.path.join(out, "runs", "c_grail-seed0", "checkpoint.npz"), "rb").read()
     with open(ckpt, "wb") as f:                              # a truncated one
         f.write(whole[:len(whole) // 2])
     assert run_paper.main([*exp_args, "--out", out]) == 2
@@ -444,7 +451,7 @@ def test_a_log_row_is_the_record_as_a_tuple():
 def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     import shutil
     here = experiment.ROOT
-    for name in experiment.CODE_FILES:
+    for name in (*experiment.CODE_FILES, *experiment.CODE_FUNCTIONS):
         os.makedirs(os.path.dirname(tmp_path / name), exist_ok=True)
         shutil.copy(os.path.join(here, name), tmp_path / name)
     original = experiment.code_hash(str(tmp_path))
@@ -456,6 +463,21 @@ def test_the_code_hash_ignores_docstrings_and_comments_but_not_code(tmp_path):
     (tmp_path / "actor_critic.py").write_text(edited)
     assert experiment.code_hash(str(tmp_path)) == original
     (tmp_path / "actor_critic.py").write_text(source.replace("RBF_PER_DIM = 5 ", "RBF_PER_DIM = 6 ", 1))
+    assert experiment.code_hash(str(tmp_path)) != original
+    (tmp_path / "actor_critic.py").write_text(source)
+    # the held-out trials (issue 42: a resume mixed two versions of them), and of run_paper.py
+    # the loop of a run's trials, not its command line
+    held_out = (tmp_path / "harness" / "experiment.py").read_text()
+    (tmp_path / "harness" / "experiment.py").write_text(held_out.replace(
+        "            phi = agent.scene.sample_context(rng)\n",
+        "            rng.random()\n            phi = agent.scene.sample_context(rng)\n", 1))
+    assert experiment.code_hash(str(tmp_path)) != original
+    (tmp_path / "harness" / "experiment.py").write_text(held_out)
+    cli_source = (tmp_path / "run_paper.py").read_text()
+    (tmp_path / "run_paper.py").write_text(cli_source.replace("PROGRESS_EVERY = ", "UNUSED = 1\nPROGRESS_EVERY = ", 1))
+    assert experiment.code_hash(str(tmp_path)) == original
+    (tmp_path / "run_paper.py").write_text(cli_source.replace("                log.append(ex.log_row(record))",
+                                                              "                log.append(ex.log_row(record))\n                agent.rng.random()", 1))
     assert experiment.code_hash(str(tmp_path)) != original
 
 
@@ -503,7 +525,9 @@ def test_a_run_has_one_writer_at_a_time(tmp_path):
 def test_temporary_files_go_with_an_interrupted_write_and_a_killed_writers_are_removed(tmp_path):
     folder = tmp_path / "run"
     folder.mkdir()
-    for name in ("checkpoint.pkl.tmp123", "progress.txt.tmp9", "notes.tmp", "log.csv.gz"):
+    dead = ended_process_pid()
+    for name in (f"checkpoint.npz.cgrail-tmp{dead}", f"progress.txt.cgrail-tmp{os.getpid()}",
+                 "notes.tmp", "log.csv.gz"):
         (folder / name).write_text("x")
     experiment.remove_temporary_files(str(folder))
     assert sorted(os.listdir(folder)) == ["log.csv.gz", "notes.tmp"]
@@ -561,7 +585,7 @@ def test_regenerate_verifies_the_runs_present_against_their_final_json(finished_
     edit_final(edited, 0, lambda f: f["goals"][0].update(contexts=99))
     assert regenerate(edited) == 2
     err = capsys.readouterr().err
-    assert "c_grail seed 0" in err and "checkpoint.pkl is not the final state" in err
+    assert "c_grail seed 0" in err and "checkpoint.npz is not the final state" in err
     assert "goals[0].contexts: " in err and " (checkpoint) vs 99 (final.json)" in err
     assert regenerate(finished_folder) == 0                  # the genuine ones pass
     assert capsys.readouterr().out.count("both match its final.json") == 2
@@ -569,7 +593,7 @@ def test_regenerate_verifies_the_runs_present_against_their_final_json(finished_
 
 def test_a_rerun_that_differs_names_the_first_differing_field(finished_folder, tmp_path, capsys):
     """Not two equal hashes printed as "a difference": the field that differs, both values."""
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     edit_final(clone, 0, lambda f: f["final_evaluation"].update(trials_per_goal=4))
     assert regenerate(clone, "--seeds", "1") == 2
     err = capsys.readouterr().err
@@ -585,7 +609,7 @@ def test_a_folder_whose_finished_runs_lack_their_logs_is_refused_naming_regenera
         finished_folder, tmp_path, capsys):
     """run_paper.py --out on a committed folder (final.json, no logs) took the runs as
     finished and failed in the analysis: FileNotFoundError."""
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     before = folder_state(clone)
     assert run_paper.main([*FINISHED, "--out", clone]) == 2
     err = capsys.readouterr().err
@@ -615,7 +639,7 @@ def test_regenerate_refuses_a_path_that_is_not_a_results_folder(tmp_path, capsys
 
 def test_regenerate_honours_seeds_and_first_seed_and_refuses_other_options(
         finished_folder, tmp_path, capsys):
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     assert regenerate(clone, "--first-seed", "1") == 0
     assert "c_grail seed 1: regenerated" in capsys.readouterr().out
     assert not os.path.exists(experiment.log_path(clone, "c_grail", 0))     # seed 0 left alone
@@ -641,7 +665,7 @@ def test_regenerate_holds_the_folders_lock_and_removes_a_killed_ones_temporary_f
         finished_folder, tmp_path, capsys, monkeypatch):
     """Two --regenerate of one folder both computed; a killed one left .regenerate-XXXX
     (1.7 MB) beside the folder for good; an unwritable parent gave an OSError traceback."""
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     with experiment.FolderLock(clone):                      # another run_paper.py computes
         assert regenerate(clone, "--first-seed", "1") == 2
     err = capsys.readouterr().err
@@ -669,20 +693,20 @@ def test_regenerate_holds_the_folders_lock_and_removes_a_killed_ones_temporary_f
 
 
 def test_checkpoint_errors_exit_2_naming_every_bad_file(finished_folder, tmp_path, capsys):
-    """A pickle with the right header and no agent gave KeyError: 'agent'; a bad checkpoint
+    """A checkpoint with the right header and no agent gave KeyError: 'agent'; a bad checkpoint
     exited 1, naming the first bad file only."""
     out = copy_of_folder(finished_folder, tmp_path / "res")
     crafted = experiment.checkpoint_path(out, "c_grail", 0)
     junk = experiment.checkpoint_path(out, "c_grail", 1)
     for seed in (0, 1):
         os.remove(experiment.final_path(out, "c_grail", seed))       # unfinished: resumed
-    pickle.dump({"format_version": experiment.FORMAT_VERSION, "system": "c_grail", "seed": 0},
-                open(crafted, "wb"))
+    open(crafted, "wb").write(checkpoint.dumps(
+        {"format_version": experiment.FORMAT_VERSION, "system": "c_grail", "seed": 0, "log": []}))
     open(junk, "wb").write(b"not a pickle")
     assert run_paper.main([*FINISHED, "--out", out]) == 2
     err = capsys.readouterr().err
     assert "2 bad checkpoints" in err and crafted in err and junk in err
-    assert "is not a run's state (its agent, log, evaluation, started_at missing" in err
+    assert "is not a run's state (its agent, evaluation, started_at missing" in err
     assert "Traceback" not in err and err.count("\n") == 1
 
 
@@ -735,17 +759,16 @@ def test_a_scheduler_address_where_something_else_answers_is_refused_within_the_
 
 
 def test_a_cluster_call_is_given_the_limit_and_its_error_is_named():
-    """ray.init is bounded so (ray itself is not installed by the test extras)."""
+    """A call that may wait without end (replay.py --live's meshcat server) is bounded so."""
     start = time.time()
-    with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: no ray cluster "
-                                                   r"answered within 0.2 s$"):
-        run_paper.within(0.2, lambda: time.sleep(5), "--scheduler ray://h:1", "no ray cluster answered")
+    with pytest.raises(run_paper.UsageError, match=r"^--live: no server answered within 0.2 s$"):
+        run_paper.within(0.2, lambda: time.sleep(5), "--live", "no server answered")
     assert time.time() - start < 1
 
     def refused():
         raise ConnectionError("refused")
-    with pytest.raises(run_paper.UsageError, match=r"^--scheduler ray://h:1: ConnectionError: refused$"):
-        run_paper.within(1, refused, "--scheduler ray://h:1", "no ray cluster answered")
+    with pytest.raises(run_paper.UsageError, match=r"^--live: ConnectionError: refused$"):
+        run_paper.within(1, refused, "--live", "no server answered")
     assert run_paper.within(1, lambda: 7, "x", "y") == 7
 
 
@@ -821,8 +844,9 @@ def test_a_resume_removes_a_killed_mains_leftovers_caps_the_workers_and_recomput
     [] an AttributeError)."""
     from harness import plots
     out = copy_of_folder(finished_folder, tmp_path / "res")
-    leftovers = [os.path.join(out, "fig3_performance.png.tmp4242"),
-                 os.path.join(experiment.run_dir(out, "c_grail", 1), "progress.txt.tmp77")]
+    dead = ended_process_pid()
+    leftovers = [os.path.join(out, f"fig3_performance.png.cgrail-tmp{dead}"),
+                 os.path.join(experiment.run_dir(out, "c_grail", 1), f"progress.txt.cgrail-tmp{dead}")]
     for path in leftovers:
         open(path, "wb").close()
     cache = os.path.join(out, "reachability.json")
@@ -843,7 +867,7 @@ def test_plots_of_a_folder_without_logs_name_regenerate(finished_folder, tmp_pat
     """python -m harness.plots results results/sealed, the README's command, in a fresh
     clone: FileNotFoundError on a log."""
     from harness import plots
-    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.pkl"))
+    clone = copy_of_folder(finished_folder, tmp_path / "clone", ("log.csv.gz", "checkpoint.npz"))
     before = folder_state(clone)
     assert plots.main(["results", clone]) == 2
     err = capsys.readouterr().err
