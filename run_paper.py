@@ -910,7 +910,7 @@ def main(argv=None) -> int:
     print(f"done in {time.time() - t0:.0f} s; {len(paths)} files in {out}")
     if args.no_figures:
         print(f"no figures drawn (--no-figures): python -m harness.plots results {out} draws them")
-    for line in analysis.findings(ex.read_json(os.path.join(out, "summary.json")), out):
+    for line in analysis.findings(analysis.folder_numbers(out), out):
         print(line)
     return 0
 

@@ -11,6 +11,7 @@ import os
 import sys
 
 import numpy as np
+from scipy import stats
 
 from cgrail import SYSTEM_TITLES
 from harness import ROOT
@@ -75,6 +76,63 @@ def trials_to_reach(run: dict, target: int, threshold: float):
     sel = run["target"] == target
     last = first_full_window(run["gm"][sel], threshold)
     return None if last is None else int(run["trial"][sel][last])
+
+
+RESAMPLES = 10_000         # bootstrap resamples of a verdict's interval
+LEVEL_INTERVAL = 0.95      # its coverage
+
+
+def _interval(samples: tuple, statistic) -> tuple[float, float]:
+    """The 95% percentile bootstrap interval of ``statistic`` over ``samples`` (each
+    resampled on its own, 10,000 times, from one seeded Generator)."""
+    res = stats.bootstrap(samples, statistic, n_resamples=RESAMPLES,
+                          confidence_level=LEVEL_INTERVAL, method="percentile",
+                          vectorized=True, random_state=np.random.default_rng(0))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def difference_interval(a, b) -> tuple[float, float, float]:
+    """mean(a) - mean(b) of two systems' per-seed values, with the 95% percentile bootstrap
+    interval of that difference, each side's seeds resampled on their own: (difference,
+    low, high)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    diff = float(a.mean() - b.mean())
+    if np.ptp(a) == 0 and np.ptp(b) == 0:          # no spread: scipy calls it degenerate
+        return diff, diff, diff
+    return (diff, *_interval((a, b), lambda x, y, axis: x.mean(axis) - y.mean(axis)))
+
+
+def mean_interval(values) -> tuple[float, float, float]:
+    """The mean of per-seed values with its 95% percentile bootstrap interval."""
+    a = np.asarray(values, float)
+    if np.ptp(a) == 0:
+        return float(a.mean()), float(a.mean()), float(a.mean())
+    return (float(a.mean()), *_interval((a,), lambda x, axis: x.mean(axis)))
+
+
+def compare(a, b) -> dict:
+    """The verdict of ``a`` against ``b`` (per-seed values): "above" or "below" only where
+    the bootstrap interval of the difference excludes 0, else "level"."""
+    diff, lo, hi = difference_interval(a, b)
+    word = "above" if lo > 0 else "below" if hi < 0 else "level"
+    return {"word": word, "diff": diff, "low": lo, "high": hi}
+
+
+def compared(a, b) -> str:
+    """:func:`compare` in words: "above (+4.6 points [+1.0, +9.9])"."""
+    c = compare(a, b)
+    return (f"{c['word']} ({c['diff'] * 100:+.1f} points [{c['low'] * 100:+.1f}, "
+            f"{c['high'] * 100:+.1f}])")
+
+
+def trials_to_stay(curve, trials: int, level: float):
+    """The first reading of ``curve`` (one value per :func:`reading_trials`) after which it
+    stays at or above ``level`` to the run's end (None: it ends below). A lucky window
+    cannot meet it: every later reading must too."""
+    below = np.flatnonzero(np.asarray(curve, float) < level)
+    first = 0 if below.size == 0 else int(below[-1]) + 1
+    ends = reading_trials(trials)
+    return int(ends[first]) if first < ends.size else None
 
 
 def bootstrap_band(curves: np.ndarray, n: int = 1000, seed: int = 0):
@@ -174,6 +232,113 @@ def split_effect(runs: list, target: int) -> dict:
             "after": float(np.mean(after)) if after else None}
 
 
+SPLIT_ATTEMPTS = 20        # a child's first attempts and its parent's last, per context
+
+
+def phi_of(text: str) -> dict:
+    """A log's phi_g ("1:1,4:0") as {feature: bit}."""
+    return dict(tuple(int(v) for v in pair.split(":")) for pair in text.split(",") if pair)
+
+
+def context_splits(run: dict, target: int, n: int = SPLIT_ATTEMPTS) -> list[dict]:
+    """Per split and per child context, the paper's "no drop" read where it happens: each
+    feature k the detector added to the goal's ucf_g splits every context P of the goal
+    met since the previous split into P + (k absent) and P + (k present). A child's first
+    ``n`` attempts are set against its parent's last ``n`` attempts in the same contexts
+    (P's attempts with box k absent, resp. present) before the split. A pair is kept only
+    with ``n`` attempts on each side. A child that starts from scratch drops where its
+    parent had learnt; a child that starts from its parent's experts does not."""
+    sel = np.flatnonzero(run["target"] == target)
+    gm = run["gm"][sel]
+    phis = [phi_of(run["phi_g"][i]) for i in sel]
+    box = [run["context"][i] for i in sel]
+    added = run["feature_added"][sel]
+    out, since = [], 0
+    for i in np.flatnonzero(added >= 0):
+        k = int(added[i])
+        parents = {tuple(sorted(p.items())) for p in phis[since:i + 1]}
+        for parent in parents:
+            bits = dict(parent)
+            if k in bits:
+                continue
+            for side in (0, 1):
+                before = [gm[j] for j in range(since, i + 1)
+                          if phis[j] == bits and box[j][k] == str(side)][-n:]
+                child = {**bits, k: side}
+                after = [gm[j] for j in range(i + 1, gm.size)
+                         if all(phis[j].get(f) == b for f, b in child.items())][:n]
+                if len(before) == n and len(after) == n:
+                    out.append({"trial": int(run["trial"][sel][i]), "feature": k,
+                                "parent": ",".join(f"{f}:{b}" for f, b in parent),
+                                "box_present": side, "before": float(np.mean(before)),
+                                "after": float(np.mean(after))})
+        since = i + 1
+    return out
+
+
+def attempt_success(run: dict, target: int, trials: int) -> float | None:
+    """The share of the goal's attempts in the run's last 10% of trials that achieved it:
+    every attempt counted once (the windowed reading weighs them unequally)."""
+    sel = (run["target"] == target) & (run["trial"] > trials - max(1, trials // 10))
+    return float(run["gm"][sel].mean()) if sel.any() else None
+
+
+PRACTICE_BIN = 250         # trials per stretch in :func:`practice_correlation`
+
+
+def practice_correlation(run: dict, target: int, trials: int) -> float | None:
+    """Over the run's last 10%, cut into stretches of 250 trials: the correlation between
+    how many attempts at the goal a stretch holds and their success. Negative: the goal is
+    practised more where it fails (Q follows |Delta C|), so a reading of its last 50
+    attempts spans fewer trials there, and fewer readings see those attempts."""
+    start = trials - max(1, trials // 10)
+    sel = (run["target"] == target) & (run["trial"] > start)
+    if not sel.any():
+        return None
+    bins = (run["trial"][sel] - start - 1) // PRACTICE_BIN
+    n = np.bincount(bins)
+    wins = np.bincount(bins, weights=run["gm"][sel])
+    held = n > 0
+    rate = wins[held] / n[held]
+    if held.sum() < 3 or np.ptp(rate) == 0 or np.ptp(n[held]) == 0:
+        return None
+    return float(np.corrcoef(n[held], rate)[0, 1])
+
+
+def sealed_attempts(run: dict, target: int) -> list[int]:
+    """[attempts, successes] of the goal in the trials with all three of its own boxes
+    present, over the whole run: what the flood fill calls unreachable. A success there
+    would be a path the flood fill misses."""
+    sel = run["target"] == target
+    own = [all(c[3 * target + s] == "1" for s in range(3)) for c in np.array(run["context"])[sel]]
+    return [int(np.sum(own)), int(run["gm"][sel][np.array(own, bool)].sum())]
+
+
+MEASURES = "measures.json"     # beside summary.json: the measures computed from the logs
+
+
+def measures(out: str, exp) -> dict:
+    """Per system and goal, per seed: the attempt-weighted training success
+    (:func:`attempt_success`), the per-context splits (:func:`context_splits`), the
+    practice's correlation with success (:func:`practice_correlation`) and the attempts
+    with the goal's three boxes present (:func:`sealed_attempts`), from the
+    folder's logs; written to measures.json by :func:`write_numbers`, or for a committed
+    folder after ``run_paper.py --regenerate`` by ``python -m harness.claims --measure``."""
+    result = {"trials": exp.trials, "seeds": list(exp.seeds), "split_attempts": SPLIT_ATTEMPTS,
+              "systems": {}}
+    for system in exp.systems:
+        runs = [load_run(out, system, seed) for seed in exp.seeds]
+        result["systems"][system] = {PAPER_GOAL_NAMES[t]: {
+            "attempt_success_per_seed": [attempt_success(r, t, exp.trials) for r in runs],
+            "attempts_per_seed": [int(((r["target"] == t) & (r["trial"] > exp.trials - max(1, exp.trials // 10))).sum())
+                                  for r in runs],
+            "context_splits_per_seed": [context_splits(r, t) for r in runs],
+            "practice_correlation_per_seed": [practice_correlation(r, t, exp.trials) for r in runs],
+            "sealed_attempts_per_seed": [sealed_attempts(r, t) for r in runs],
+        } for t in range(N_TARGETS)}
+    return result
+
+
 def discoveries(runs: list, target: int) -> dict:
     """When, how competent and on which obstacle the smart detector added features."""
     events = []
@@ -222,17 +387,18 @@ def held_out_curves(evaluations: list) -> dict:
 SYSTEM_ORDER = ("c_grail", "c_transfer", "smart_c_bandit", "bandit")   # the paper's ranking
 
 
-def _median(values):
-    vals = [v for v in values if v is not None]
-    return (float(np.median(vals)) if vals else None), len(vals), len(values)
-
-
-# The tolerances of a "matches" (issue 18): a count of contexts only if equal, a percentage
-# within 5 points, a trial count within a factor 1.5; "differs" says why otherwise.
+# The tolerances of a "matches" against one of the paper's numbers: a count of contexts only
+# if equal, a percentage within 5 points, a trial count within a factor 1.5; "differs" says
+# why otherwise. A verdict between two systems is :func:`compare`'s, from the seeds.
 PERCENT_TOLERANCE = 0.05
 TRIALS_FACTOR = 1.5
+TRIALS_LEVEL = 0.95        # "trials to 95%": the mean curve stays at or above it from there
 PAPER_CONTEXTS_WHY = ("each target here has three boxes that each block one of its paths, so "
                       "all three are relevant: 2^3 contexts; the paper's goal 1 had two")
+C_TRANSFER_NOTE = ("C-Transfer here keeps our transfer_test and transfer_noise on "
+                   "(cgrail.PRESETS)")
+PAPER_TEXT_SUFFIX = "-paper-text"   # results/X-paper-text: X's C-GRAIL, our three additions off
+PAPER_TEXT_SWITCHES = ("inherit_at_split", "transfer_test", "transfer_noise")
 
 
 def percent_verdict(ours: float, low: float, high: float | None = None, label: str = "") -> str:
@@ -249,7 +415,7 @@ def percent_verdict(ours: float, low: float, high: float | None = None, label: s
 def trials_verdict(ours, paper: int) -> str:
     """"matches" if a trial count is within a factor 1.5 of the paper's."""
     if ours is None:
-        return f"differs (never reached; paper ~{paper:,})"
+        return f"differs (never stays there; paper ~{paper:,})"
     if paper / TRIALS_FACTOR <= ours <= paper * TRIALS_FACTOR:
         return f"matches ({ours:,.0f} vs ~{paper:,}, within 1.5x)"
     return f"differs ({ours:,.0f} vs ~{paper:,}: {ours / paper:.1f}x)"
@@ -271,11 +437,96 @@ def _held_mean(summary, system, t) -> float:
     return held["mean"] if held else float("nan")
 
 
-def comparison_rows(summary: dict) -> list[tuple]:
-    """(claim of the paper, ours, verdict) row by row, each verdict with its tolerance. The
-    paper's claims are read on its own measure, training performance (the success of the
-    last 50 attempts at a goal, final = the mean of the run's last 10%); the final agents'
-    held-out evaluation (random contexts, learning off) is given beside it."""
+def per_seed(summary: dict, system: str, t: int, measure: str) -> list[float]:
+    """A system's per-seed values of goal ``t``: "training" (the final windowed reading),
+    "held-out" (the final agent's evaluation)."""
+    goal = summary["systems"][system]["goals"][PAPER_GOAL_NAMES[t]]
+    if measure == "training":
+        return goal["final_performance_per_seed"]
+    return goal["held_out_final"]["per_seed"]
+
+
+def measures_of(summary: dict) -> list[str]:
+    """The measures every seed of every system of ``summary`` has."""
+    held = all(_held(summary, s, 0) for s in summary["systems"])
+    return ["training", "held-out"] if held else ["training"]
+
+
+def goal_verdicts(summary: dict, system: str, other: str, other_summary: dict | None = None) -> dict:
+    """{measure: [compare() per goal]} of ``system`` against ``other`` (from
+    ``other_summary``, default the same summary)."""
+    theirs = other_summary or summary
+    return {m: [compare(per_seed(summary, system, t, m), per_seed(theirs, other, t, m))
+                for t in range(N_TARGETS)] for m in measures_of(summary) if m in measures_of(theirs)}
+
+
+def verdict_words(verdicts: dict) -> str:
+    """"training: goal 1 level (+0.9 points [-2.9, +4.6]), ...; held-out: ..."."""
+    return "; ".join(f"{m}: " + ", ".join(
+        f"goal {t + 1} {c['word']} ({c['diff'] * 100:+.1f} [{c['low'] * 100:+.1f}, "
+        f"{c['high'] * 100:+.1f}])" for t, c in enumerate(cs)) for m, cs in verdicts.items())
+
+
+def all_above(verdicts: dict) -> bool:
+    return all(c["word"] == "above" for cs in verdicts.values() for c in cs)
+
+
+def trials_to_95(summary: dict, system: str, t: int) -> tuple:
+    """(trials after which the mean training curve over seeds stays >= 95%, trials after
+    which it stays >= 95% of its final level): :func:`trials_to_stay`."""
+    goal = summary["systems"][system]["goals"][PAPER_GOAL_NAMES[t]]
+    curve = goal["performance_mean"]
+    return (trials_to_stay(curve, summary["trials"], TRIALS_LEVEL),
+            trials_to_stay(curve, summary["trials"], TRIALS_LEVEL * goal["final_performance"]))
+
+
+def trials_text(trials) -> str:
+    return "never" if trials is None else f"{trials:,}"
+
+
+def split_verdict(measures: dict | None, system: str, t: int) -> dict | None:
+    """The per-context "no drop" of ``system`` on goal ``t`` (:func:`context_splits`, from
+    measures.json): per child side (new box absent, present) the mean success before and
+    after over all pairs, and the interval of the per-seed mean change (after - before) of
+    all pairs; None without measures or pairs."""
+    if not measures or system not in measures["systems"]:
+        return None
+    seeds = measures["systems"][system][PAPER_GOAL_NAMES[t]]["context_splits_per_seed"]
+    pairs = [p for s in seeds for p in s]
+    changes = [np.mean([p["after"] - p["before"] for p in s]) for s in seeds if s]
+    if len(changes) < 2:
+        return None
+    side = {}
+    for present in (0, 1):
+        ps = [p for p in pairs if p["box_present"] == present]
+        side[present] = ((float(np.mean([p["before"] for p in ps])),
+                          float(np.mean([p["after"] for p in ps])), len(ps)) if ps else None)
+    diff, lo, hi = mean_interval(changes)
+    return {"pairs": len(pairs), "seeds": len(changes), "side": side,
+            "change": diff, "low": lo, "high": hi, "n": measures["split_attempts"]}
+
+
+def split_text(s: dict) -> str:
+    sides = "; ".join(f"new box {'present' if k else 'absent'} {v[0]:.0%} -> {v[1]:.0%} ({v[2]})"
+                      for k, v in s["side"].items() if v)
+    return (f"{sides}; change {s['change'] * 100:+.1f} points [{s['low'] * 100:+.1f}, "
+            f"{s['high'] * 100:+.1f}] over {s['seeds']} seeds")
+
+
+def split_claim(s: dict) -> str:
+    """No drop: the interval of the change lies above -5 points; a drop: below 0."""
+    if s["low"] >= -PERCENT_TOLERANCE:
+        return "matches (no drop beyond 5 points: the interval's low end is above -5)"
+    if s["high"] < 0:
+        return "differs (a drop: the interval lies below 0)"
+    return "undecided (a drop of more than 5 points lies within the interval)"
+
+
+def comparison_rows(summary: dict, measures: dict | None = None) -> list[tuple]:
+    """(claim of the paper, ours, verdict) row by row, each verdict with its tolerance or
+    its bootstrap interval over seeds (:func:`compare`). Training: the final windowed
+    reading of the paper's Fig. 3; held-out: the final agents' evaluation (random contexts,
+    learning off); ``measures``: measures.json, for the per-context splits."""
     rows = []
     systems = summary["systems"]
     ceilings = summary.get("ceilings")
@@ -290,23 +541,23 @@ def comparison_rows(summary: dict) -> list[tuple]:
         return [_held_mean(summary, system, t) for t in range(N_TARGETS)]
 
     fmt = lambda xs: ", ".join(f"{x:.0%}" for x in xs)  # noqa: E731
-    has_held = all(_held(summary, s, 0) for s in systems)
+    has_held = "held-out" in measures_of(summary)
     if "c_grail" in systems:
         f = final("c_grail")
-        reach = [_median(goal("c_grail", t)["trials_to_reach"]["0.95"]) for t in range(N_TARGETS)]
         rows.append(("C-GRAIL reaches ~100% on all 3 goals", f"training, final: {fmt(f)}"
                      + (f"; held-out {fmt(held('c_grail'))}" if has_held else ""),
                      percent_verdict(min(f), 1.0, label="lowest ")))
-        ours = ", ".join(f"{m:,.0f} ({k}/{n} seeds)" if m is not None else f"never ({k}/{n})"
-                         for m, k, n in reach)
-        rows.append(("C-GRAIL: ~100% after ~8,000 trials (the slowest goal)",
-                     f"median trials to 95% training performance: {ours}",
-                     trials_verdict(None if any(m is None for m, _, _ in reach) else
-                                    max(m for m, _, _ in reach), 8000)))
-        m, k, n = reach[0]
+        reach = [trials_to_95(summary, "c_grail", t) for t in range(N_TARGETS)]
+        ours = ("trials after which the mean training curve stays at or above 95%: "
+                + ", ".join(trials_text(a) for a, _ in reach)
+                + "; at or above 95% of its final level: " + ", ".join(trials_text(b) for _, b in reach))
+        slowest = None if any(a is None for a, _ in reach) else max(a for a, _ in reach)
+        rows.append(("C-GRAIL: ~100% after ~8,000 trials (the slowest goal)", ours,
+                     trials_verdict(slowest, 8000)))
         rows.append(("C-GRAIL: goal 1 at ~100% by ~4,000 trials",
-                     f"median {m:,.0f} trials to 95% ({k}/{n} seeds)" if m is not None else "never 95%",
-                     trials_verdict(m, 4000)))
+                     f"goal 1's mean curve stays at or above 95% from {trials_text(reach[0][0])}, "
+                     f"at or above 95% of its final level from {trials_text(reach[0][1])}",
+                     trials_verdict(reach[0][0], 4000)))
         ctx = goal("c_grail", 0)["live_contexts_per_seed"]
         rows.append(("C-GRAIL: 4 contexts for goal 1", f"mean {np.mean(ctx):.1f} (per seed {ctx})",
                      count_verdict(float(np.mean(ctx)), 4, PAPER_CONTEXTS_WHY)))
@@ -316,20 +567,30 @@ def comparison_rows(summary: dict) -> list[tuple]:
         rows.append(("C-GRAIL discovers only task-related obstacles",
                      f"{np.mean(own):.0%} of its features are the goal's own; "
                      f"{', '.join(f'{x:.1f}' for x in per_goal)} features per goal" if own else "none",
-                     percent_verdict(float(np.mean(own)), 1.0) if own else "differs (no features)"))
-        split = goal("c_grail", 0)["split"]
-        if split["splits"]:
-            drop = split["before"] - split["after"]
+                     (percent_verdict(float(np.mean(own)), 1.0)
+                      + ", with the detector's proximity rule (ours)") if own else "differs (no features)"))
+        split = split_verdict(measures, "c_grail", 0)
+        if split:
+            ours = f"goal 1, per split context, first {split['n']} attempts of each child against " \
+                   f"its parent's last {split['n']} in the same contexts: {split_text(split)}"
+            smart = split_verdict(measures, "smart_c_bandit", 0)
+            if smart:
+                ours += f" (Smart C-Bandit, whose children start from scratch: {split_text(smart)})"
             rows.append(("C-GRAIL: no drop in performance when new contexts are identified",
-                         f"goal 1, {SPLIT_WINDOW} attempts before / after each of {split['splits']} "
-                         f"splits: {split['before']:.0%} / {split['after']:.0%}",
-                         f"matches (a change of {-drop:+.0%}, no drop beyond 5 points)"
-                         if drop <= PERCENT_TOLERANCE else f"differs (a drop of {drop:.0%})"))
+                         ours, split_claim(split)))
+        else:
+            s = goal("c_grail", 0)["split"]
+            if s["splits"]:
+                rows.append(("C-GRAIL: no drop in performance when new contexts are identified",
+                             f"goal 1, at the goal's level (every context), {SPLIT_WINDOW} attempts "
+                             f"before / after each of {s['splits']} splits: {s['before']:.0%} / "
+                             f"{s['after']:.0%}",
+                             "not measured per context (no measures.json: it needs the logs)"))
 
-    def performance_and_contexts(system, claim, low, high, ctx_claim, ctx_paper, why):
+    def performance_and_contexts(system, claim, low, high, ctx_claim, ctx_paper, why, note=""):
         f = final(system)
         rows.append((claim, f"training, final: {fmt(f)}" + (f"; held-out {fmt(held(system))}"
-                                                             if has_held else ""),
+                                                             if has_held else "") + note,
                      percent_verdict(float(np.mean(f)), low, high, label="mean ")))
         ctx = float(np.mean(goal(system, 0)["live_contexts_per_seed"]))
         rows.append((ctx_claim, f"mean {ctx:.1f}", count_verdict(round(ctx, 1), ctx_paper, why)))
@@ -337,7 +598,8 @@ def comparison_rows(summary: dict) -> list[tuple]:
     if "c_transfer" in systems:
         performance_and_contexts("c_transfer", "C-Transfer: ~80% on all goals only at the end",
                                  0.8, None, "C-Transfer: all 512 contexts for goal 1", 512,
-                                 "only the contexts met in the run are counted")
+                                 "only the contexts met in the run are counted",
+                                 f" ({C_TRANSFER_NOTE})")
     if "smart_c_bandit" in systems:
         performance_and_contexts("smart_c_bandit", "Smart C-Bandit: 45-75% (goal 2 ~75%, goal 3 ~45%)",
                                  0.45, 0.75, "Smart C-Bandit: 16 contexts for goal 1", 16,
@@ -350,37 +612,67 @@ def comparison_rows(summary: dict) -> list[tuple]:
             ours += " (context-blind ceilings " + ", ".join(f"{x['context_blind']:.0%}" for x in ceilings) + ")"
         if has_held:
             ours += "; held-out Bandit " + fmt(held("bandit"))
-        below = [t for t in range(N_TARGETS) if c[t] - b[t] > PERCENT_TOLERANCE]
+        v = goal_verdicts(summary, "c_grail", "bandit")
         rows.append(("Bandit fails (insufficient performance)", ours,
-                     f"matches (more than 5 points below C-GRAIL on {len(below)} of 3 goals)"
-                     if len(below) == N_TARGETS else
-                     f"differs (more than 5 points below C-GRAIL on {len(below)} of 3 goals)"))
+                     f"{'matches' if all_above(v) else 'differs'} (C-GRAIL against the Bandit, "
+                     f"{verdict_words(v)})"))
     if {"c_grail", "c_transfer", "smart_c_bandit"} <= set(systems):
-        beaten = [all(final("c_grail")[t] > final(s)[t] for s in ("c_transfer", "smart_c_bandit"))
-                  for t in range(N_TARGETS)]
+        vs = {s: goal_verdicts(summary, "c_grail", s) for s in ("c_transfer", "smart_c_bandit")}
         rows.append(("C-GRAIL above C-Transfer and Smart C-Bandit on every goal",
                      "training, final: " + "; ".join(
                          f"{PAPER_GOAL_NAMES[t]} " + " / ".join(
                              f"{goal(s, t)['final_performance']:.0%}" for s in ("c_grail", "c_transfer", "smart_c_bandit"))
-                         for t in range(N_TARGETS)) + " (C-GRAIL / C-Transfer / Smart C-Bandit)",
-                     f"{'matches' if all(beaten) else 'differs'} ({sum(beaten)} of 3 goals)"))
+                         for t in range(N_TARGETS)) + f" (C-GRAIL / C-Transfer / Smart C-Bandit; {C_TRANSFER_NOTE})",
+                     f"{'matches' if all(map(all_above, vs.values())) else 'differs'} ("
+                     + "; ".join(f"against {SYSTEM_TITLES[s]}, {verdict_words(v)}" for s, v in vs.items()) + ")"))
     if set(SYSTEM_ORDER) <= set(systems):
+        def mean_of_goals(system, m):
+            return np.mean([per_seed(summary, system, t, m) for t in range(N_TARGETS)], axis=0)
+        pairs = list(zip(SYSTEM_ORDER, SYSTEM_ORDER[1:]))
+        words = {m: [(a, b, compare(mean_of_goals(a, m), mean_of_goals(b, m))) for a, b in pairs]
+                 for m in measures_of(summary)}
         mean = {s: float(np.mean(final(s))) for s in systems}
-        order = sorted(systems, key=lambda s: -mean[s])
-        same = order == list(SYSTEM_ORDER)
-        held_mean = {s: float(np.mean(held(s))) for s in systems} if has_held else {}
-        held_order = sorted(systems, key=lambda s: -held_mean[s]) if has_held else []
-        ours = " > ".join(f"{SYSTEM_TITLES[s]} ({mean[s]:.0%})" for s in order) + \
-            " by training performance, mean of the goals"
-        if has_held:
-            ours += "; held-out: " + " > ".join(f"{SYSTEM_TITLES[s]} ({held_mean[s]:.0%})" for s in held_order)
+        ours = " > ".join(f"{SYSTEM_TITLES[s]} ({mean[s]:.0%})" for s in sorted(systems, key=lambda s: -mean[s])) + \
+            f" by training performance, mean of the goals ({C_TRANSFER_NOTE})"
+        ok = all(c["word"] == "above" for _, _, c in words["training"])
         rows.append(("Ranking: C-GRAIL > C-Transfer > Smart C-Bandit > Bandit", ours,
-                     "matches (the same order by training performance)" if same else
-                     f"differs (by training performance: {' > '.join(SYSTEM_TITLES[s] for s in order)})"))
+                     f"{'matches' if ok else 'differs'} (each against the next, mean of the goals, "
+                     + "; ".join(f"{m}: " + ", ".join(
+                         f"{SYSTEM_TITLES[a]} {c['word']} {SYSTEM_TITLES[b]} ({c['diff'] * 100:+.1f} "
+                         f"[{c['low'] * 100:+.1f}, {c['high'] * 100:+.1f}])" for a, b, c in ws)
+                         for m, ws in words.items()) + ")"))
     rows.append(("(protocol) 50,000 trials, 10 seeds", f"{summary['trials']:,} trials, {len(summary['seeds'])} seeds",
                  "matches" if summary["trials"] == 50000 and len(summary["seeds"]) == 10
                  else "differs: a shorter run"))
     return rows
+
+
+def with_variant(summary: dict, variant: dict, measures=None, variant_measures=None):
+    """``summary`` and ``measures`` with C-GRAIL's entries replaced by ``variant``'s: the
+    claims re-read for a variant run of C-GRAIL alone, against the same other systems."""
+    merged = {**summary, "systems": {**summary["systems"], "c_grail": variant["systems"]["c_grail"]}}
+    if measures and variant_measures:
+        measures = {**measures, "systems": {**measures["systems"],
+                                            "c_grail": variant_measures["systems"]["c_grail"]}}
+    else:
+        measures = None
+    return merged, measures
+
+
+def claims_table(summary, measures=None, variant=None, variant_measures=None, variant_name="") -> list[str]:
+    """The paper's claims, as markdown rows; with ``variant`` (a C-GRAIL-only summary) a
+    column re-reads each claim on C-GRAIL with it in place."""
+    rows = comparison_rows(summary, measures)
+    if not variant:
+        return ["| paper | ours | verdict |", "|---|---|---|"] + [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    other = {a: (b, c) for a, b, c in comparison_rows(*with_variant(summary, variant, measures,
+                                                                   variant_measures))}
+    lines = [f"| paper | ours | verdict | {variant_name} |", "|---|---|---|---|"]
+    for a, b, c in rows:
+        vb, vc = other.get(a, ("", ""))
+        lines.append(f"| {a} | {b} | {c} | " + (f"{vc}: {vb}" if (vb, vc) != (b, c) else "the same") + " |")
+    return lines
+
 
 
 LEAD_WINDOW = 5     # held-out evaluations averaged where C-GRAIL's lead over the Bandit is read
@@ -429,30 +721,49 @@ def short_run_note(summary: dict, out: str, results: str = os.path.join(ROOT, "r
             f"Bandit's on every goal only from trial {lead:,}; this run stopped at {summary['trials']:,}."]
 
 
-def findings(summary: dict, out: str) -> list[str]:
+def folder_numbers(out: str) -> dict:
+    """What a folder's reports are made of, read from its files: its summary.json, its
+    measures.json (or None) and, where ``<out>-paper-text`` holds C-GRAIL's run with our
+    three additions off, that folder's summary and measures (else None)."""
+    def read(path):
+        return ex.read_json(path) if os.path.exists(path) else None
+    variant = os.path.normpath(out) + PAPER_TEXT_SUFFIX
+    return {"summary": ex.read_json(os.path.join(out, "summary.json")),
+            "measures": read(os.path.join(out, MEASURES)),
+            "variant": read(os.path.join(variant, "summary.json")),
+            "variant_measures": read(os.path.join(variant, MEASURES)),
+            "variant_name": os.path.basename(variant)}
+
+
+def findings(numbers: dict, out: str) -> list[str]:
     """What a finished run found, for the terminal: each system's held-out and training
-    success per goal, the paper's claims with their verdicts, and the files to open first."""
+    success per goal, the paper's claims with their verdicts, and the files to open first
+    (``numbers``: :func:`folder_numbers`)."""
+    summary = numbers["summary"]
     lines = [f"{summary['trials']:,} trials x {len(summary['seeds'])} seeds, scene "
              f"{summary.get('scene', MAIN_SCENE)!r}; per goal ({' / '.join(PAPER_GOAL_NAMES)}), "
-             "held-out success of the final agents and training performance (the paper's, final "
-             "10%):"]
+             "held-out success of the final agents and training performance (as the paper's "
+             "Fig. 3 plots it, final 10%):"]
     for system, result in summary["systems"].items():
         goals = list(result["goals"].values())
         held = " / ".join(f"{g['held_out_final']['mean']:.0%}" if g["held_out_final"] else "-"
                           for g in goals)
         train = " / ".join(f"{g['final_performance']:.0%}" for g in goals)
         lines.append(f"  {SYSTEM_TITLES.get(system, system):15s} held-out {held}   training {train}")
-    lines.append("The paper's claims:")
-    lines += [f"  {claim}: {verdict}" for claim, _, verdict in comparison_rows(summary)]
+    lines.append("The paper's claims (\"above\"/\"below\": the 95% bootstrap interval over seeds "
+                 "of the difference excludes 0; else \"level\"):")
+    lines += [f"  {claim}: {verdict}" for claim, _, verdict in
+              comparison_rows(summary, numbers["measures"])]
     lines += short_run_note(summary, out)
     lines.append("Open first: " + ", ".join(os.path.join(out, name) for name in (
         "comparison.md", "fig3_performance.png", "held_out_evaluation.png")))
     return lines
 
 
-def systems_table(summary: dict) -> list[str]:
+def systems_table(summary: dict, measures: dict | None = None) -> list[str]:
     """Markdown rows: per system and goal, the held-out success of the final agents (mean
-    over seeds, 95% interval) and the attempt-weighted success at the end of training."""
+    over seeds, 95% interval), the final windowed training reading and, with ``measures``,
+    the share of the last 10%'s attempts that succeeded."""
     lines = ["| system | " + " | ".join(PAPER_GOAL_NAMES) + " |", "|---|---|---|---|"]
     ceilings = summary.get("ceilings")
     if ceilings:
@@ -465,9 +776,19 @@ def systems_table(summary: dict) -> list[str]:
             held = g["held_out_final"]
             text = (f"**{held['mean']:.1%}** [{held['ci95'][0]:.1%}, {held['ci95'][1]:.1%}]"
                     if held else "-")
-            cells.append(f"{text}; training {g['final_performance']:.0%}")
+            text += f"; training {g['final_performance']:.0%}"
+            share = attempt_share(measures, system, name)
+            cells.append(text + (f" (attempts {share:.1%})" if share is not None else ""))
         lines.append(f"| {SYSTEM_TITLES.get(system, system)} | " + " | ".join(cells) + " |")
     return lines
+
+
+def attempt_share(measures: dict | None, system: str, goal_name: str) -> float | None:
+    """The mean over seeds of :func:`attempt_success`, from measures.json (None without)."""
+    if not measures or system not in measures["systems"]:
+        return None
+    values = measures["systems"][system][goal_name]["attempt_success_per_seed"]
+    return float(np.mean([v or 0.0 for v in values]))
 
 
 def boxes_table(summary: dict, t: int) -> list[str]:
@@ -485,39 +806,60 @@ def boxes_table(summary: dict, t: int) -> list[str]:
     return lines
 
 
-def comparison_markdown(summary: dict) -> str:
+def comparison_markdown(numbers: dict) -> str:
+    """comparison.md of a folder, from :func:`folder_numbers`: nothing but its files."""
+    summary, measures = numbers["summary"], numbers["measures"]
     held = next((g["held_out_final"] for s in summary["systems"].values()
                  for g in s["goals"].values() if g["held_out_final"]), None)
     lines = [f"# The paper's numbers beside ours: the {summary.get('scene', MAIN_SCENE)!r} scene", "",
-             f"{summary['trials']} trials per run, seeds {summary['seeds']}. *Training* = the paper's "
-             f"performance: success rate of the last {ATTEMPTS_WINDOW} attempts at a goal, read every "
-             f"{summary['window']} trials; final = its mean over the last 10% of the run. *Held-out* "
+             f"{summary['trials']} trials per run, seeds {summary['seeds']}. *Training* = performance "
+             f"as the paper's Fig. 3 plots it, read with a window of ours (the paper gives none): "
+             f"success rate of the last {ATTEMPTS_WINDOW} attempts at a goal, read every "
+             f"{summary['window']} trials; final = its mean over the last 10% of the run"
+             + ("; *attempts* = the share of the goal's attempts in the last 10% that succeeded, "
+                "each counted once (measures.json)" if measures else "")
+             + ". *Held-out* "
              + (f"= the final agent's success in {held['trials_per_goal']} attempts per goal in contexts "
                 "drawn at the scene's presence probability, learning off: mean over seeds [95% "
                 "bootstrap interval]. " if held else "evaluation: not run. ")
              + "Contexts = those met through the final ucf_g. Ceilings from the scene's reachability "
-             "analysis (`harness/reachability.py`).", "",
-             "## The four systems", ""] + systems_table(summary)
+             "analysis (`harness/reachability.py`). A verdict between two systems says \"above\" or "
+             "\"below\" only where the 95% percentile bootstrap interval over seeds of the difference "
+             f"({RESAMPLES:,} resamples) excludes 0, else \"level\"; differences in points.", "",
+             "## The four systems", ""] + systems_table(summary, measures)
     if held:
         for t in range(N_TARGETS):
             lines += ["", f"Held-out success on {PAPER_GOAL_NAMES[t]} by its own boxes present "
                       "(L, M, R = left, middle, right; pooled over seeds, attempts in brackets):", ""]
             lines += boxes_table(summary, t)
-    lines += ["", "## The paper's claims", "", "| paper | ours | verdict |", "|---|---|---|"]
-    lines += [f"| {a} | {b} | {c} |" for a, b, c in comparison_rows(summary)]
+    lines += ["", "## The paper's claims", ""]
+    if numbers["variant"]:
+        lines += [f"The last column re-reads each claim with C-GRAIL's run in `{numbers['variant_name']}` "
+                  f"in its place: {paper_text_name(numbers['variant_name'])}.", ""]
+    lines += claims_table(summary, measures, numbers["variant"], numbers["variant_measures"],
+                          numbers["variant_name"])
     return "\n".join(lines) + "\n"
 
 
+def paper_text_name(folder: str) -> str:
+    """What a paper's-text run is, exactly: the switches it turns off and what it keeps."""
+    return ("C-GRAIL with our " + ", ".join(f"`{s}`" for s in PAPER_TEXT_SWITCHES) + " off; it "
+            "keeps the smart detector's proximity rule (`detector_proximity_px`) and Q's average "
+            "of |Delta C| (`motivation_signal`), two more departures of docs/deviations.md")
+
+
 def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
-    """summary.json (:func:`summarise`, with the scene's name and ceilings) and
-    comparison.md of a finished folder: (the summary, their paths)."""
+    """summary.json (:func:`summarise`, with the scene's name and ceilings), measures.json
+    (:func:`measures`) and comparison.md of a finished folder: (the summary, their paths)."""
     summary = summarise(out, exp)
     summary["scene"] = exp.scene
     summary["ceilings"] = scene_ceilings(out, exp)
-    paths = [os.path.join(out, "summary.json"), os.path.join(out, "comparison.md")]
+    paths = [os.path.join(out, name) for name in ("summary.json", MEASURES, "comparison.md")]
     ex.write_json(paths[0], summary)
-    ex.save_atomically(paths[1], lambda f: f.write(comparison_markdown(summary).encode()))
+    ex.write_json(paths[1], measures(out, exp))
+    ex.save_atomically(paths[2], lambda f: f.write(comparison_markdown(folder_numbers(out)).encode()))
     return summary, paths
+
 
 
 def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
