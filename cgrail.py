@@ -53,7 +53,7 @@ class Config:
     chi_window: int = 20               # chi(g|phi_g) is the success rate of the last 20 tries
                                        # (ours: the paper gives chi no window; PT's length)
     delta_c_window: int = 20           # PT: Delta C compares two windows of PT predictions CP
-                                       # (the Appendix's Delta C equation, eq:IMs)
+                                       # (the Appendix's Delta C equation (9))
     motivation_signal: str = "absolute"  # what Q(g|phi_g) averages: |Delta C| or the signed Delta C
                                        # (docs/deviations.md: signed starves goals for good)
     # -- smart context detector (section IV-B.3) --
@@ -89,8 +89,7 @@ class Config:
                                        # as a split does (docs/deviations.md)
     inherit_at_split: bool = True      # ours: a new phi_g starts from the experts of its
                                        # parent, the known context of g without the newest
-                                       # feature (section III, "the context most similar";
-                                       # docs/deviations.md)
+                                       # feature (not the paper's: docs/deviations.md)
     # -- trial (section V-A) --
     max_steps: int = 700               # T, steps per trial
 
@@ -201,13 +200,14 @@ def is_new_goal(event: np.ndarray, goal_maps: list[np.ndarray]) -> bool:
     return all(float(np.vdot(event, m)) == 0.0 for m in goal_maps)
 
 
-def chi(outcomes, pt: int) -> float:
-    """Competence predictor chi(g|phi_g): success rate of the last PT attempts.
+def chi(outcomes, window: int) -> float:
+    """Competence predictor chi(g|phi_g): success rate of the last ``window`` attempts
+    (Config.chi_window; ours: the paper gives chi no window).
 
     Attempts not yet made count as failures (0 before any attempt), so one lucky success
-    predicts 1/PT, not certainty.
+    predicts 1/window, not certainty.
     """
-    return float(sum(outcomes)) / pt
+    return float(sum(outcomes)) / window
 
 
 def mean(values) -> float:
@@ -216,7 +216,7 @@ def mean(values) -> float:
 
 
 def competence_improvement(cp_history, pt: int, mean=mean) -> tuple[float, float, float]:
-    """Delta C, the Appendix's CB-IM equation (eq:IMs): (older mean, recent mean, recent -
+    """Delta C, the Appendix's CB-IM equation (9): (older mean, recent mean, recent -
     older) of the competence predictions CP in two windows of PT attempts.
 
     recent = the mean of the last PT predictions, older = the mean of the PT before them;
@@ -239,21 +239,22 @@ def competence_improvement(cp_history, pt: int, mean=mean) -> tuple[float, float
 class ContextRecord:
     """Everything C-GRAIL keeps for one (g, phi_g): Q, chi's window, CP, the experts."""
     goal_value: float = 0.0  # Q(g|phi_g), what the goal selector reads: the Appendix's EMA
-                             # (eq:EMA) of the intrinsic motivation Delta C of (g, phi_g)
+                             # (equation (8)) of the intrinsic motivation Delta C of (g, phi_g)
                              # (Alg.1 L5), of |Delta C| by default (the log's "motivation")
     outcomes: deque = field(default_factory=deque)           # the last chi_window GM outcomes
-    chi: float = 0.0         # chi(g|phi_g) now: the success rate of those PT attempts
+    chi: float = 0.0         # chi(g|phi_g) now: the success rate of those attempts
     cp_history: deque = field(default_factory=deque)         # the last 2 PT predictions CP_i
     expert_values: np.ndarray = field(default_factory=lambda: np.zeros(2))
     experts: list = field(default_factory=lambda: [None, None])   # allocated lazily
     source_tests: dict = field(default_factory=dict)   # transfer test: phi_k -> its GM outcomes here
 
-    def add_outcome(self, gm: int, pt: int) -> float:
-        """Append GM to chi's window of PT attempts; returns the new chi(g|phi_g)."""
+    def add_outcome(self, gm: int, window: int) -> float:
+        """Append GM to chi's window of ``window`` attempts (Config.chi_window); returns the
+        new chi(g|phi_g)."""
         self.outcomes.append(gm)
-        if len(self.outcomes) > pt:
+        if len(self.outcomes) > window:
             self.outcomes.popleft()
-        self.chi = chi(self.outcomes, pt)
+        self.chi = chi(self.outcomes, window)
         return self.chi
 
 
@@ -294,7 +295,8 @@ class TrialRecord:
                               # 0.001: its last bits depend on numpy's version), -1 if none
     contexts_created: int     # new (g, phi_g) pairs this trial
     new_goal: int             # goal discovered this trial, -1 if none
-    motivation: float         # Q(g|phi_g) after this trial: what the goal selector reads next
+    goal_value: float         # Q(g|phi_g) after this trial: what the goal selector reads next
+                              # (ContextRecord.goal_value; the log's column "motivation")
     transfer_from: str        # the transfer source's context phi_k ("" if no transfer attempt)
 
 
@@ -430,7 +432,7 @@ class Agent:
             steps=attempt.steps, outcome=attempt.label(gm), gm=gm, prior=prior_prob,
             posterior=posterior_prob, delta_c=delta_c, transfer_attempted=source is not None,
             transfer_done=done, feature_added=added, hit_px=round(hit_px, 3),
-            contexts_created=created, new_goal=new_goal, motivation=record.goal_value,
+            contexts_created=created, new_goal=new_goal, goal_value=record.goal_value,
             transfer_from=phi_to_str(phi_k) if source is not None else "")
 
     # ---------------------------------------------------------------- blocks of Algorithm 1
@@ -450,9 +452,9 @@ class Agent:
         """A new (g, phi_g): its record, and its policies: new ones (allocated when first
         used), or, after a split, copies of its parent context's experts.
 
-        The parent is the context most similar to the new one (section III): the known
-        context of g seen without the newest feature of ucf_g (without the next newest if
-        that one was never met, and so on). The copy takes each arm's actor, critic and
+        The parent, our choice (the paper says nothing of how a new context's policy
+        starts), is the known context of g seen without the newest feature of ucf_g
+        (without the next newest if that one was never met, and so on). The copy takes each arm's actor, critic and
         noise state d, and the expert selector's values; chi, CP and Q start empty, so the
         new context's competence is measured afresh. It is what removes the drop in
         performance at a split (docs/deviations.md: Algorithm 1 L16-L17 read literally,
@@ -460,9 +462,9 @@ class Agent:
         """
         record = ContextRecord()                                      # Alg.1 L14
         parent = parent_context(goal, phi_g) if self.config.inherit_at_split else None
-        # Not in Alg.1: ours, the parent copy. Section III starts a new context from "the
-        # context most similar"; L16-L17 read literally copy only a policy already above the
-        # transfer threshold, which a context just split off almost never has.
+        # Not in Alg.1: ours, the parent copy (section III's "the context most similar" is
+        # the detector's gate, not a start); L16-L17 read literally copy only a policy already
+        # above the transfer threshold, which a context just split off almost never has.
         if parent is not None:
             record.expert_values[:] = parent.expert_values
             for arm, source in enumerate(parent.experts):
@@ -568,8 +570,9 @@ class Agent:
         """SCD: an obstacle hit while competent, near the goal, adds that obstacle to ucf_g.
 
         Only the obstacle at the scoop's position when the trial failed is considered (the
-        law of parsimony of section IV-B.3), and only if that position, seen by the camera,
-        lies within D pixels of where goal g is seen (section III: "a contacted object in
+        law of parsimony of section IV-B.3), and only if that position, projected into the
+        camera image by the camera model (the camera does not see the hit), lies within D
+        pixels of where goal g is seen (section III: "a contacted object in
         proximity of the target"; a missed reach that wanders into another target's
         obstacles is not this goal's context). Returns (feature added or -1, the hit's
         distance to the goal in pixels or -1 when no obstacle was hit).
@@ -620,8 +623,8 @@ class Agent:
         """chi from GM, posterior_prob, Delta C, and the goal selector's Q(g|phi_g).
 
         Algorithm 1 L35 sets Delta C to posterior_prob - prior_prob, one trial's change of
-        chi; here Delta C is the Appendix's CB-IM equation (eq:IMs), the change between two
-        windows of CP predictions, and Q follows it by the Appendix's EMA (eq:EMA;
+        chi; here Delta C is the Appendix's CB-IM equation (9), the change between two
+        windows of CP predictions, and Q follows it by the Appendix's EMA (8;
         docs/design.md)."""
         c = self.config
         record = self.known_goals[g].contexts[phi_g]
@@ -632,8 +635,8 @@ class Agent:
         _, _, delta_c = competence_improvement(record.cp_history, c.delta_c_window,  # Alg.1 L35
                                                self.engine.mean)
         # Alg.1 L35 departs: Delta C is the Appendix's change between two windows of CP
-        # (eq:IMs, its window order read reversed: docs/design.md), not posterior_prob -
-        # prior_prob. Not in Alg.1: Q(g|phi_g) follows by the Appendix's EMA (eq:EMA), of
+        # (equation (9), its window order read reversed: docs/design.md), not posterior_prob -
+        # prior_prob. Not in Alg.1: Q(g|phi_g) follows by the Appendix's EMA (8), of
         # |Delta C| by default (motivation_signal, docs/deviations.md).
         signal = abs(delta_c) if c.motivation_signal == "absolute" else delta_c
         record.goal_value += c.goal_value_smoothing * (signal - record.goal_value)
@@ -649,7 +652,7 @@ class Agent:
             arm=kin.ARMS[expert.arm], expert_id=expert.expert_id, steps=attempt.steps,
             outcome=attempt.label(0), gm=0, prior=0.0, posterior=0.0, delta_c=0.0,
             transfer_attempted=False, transfer_done=False, feature_added=-1, hit_px=-1.0,
-            contexts_created=0, new_goal=new_goal, motivation=0.0, transfer_from="")
+            contexts_created=0, new_goal=new_goal, goal_value=0.0, transfer_from="")
 
     # ---------------------------------------------------------------- for tests and replays
     def best_expert(self, goal: "Goal", phi: np.ndarray, rng: np.random.Generator) -> Expert:

@@ -54,11 +54,11 @@ print(f"{len(agent.known_goals)} goals discovered; the last 500 trials reached t
 # section 9 and the exercises compute every number they print, in this run, from seed 0.
 # Three things are read from committed files instead, and say so where they are printed:
 # the full protocol's numbers (4 systems x 10 seeds x 50,000 trials: the lines and the
-# figure marked "full protocol" in sections 7, 8 and 9, from `results/sealed/summary.json`),
-# the paper's-text row of section 9 (C-GRAIL with our three additions off, from the
-# ablation table of `docs/results.md`), and the few numbers the prose quotes from
-# `docs/results.md` and `docs/experiments.md`. The tutorial checks that those files are
-# there before it starts.
+# figure marked "full protocol" in sections 7, 8 and 9, from `results/sealed/summary.json`
+# and `measures.json`), the same protocol of C-GRAIL with our three additions off (sections
+# 7-9, from `results/sealed-paper-text`), and the few numbers the prose quotes from
+# `docs/experiments.md` and the README. The tutorial checks that those files are there
+# before it starts.
 #
 # **Run it.** As a script: `python docs/tutorial.py`. As a notebook:
 # `jupytext --to ipynb docs/tutorial.py`, then open `docs/tutorial.ipynb`.
@@ -77,11 +77,11 @@ print(f"{len(agent.known_goals)} goals discovered; the last 500 trials reached t
 # | 2. one untrained trial | L6-L8, L21-L24 | `Agent.run_trial`, `Agent.act`, `actor_critic.run_steps` (compiled: `compiled/step_loop.py`) |
 # | 3. goal discovery | L1-L4, L25 | `cgrail.normalised_event`, `is_new_goal`, `Agent.discover_goal`, `GM` |
 # | 4. one expert, one goal | L21-L26 | `actor_critic.td_update`, `actor_critic.run_steps`, `compiled.step_loop._td_update_and_act` |
-# | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs); the Appendix's `eq:IMs`, `eq:EMA`, `eq:softmax` | `cgrail.chi`, `competence_improvement`, `softmax` |
+# | 5. competence and the goal selector | L5, L19-L20, L33-L35 (L35 departs); the Appendix's equations (9), (8), (7) | `cgrail.chi`, `competence_improvement`, `softmax` |
 # | 6. the smart context detector | L27-L31 | `Agent.smart_context_detector`, `Scene.image_distance` |
 # | 7. a split and the parent copy | L11-L15 (the copy: ours) | `Agent.new_context`, `cgrail.parent_context` |
 # | 8. transfer | L16-L17, moved (IV-B.7) | `Agent.transfer_source`, `Agent.transfer` |
-# | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json`, `docs/results.md` |
+# | 9. the four systems | | `cgrail.PRESETS`, `results/sealed/summary.json`, `results/sealed-paper-text` |
 # | 10. exercises | | |
 
 
@@ -94,8 +94,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tutorial_helpers import (COMMITTED_SUMMARY, FIG_DIR, ROOT, as_run, bits, context_in_words,
-                              goal_label, performance_panel, phi_of, plt, results_md_row,
+from tutorial_helpers import (COMMITTED_MEASURES, COMMITTED_SUMMARY, FIG_DIR, PAPER_TEXT_MEASURES,
+                              PAPER_TEXT_SUMMARY, ROOT, as_run, bits, context_in_words,
+                              goal_label, performance_panel, phi_of, plt,
                               run_trials, show, show_file)
 
 import actor_critic as ac
@@ -120,6 +121,9 @@ if os.environ.get("TUTORIAL_ENGINE") == "plain":
 STARTED = time.perf_counter()
 # Read, not computed: the committed full protocol (sections 7-9; docs/results.md)
 summary = json.loads((ROOT / COMMITTED_SUMMARY).read_text())
+measures = json.loads((ROOT / COMMITTED_MEASURES).read_text())           # from its logs
+paper_text = json.loads((ROOT / PAPER_TEXT_SUMMARY).read_text())         # our additions off
+paper_text_measures = json.loads((ROOT / PAPER_TEXT_MEASURES).read_text())
 
 
 # %% [markdown]
@@ -451,24 +455,25 @@ assert (plain_attempt.steps, plain_attempt.touched) == (fast.steps, fast.touched
 #   made counting as failures (`cgrail.chi`). The paper gives chi no window; 20
 #   (`Config.chi_window`) is ours, PT's length. `prior_prob` is chi before a trial (L20),
 #   `posterior_prob` chi after it (L34).
-# - **Delta C**, the Appendix's CB-IM equation (`eq:IMs`): the mean of the last PT = 20
+# - **Delta C**, the Appendix's CB-IM equation (9): the mean of the last PT = 20
 #   predictions of chi (CP) minus the mean of the PT before them
 #   (`cgrail.competence_improvement`, `Config.delta_c_window`). PT is Delta C's window.
 # - **Q(g|phi_g)** (`ContextRecord.goal_value`; the TrialRecord and the log call it
 #   `motivation`): what the goal selector reads. Algorithm 1 names Delta C the intrinsic
 #   motivation (L5) and selects on it (L19); the Appendix's softmax reads Q, which follows
-#   Delta C by the Appendix's EMA (`eq:EMA`), Q += 0.3 (|Delta C| - Q): not a line of
+#   Delta C by the Appendix's EMA (8), Q += 0.3 (|Delta C| - Q): not a line of
 #   Algorithm 1.
 #
 # Here the code departs from Algorithm 1 at L35. Algorithm 1 sets Delta C =
 # posterior_prob - prior_prob, one trial's change of chi; the code takes the Appendix's
-# Delta C equation (`eq:IMs`), the change between two windows of predictions, with its
-# window order read reversed (as printed, the motivation would be negative while
-# competence grows: docs/design.md). And Q averages |Delta C|, not Delta C: with the signed
-# change, a goal whose competence fell would never be chosen again
-# (`Config.motivation_signal`, docs/deviations.md).
+# Delta C equation (9), the change between two windows of predictions. And Q averages
+# |Delta C|, not Delta C: with the signed change, a goal whose competence fell would never
+# be chosen again (`Config.motivation_signal`, docs/deviations.md). The Appendix prints
+# the two windows the other way round, which the code reads as a typo (docs/design.md);
+# with Q on |Delta C| that reading changes nothing the agent does, since |recent - older|
+# = |older - recent|: only the logged `delta_c` and the signed variant carry its sign.
 #
-# The goal selector (L19) draws g by the Appendix's softmax (`eq:softmax`) of Q / tau,
+# The goal selector (L19) draws g by the Appendix's softmax (7) of Q / tau,
 # tau = 0.01, over the known goals, each in its current context (`Agent.select_goal`,
 # `cgrail.softmax`).
 
@@ -517,7 +522,7 @@ for text in (practised, interesting):
     rec = left.contexts[phi_of(text)]
     older, recent, delta_c = cgrail.competence_improvement(rec.cp_history, cfg.delta_c_window)
     q_replayed = 0.0
-    for r in attempts_at[text]:    # eq:EMA on the logged Delta C, attempt by attempt
+    for r in attempts_at[text]:    # equation (8) on the logged Delta C, attempt by attempt
         q_replayed += cfg.goal_value_smoothing * (abs(r.delta_c) - q_replayed)
     print(f"{goal_label(left.target)}, {context_in_words(text, left.target)} "
           f"(phi_g = {text}; {len(attempts_at[text])} attempts)")
@@ -542,7 +547,7 @@ for row, text, which in zip(axes, (practised, interesting), ("most practised", "
     row[0].set_ylabel("chi, success")
     row[0].set_title(f"competence, {which}: {words}", fontsize=9)
     row[1].plot(n, [r.delta_c for r in here], lw=0.8, color="0.45", label="Delta C")
-    row[1].plot(n, [r.motivation for r in here], color=plots.Q_COLOUR,   # the log's name of Q
+    row[1].plot(n, [r.goal_value for r in here], color=plots.Q_COLOUR,   # the log's name of Q
                 label="Q (goal selector)")
     row[1].axhline(0, color="k", lw=0.5)
     row[1].set_ylabel("Delta C, Q")
@@ -657,12 +662,15 @@ show(fig, "07_detector.png")
 # also reads that bit, so the next trials meet contexts never seen (L13) and create their
 # records (L14). In C-GRAIL a context born from a split starts from copies of its
 # **parent**'s experts, the context without the newest feature (`Agent.new_context`,
-# `cgrail.parent_context`); Smart C-Bandit starts them from zero. The copy is ours, not
-# Algorithm 1's: section III starts a new context from "the context most similar", while
-# L16-L17, read literally, copy only a policy already above the transfer threshold, which a
-# context just split off almost never has (`Config.inherit_at_split`, docs/deviations.md).
+# `cgrail.parent_context`); Smart C-Bandit starts them from zero. The copy is ours, not the
+# paper's: Algorithm 1 L16-L17, read literally, copy only a policy already above the
+# transfer threshold, which a context just split off almost never has, and the paper says
+# nothing else of how a new context's policy starts (section III's "the context σ most
+# similar to the current context φ" is where the detector reads the competence that gates
+# it: "trigger the context-detection mechanisms only when the competence ... is higher than
+# a given threshold"; `Config.inherit_at_split`, docs/deviations.md).
 #
-# The paper's claim for C-GRAIL (section V-C, its Fig. 8: goal 1's performance averaged
+# The paper's claim for C-GRAIL (section VI, its Fig. 8: goal 1's performance averaged
 # over all its contexts) is that "thanks to transfer learning, the system has no drop in
 # performance when new contexts are identified", where Smart C-Bandit drops. So we look at
 # every split of this run at the level of its goal (all its attempts, whatever the
@@ -758,11 +766,19 @@ show(fig, "08_split.png")
 # from a copy of that expert, which has learnt a path the box may block; it has to learn
 # a new route, or get one by transfer (section 8). The drawn split, the run's last, is the
 # exception: the child with the box (the centre target's left box, over the part only the
-# left arm reaches) starts at 80%, its parent's level. In the full protocol (the lines
-# above, read from `summary.json`) C-GRAIL's goals rise across their splits, where Smart
-# C-Bandit's side goals stay level; without the parent copy (ours) C-GRAIL's goal 1 goes
-# 48% -> 47%, and with all three additions off 50% -> 50% (docs/results.md): no drop
-# either way, and the rise is the copy's.
+# left arm reaches) starts at 80%, its parent's level.
+#
+# So the claim, measured where it happens, is this: a child starts where its parent was
+# *in the same contexts* (the parent's attempts with the new box absent, resp. present),
+# not above the parent's whole success. The box-present child's parent was failing there
+# (that box made it fail), so a child that starts there starts low, and "no drop" does not
+# say it starts high. The full protocol's lines below (read from `measures.json`:
+# `analysis.context_splits`, each child's first 20 attempts against its parent's last 20 in
+# the same contexts, the change with its 95% interval over seeds) show that this measure
+# can fail: Smart C-Bandit, whose children start from scratch, drops, and so does C-GRAIL
+# with our three additions off; C-GRAIL as committed does not, and it is the parent copy
+# (ours) that makes the difference. The goal-level reading (all contexts pooled, the
+# paper's Fig. 8) cannot tell them apart.
 #
 # The copy itself, on a copy of the agent (so that the run above stays as it is): what
 # `Agent.new_context` makes, now, for a context of the left target's goal that refines its
@@ -785,17 +801,13 @@ for arm, (a, b) in enumerate(zip(parent.experts, fresh.experts)):
               f"| d {b.noise_decrease:.3f} (parent {a.noise_decrease:.3f})")
 print(f"  chi {fresh.chi}, outcomes {list(fresh.outcomes)}, Q {fresh.goal_value}")
 
-print(f"\nFull protocol (read from {COMMITTED_SUMMARY}: {len(summary['seeds'])} seeds x "
-      f"{summary['trials']:,} trials), success of the goal's {analysis.SPLIT_WINDOW} attempts "
-      "before / after each split:")
-for system in ("smart_c_bandit", "c_grail"):
-    for name, goal_summary in summary["systems"][system]["goals"].items():
-        s = goal_summary["split"]
-        print(f"  {SYSTEM_TITLES[system]:<15} {name:<15} {s['splits']:>2} splits: "
-              f"{s['before']:.0%} -> {s['after']:.0%}")
-paper_text = results_md_row("all three off")
-print(f"  C-GRAIL with our three additions off (the paper's text; read from docs/results.md), "
-      f"goal 1 (left): {paper_text['splits'].replace(')', ' splits)')}")
+print(f"\nFull protocol (read from {COMMITTED_MEASURES} and {PAPER_TEXT_MEASURES}: "
+      f"{len(summary['seeds'])} seeds x {summary['trials']:,} trials), per split context, "
+      "goal 1 (left), parent's last 20 -> child's first 20 (pairs):")
+for label, m, system in (("Smart C-Bandit", measures, "smart_c_bandit"),
+                         ("C-GRAIL", measures, "c_grail"),
+                         ("C-GRAIL, our three additions off", paper_text_measures, "c_grail")):
+    print(f"  {label:<33} {analysis.split_text(analysis.split_verdict(m, system, 0))}")
 
 # %% [markdown]
 # ## 8. Transfer (Alg.1 L16-L17, moved; section IV-B.7)
@@ -831,12 +843,28 @@ for phi_k, outcomes in goal.contexts[phi_g].source_tests.items():
         verdict = "not copied, and not drawn again here"
     print(f"  from {context_in_words(cgrail.phi_to_str(phi_k), target)}: "
           f"{' '.join(map(str, outcomes))} = {sum(outcomes)} of {len(outcomes)}: {verdict}")
-for system in ("c_transfer", "c_grail"):
-    per_goal = [sum(g["transfers_per_seed"]) for g in summary["systems"][system]["goals"].values()]
-    print(f"full protocol (read from {COMMITTED_SUMMARY}), {SYSTEM_TITLES[system]}: copies per "
-          f"goal, summed over its {len(summary['seeds'])} seeds: {per_goal}")
+parent_copies = sum(len(g.contexts) - 1 for g in agent.known_goals)   # every context but the blank one
+print(f"this run: {len(done)} transfer copies, {parent_copies} contexts started from a parent's "
+      "experts at a split (section 7)")
+for label, source in (("C-Transfer", summary["systems"]["c_transfer"]),
+                      ("C-GRAIL", summary["systems"]["c_grail"]),
+                      ("C-GRAIL, our three additions off", paper_text["systems"]["c_grail"])):
+    goals = list(source["goals"].values())
+    copies = " / ".join(f"{np.mean(g['transfers_per_seed']):.1f}" for g in goals)
+    splits = " / ".join(f"{np.mean(g['contexts_per_seed']) - 1:.1f}" for g in goals)
+    print(f"full protocol, {label}: transfer copies per goal and run {copies}"
+          + (f"; split contexts per goal and run (each started from its parent's experts as "
+             f"committed) {splits}" if label == "C-GRAIL" else ""))
 
 # %% [markdown]
+# **Transfer is not the workhorse here.** The lines above count it: C-GRAIL as committed
+# makes a few transfer copies per goal in a whole 50,000-trial run, because the transfer
+# test (ours) lets few sources through, while every context a split creates starts from
+# its parent's experts (section 7): that copy, not transfer, is what carries C-GRAIL's new
+# contexts. The paper's transfer alone (our three additions off) copies hundreds of times
+# per side goal, each after a source's first success, and overwrites experts that had
+# learnt (section 9). In the paper, transfer does this work; here, the parent copy does.
+#
 # What the copy does: it overwrites phi_g's expert of the source's arm with the source's
 # actor, critic and noise state d (`Expert.copy_policy_from`). To see it, we run the same
 # seed again up to the trial before the copy (the same TrialRecords, asserted: one seed,
@@ -962,6 +990,14 @@ print("\nsystem          " + "".join(f"{goal_label(t):^17}" for t in range(3)) +
 for system, numbers in quick_numbers.items():
     print(f"{SYSTEM_TITLES[system]:<16}" + "".join(
         f"{numbers[t][0]:>10.0%} / {numbers[t][1]:<4.0%}" for t in range(3)))
+last_split = max(r.trial for r in records if r.feature_added >= 0)
+print(f"C-GRAIL's last feature was added at trial {last_split:,}")
+own_box = lambda r: "1" in r.context[3 * r.goal_target:3 * r.goal_target + 3]  # noqa: E731
+for span, (lo, hi) in (("first", (0, TRIALS // 3)), ("last", (2 * TRIALS // 3, TRIALS))):
+    mine = [r for r in records if r.goal >= 0 and lo < r.trial <= hi]
+    print(f"C-GRAIL, the {span} third of its trials: {np.mean([own_box(r) for r in mine]):.0%} of its "
+          f"attempts with at least one of the goal's own boxes present (the scene draws "
+          f"{1 - (1 - Scene().config.obstacle_prob) ** 3:.0%})")
 ahead = [t for t in range(3) if quick_numbers["c_grail"][t][1] > quick_numbers["bandit"][t][1]]
 print(f"\nafter {TRIALS:,} trials, C-GRAIL's held-out success is above the Bandit's on "
       f"{len(ahead)} of 3 goals" + (f" ({', '.join(goal_label(t) for t in ahead)})" if ahead else ""))
@@ -975,11 +1011,19 @@ fig.tight_layout()
 show(fig, "10_quick_comparison.png")
 
 # %% [markdown]
-# **What this figure shows** (the line printed above says it for this run): after a few
+# **What this figure shows** (the lines printed above say it for this run): after a few
 # thousand trials of one seed, the context-blind Bandit is level with C-GRAIL or ahead of
-# it. The Bandit's one expert per goal learns one path in every context at once, while
-# C-GRAIL is still splitting its goals' contexts and training an expert for each; a
-# context that blocks the Bandit's path costs it only the trials where that box is present.
+# it. C-GRAIL's contexts stopped splitting early (its last feature: the trial printed
+# above); its curves fall later because they are not its competence. A curve is the
+# success of the goal's last 50 attempts, whatever their contexts, so it weighs each
+# context by how often the agent practises there. Per context, Q follows |Delta C|: a
+# context whose competence is settled (the box-free one, mastered) is chosen less, one
+# whose competence still moves (a box-present context being learnt) more. So later in the
+# run a larger share of C-GRAIL's attempts falls in the hard, box-present contexts (the two
+# shares printed above), and its curve falls while its experts do not get worse
+# (docs/deviations.md, "Measuring"). The Bandit has one context per goal: its attempts keep
+# the scene's mix of boxes, and a box that blocks its one path costs it only the trials
+# where that box is present.
 # The paper's picture, C-GRAIL above the Bandit on every goal, needs longer runs here
 # (quoted, not computed here): in the committed protocol below, C-GRAIL's held-out
 # success, averaged over five evaluations, stays above the Bandit's on every goal from
@@ -994,10 +1038,10 @@ show(fig, "10_quick_comparison.png")
 # mean of the last tenth), the final agents' held-out test (`held_out_final`: mean, 95%
 # bootstrap interval over seeds, by box combination), contexts, transfers and the splits;
 # `ceilings` gives what one context-blind path, and a context-aware learner, can reach
-# (`reachability.py`). Beside it, from the ablation table of `docs/results.md` (same
-# protocol, C-GRAIL only, its numbers committed there), C-GRAIL with our three additions
-# off: Algorithm 1 as the paper's text reads, which differs from Smart C-Bandit by the
-# paper's transfer alone.
+# (`reachability.py`). Beside it, `results/sealed-paper-text/summary.json` (same protocol,
+# C-GRAIL only): C-GRAIL with our three additions off, which differs from Smart C-Bandit by
+# the paper's transfer alone. It is not the paper's text to the letter: it keeps two more
+# departures of ours, the detector's proximity rule and Q's average of |Delta C|.
 
 # %%
 print("summary.json:", list(summary), "| per goal:", list(summary["systems"]["c_grail"]["goals"]["goal 1 (left)"]))
@@ -1009,9 +1053,10 @@ for system, entry in summary["systems"].items():
         f"  {g['final_performance']:.1%} / {g['held_out_final']['mean']:.1%} "
         f"[{g['held_out_final']['ci95'][0]:.1%}, {g['held_out_final']['ci95'][1]:.1%}]"
         for g in entry["goals"].values()))
-print("C-GRAIL with our three additions off, the paper's text (read from docs/results.md): "
-      f"training {' / '.join(f'{v:.0%}' for v in paper_text['training'])}, held-out "
-      f"{' / '.join(f'{v:.1%}' for v in paper_text['held_out'])}")
+paper_goals = list(paper_text["systems"]["c_grail"]["goals"].values())
+print(f"C-GRAIL with our three additions off (read from {PAPER_TEXT_SUMMARY}): training "
+      + " / ".join(f"{g['final_performance']:.1%}" for g in paper_goals) + ", held-out "
+      + " / ".join(f"{g['held_out_final']['mean']:.1%}" for g in paper_goals))
 print("ceilings, context-blind / context-aware:",
       [f"{c['context_blind']:.1%} / {c['context_aware']:.1%}" for c in summary["ceilings"]])
 
@@ -1029,9 +1074,10 @@ for panel, (ax, what) in enumerate(zip(axes, ("training performance (final)", "h
             ci = np.array([g["held_out_final"]["ci95"] for g in goals])
             ax.bar(x, mean, width, yerr=[mean - ci[:, 0], ci[:, 1] - mean], capsize=3,
                    label=SYSTEM_TITLES[system], color=plots.SYSTEM_COLOURS[system])
-    ax.bar(np.arange(3) + 2 * width, paper_text["training" if panel == 0 else "held_out"], width,
+    ax.bar(np.arange(3) + 2 * width, [g["final_performance"] if panel == 0 else g["held_out_final"]["mean"]
+                                      for g in paper_goals], width,
            color="white", edgecolor=plots.SYSTEM_COLOURS["c_grail"], hatch="///",
-           label="C-GRAIL, the paper's text (our additions off; docs/results.md)")
+           label="C-GRAIL, our three additions off (results/sealed-paper-text)")
     for t, ceiling in enumerate(summary["ceilings"]):
         ax.hlines(ceiling["context_blind"], t - 0.45, t + 0.45, colors="k", linestyles=":")
         ax.hlines(ceiling["context_aware"], t - 0.45, t + 0.45, colors="k", linestyles="--")
@@ -1044,34 +1090,35 @@ axes[0].set_ylabel(f"success, from 50% ({len(summary['seeds'])} seeds x {summary
 fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8)
 fig.tight_layout(rect=(0, 0.07, 1, 1))
 show(fig, "11_full_protocol.png")
-goals_of = {system: list(entry["goals"].values()) for system, entry in summary["systems"].items()}
-as_committed = {"training": [g["final_performance"] for g in goals_of["c_grail"]],
-                "held_out": [g["held_out_final"]["mean"] for g in goals_of["c_grail"]]}
-print("C-GRAIL's lead, per goal 1 / 2 / 3 (points; training, then held-out):")
-for other in ("bandit", "smart_c_bandit"):
-    theirs = {"training": [g["final_performance"] for g in goals_of[other]],
-              "held_out": [g["held_out_final"]["mean"] for g in goals_of[other]]}
-    for label, ours in (("as committed", as_committed), ("the paper's text", paper_text)):
-        print(f"  over {SYSTEM_TITLES[other]:<15} {label:<17}" + "; ".join(
-            " / ".join(f"{100 * (a - b):+.0f}" if measure == "training" else f"{100 * (a - b):+.1f}"
-                       for a, b in zip(ours[measure], theirs[measure]))
-            for measure in ("training", "held_out")))
+with_paper_text = {**summary, "systems": {**summary["systems"],
+                                          "paper_text": paper_text["systems"]["c_grail"]}}
+print("C-GRAIL against each, per goal: 'above'/'below' only where the 95% bootstrap interval "
+      "over seeds of the difference (points) excludes 0 (analysis.compare):")
+for mine, label in (("c_grail", "as committed"), ("paper_text", "our additions off")):
+    for other in ("bandit", "smart_c_bandit"):
+        print(f"  {label:<18} vs {SYSTEM_TITLES[other]:<15} "
+              + analysis.verdict_words(analysis.goal_verdicts(with_paper_text, mine, other)))
 
 # %% [markdown]
-# **What this figure shows** (the lines above give the numbers): over whole runs,
-# C-GRAIL as committed beats the other three systems on every goal, the Bandit held at its
-# dotted 85% ceiling. The lead is largest on the centre goal, whose contexts C-GRAIL
-# masters (close to the dashed context-aware ceiling); on the side goals some two-box
-# contexts stay closed (docs/diagnosis.md), and by training performance (left) the side
-# goals are only a few points above the Bandit. C-Transfer, which splits every combination
-# of the nine boxes, is last: its goals' contexts are too many to practise.
+# **What this figure shows** (the lines above give the verdicts): over whole runs,
+# C-GRAIL as committed is above the Bandit and Smart C-Bandit on the centre goal and goal 3,
+# on both measures, and level with both on goal 1, where the seeds spread widely (some
+# two-box contexts stay closed: docs/diagnosis.md). The lead is largest on the centre goal,
+# whose contexts C-GRAIL masters (close to the dashed context-aware ceiling). C-Transfer,
+# which splits every combination of the nine boxes, is last: its goals' contexts are too
+# many to practise (its preset keeps two additions of ours on, `transfer_test` and
+# `transfer_noise`). The Bandit's held-out bars (right) sit at the dotted 85% ceiling; its
+# training bars (left) stand above it, because the windowed reading weighs an attempt by
+# how many readings find it among the last 50, fewer where the goal is practised densely,
+# which is where it fails (docs/results.md, "The Bandit above its ceiling").
 #
-# **That verdict rests on our three additions.** The hatched bars are C-GRAIL as the
-# paper's text reads (all three off): on the centre goal it still leads, but on both side
+# **That verdict rests on our three additions.** The hatched bars are C-GRAIL with all
+# three off (the proximity rule and Q's |Delta C| kept): on the centre goal it still leads, but on both side
 # goals its training performance is below Smart C-Bandit's and the Bandit's, and its
-# held-out success is below Smart C-Bandit's on goal 1 (the "paper's text" lines above). Its
-# splits go 50% -> 50% on goal 1 (section 7's last line), where the parent copy makes them
-# rise. docs/results.md, "Ablations", says what each addition is worth.
+# held-out success is level with Smart C-Bandit's on the side goals (the "our additions
+# off" lines above). Its split contexts drop below their parents (section 7's last lines),
+# where the parent copy keeps them level. docs/results.md, "Ablations", says what each
+# addition is worth.
 
 # %% [markdown]
 # ## 10. Exercises

@@ -1,7 +1,7 @@
 """The tutorial's helpers (docs/tutorial.py), kept out of what a student reads.
 
 Importing this module first checks that the committed files the tutorial reads are there
-(results/sealed/summary.json, docs/results.md: one line naming what is missing and how to
+(results/sealed/summary.json, results/sealed-paper-text's summary and measures: one line naming what is missing and how to
 get it, before anything is computed or written), puts the repository's own modules first on
 the path (whether the tutorial runs as a script, as a notebook in docs/ or in the tests: an
 installed copy of the package elsewhere must not be picked up instead), makes matplotlib
@@ -9,8 +9,7 @@ draw into files, and names the figures' folder: the one the environment variable
 TUTORIAL_FIGURES names (docs/render_tutorial.py names docs/tutorial_files/, the tests a
 temporary folder), else a new temporary folder, so that running the tutorial never rewrites
 the committed figures. Then: figures saved under stable names and shown; the agent's trials
-run with the arm's path kept where a section draws it; log fields parsed back; the
-ablation row of docs/results.md read.
+run with the arm's path kept where a section draws it; log fields parsed back.
 """
 from __future__ import annotations
 
@@ -20,18 +19,23 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent          # docs/.. : the repository
-# What the tutorial reads and does not compute: the committed reference run (sections 7-9)
-# and the ablation table of docs/results.md (section 9).
-COMMITTED_SUMMARY = Path("results") / "sealed" / "summary.json"
-RESULTS_MD = Path("docs") / "results.md"
+# What the tutorial reads and does not compute: the committed reference run and, beside it,
+# C-GRAIL with our three additions off (sections 7-9): harness.claims's folders for MAIN
+# (tests/test_tutorial.py holds them equal).
+COMMITTED = Path("results") / "sealed"
+COMMITTED_SUMMARY = COMMITTED / "summary.json"
+COMMITTED_MEASURES = COMMITTED / "measures.json"
+PAPER_TEXT = Path("results") / "sealed-paper-text"
+PAPER_TEXT_SUMMARY = PAPER_TEXT / "summary.json"
+PAPER_TEXT_MEASURES = PAPER_TEXT / "measures.json"
 
 
 def check_inputs(root: Path = ROOT) -> None:
     """Stop with one line on stderr and exit status 2 (the project's rule for an input that
     cannot be used) if a committed file the tutorial reads is missing."""
-    how = {COMMITTED_SUMMARY: "restore it with `git checkout -- results/sealed`, or recompute "
-                              "it with `python run_paper.py --out results/sealed`",
-           RESULTS_MD: "restore it with `git checkout -- docs/results.md`"}
+    how = {path: f"restore it with `git checkout -- {path.parent}`, or recompute it with the "
+                 "command docs/results.md gives for that folder"
+           for path in (COMMITTED_SUMMARY, COMMITTED_MEASURES, PAPER_TEXT_SUMMARY, PAPER_TEXT_MEASURES)}
     missing = [path for path in how if not (root / path).is_file()]
     if missing:
         print("docs/tutorial.py reads committed files that are missing here: "
@@ -164,17 +168,3 @@ def context_in_words(text: str, target: int) -> str:
         box = f"{side} box" if owner == target else f"{side} box of goal {owner + 1}"
         words.append(f"{box} {'present' if bit else 'absent'}")
     return ", ".join(words) or "the blank context (no box read yet)"
-
-
-def results_md_row(first_cell: str) -> dict:
-    """The row of docs/results.md's ablation table whose first cell starts with
-    ``first_cell``, as {"held_out": [3 fractions], "training": [3 fractions], "splits": the
-    goal-1 text ("50% -> 50% (15)")}: the committed numbers, read, not computed here."""
-    for line in (ROOT / RESULTS_MD).read_text().splitlines():
-        cells = [cell.strip() for cell in line.strip().strip("|").split("|")]
-        if len(cells) == 6 and cells[0].startswith(first_cell):
-            def triple(text):
-                return [float(v) / 100 for v in text.rstrip("%").split("/")]
-            return {"held_out": triple(cells[1]), "training": triple(cells[2]),
-                    "splits": cells[4]}
-    raise ValueError(f"{RESULTS_MD} has no ablation row starting {first_cell!r}")

@@ -48,6 +48,8 @@ from scene import MAIN_SCENE, SCENES, Scene, SceneConfig
 FORMAT_VERSION = 3        # of checkpoints and experiment.json: a new layout of the pickled state
 LOG_FIELDS = [f.name for f in dataclasses.fields(TrialRecord)]
 log_row = operator.attrgetter(*LOG_FIELDS)   # a record's values as a tuple (= astuple, 15x faster)
+# The log's column names: the record's fields, Q under the name the log has always had
+LOG_COLUMNS = [{"goal_value": "motivation"}.get(name, name) for name in LOG_FIELDS]
 # What the code hash covers: the simulation and the algorithm.
 CODE_FILES = ("cgrail.py", "actor_critic.py", "kinematics.py", "scene.py", "checks.py",
               *(os.path.join("compiled", name) for name in
@@ -253,7 +255,7 @@ def log_text(log: list) -> bytes:
     """The per-trial log as CSV bytes: what log.csv.gz holds and log_sha256 hashes."""
     text = io.StringIO(newline="")
     writer = csv.writer(text)
-    writer.writerow(LOG_FIELDS)
+    writer.writerow(LOG_COLUMNS)
     writer.writerows(log)
     return text.getvalue().encode("utf-8")
 

@@ -458,3 +458,17 @@ def test_c_grail_learns_to_reach_a_target_in_the_empty_context():
             best = max(best, float(np.mean(attempts[-200:])))
     assert best >= 0.8
     assert CM(np.zeros(9, np.uint8), []) == ()
+
+
+def test_the_record_calls_q_goal_value_and_the_log_keeps_its_column_motivation():
+    """One name for Q in the code (ContextRecord.goal_value, TrialRecord.goal_value); the
+    log's column stays "motivation", so committed logs keep their sha256."""
+    from harness import experiment as ex
+    fields = [f.name for f in dataclasses.fields(TrialRecord)]
+    assert "goal_value" in fields and "motivation" not in fields
+    header = ex.log_text([]).decode().splitlines()[0].split(",")
+    assert header[fields.index("goal_value")] == "motivation" and "goal_value" not in header
+    agent, records = run("c_grail", 40)
+    record = records[-1]
+    assert record.goal_value == agent.known_goals[record.goal].contexts[
+        tuple(tuple(int(v) for v in p.split(":")) for p in record.phi_g.split(",") if p)].goal_value

@@ -214,7 +214,7 @@ def test_presets_and_unknown_system():
 
 def test_the_goal_selector_averages_the_absolute_competence_change_by_default():
     """Q(g|phi_g) is an EMA of |Delta C| (docs/deviations.md: a goal whose competence fell
-    would otherwise never be chosen again); motivation_signal="signed" is eq:EMA of eq:IMs read literally."""
+    would otherwise never be chosen again); motivation_signal="signed" is equation (8) of equation (9) read literally."""
     from cgrail import Agent, ContextRecord, Goal
     for signal, sign in (("absolute", 1.0), ("signed", -1.0)):
         agent = Agent(Config.preset("c_grail", motivation_signal=signal), np.random.default_rng(0), engine=compiled.ENGINE)

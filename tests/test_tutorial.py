@@ -91,17 +91,27 @@ def test_without_a_named_folder_the_figures_go_to_a_new_temporary_one(tmp_path):
 
 
 def test_a_missing_committed_file_is_named_in_one_line_before_anything_runs(tmp_path):
-    """check_inputs on a root without results/sealed/summary.json and docs/results.md: what
+    """check_inputs on a root without the committed summaries it reads: what
     ``python docs/tutorial.py`` says in a tree without them (it runs at import, first)."""
     done = helpers_in_a_subprocess(f"h.check_inputs(__import__('pathlib').Path({str(tmp_path)!r}))",
                                    tmp_path, TUTORIAL_FIGURES=str(tmp_path / "f"))
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     line, = done.stderr.strip().splitlines()
     for words in ("results/sealed/summary.json", "git checkout -- results/sealed",
-                  "python run_paper.py --out results/sealed", "docs/results.md"):
+                  "results/sealed-paper-text/measures.json", "docs/results.md"):
         assert words in line, line
     source = (DOCS / "tutorial_helpers.py").read_text()
     assert source.index("\ncheck_inputs()") < source.index("FIG_DIR ="), "checked before the figures' folder"
     first_code = next(line for line in (DOCS / "tutorial.py").read_text().splitlines()
                       if line and not line.startswith("#"))
     assert first_code.startswith("import tutorial_helpers"), first_code
+
+
+def test_the_tutorial_reads_the_folders_the_claims_read():
+    """docs/tutorial_helpers.py names, before it imports anything, the folders that
+    harness.claims names by MAIN: re-pointing one without the other fails here."""
+    from harness import claims
+    source = (DOCS / "tutorial_helpers.py").read_text()
+    for role in ("main", "paper_text"):
+        name = os.path.basename(claims.folders()[role])
+        assert f'Path("results") / "{name}"' in source, (role, name)
