@@ -143,14 +143,18 @@ def bootstrap_band(curves: np.ndarray, n: int = 1000, seed: int = 0):
     return curves.mean(0), np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
 
 
-def summarise(out: str, exp) -> dict:
-    """Per system and goal: curves, trials to 0.9 / 0.95, final performance, contexts."""
+def summarise(out: str, exp, each=None) -> dict:
+    """Per system and goal: curves, trials to 0.9 / 0.95, final performance, contexts;
+    ``each(system, runs)`` is called with each system's loaded runs (one load for both
+    summary.json and measures.json)."""
     w = window_size(exp.trials)
     summary = {"trials": exp.trials, "seeds": list(exp.seeds), "window": w, "systems": {},
                "evaluation": {"every": exp.eval_every, "attempts_per_goal": exp.eval_trials,
                               "final_attempts_per_goal": exp.final_eval_trials}}
     for system in exp.systems:
         runs = [load_run(out, system, seed) for seed in exp.seeds]
+        if each:
+            each(system, runs)
         per_goal = {}
         for t in range(N_TARGETS):
             curves = np.array([performance_curve(r, t, exp.trials) for r in runs])
@@ -262,11 +266,11 @@ def context_splits(run: dict, target: int, n: int = SPLIT_ATTEMPTS) -> list[dict
             if k in bits:
                 continue
             for side in (0, 1):
-                before = [gm[j] for j in range(since, i + 1)
-                          if phis[j] == bits and box[j][k] == str(side)][-n:]
+                before = first_n((gm[j] for j in range(i, since - 1, -1)
+                                  if phis[j] == bits and box[j][k] == str(side)), n)
                 child = {**bits, k: side}
-                after = [gm[j] for j in range(i + 1, gm.size)
-                         if all(phis[j].get(f) == b for f, b in child.items())][:n]
+                after = first_n((gm[j] for j in range(i + 1, gm.size)
+                                 if all(phis[j].get(f) == b for f, b in child.items())), n)
                 if len(before) == n and len(after) == n:
                     out.append({"trial": int(run["trial"][sel][i]), "feature": k,
                                 "parent": ",".join(f"{f}:{b}" for f, b in parent),
@@ -274,6 +278,11 @@ def context_splits(run: dict, target: int, n: int = SPLIT_ATTEMPTS) -> list[dict
                                 "after": float(np.mean(after))})
         since = i + 1
     return out
+
+
+def first_n(values, n: int) -> list:
+    """The first ``n`` of an iterator (fewer if it ends), without reading the rest."""
+    return [v for _, v in zip(range(n), values)]
 
 
 def attempt_success(run: dict, target: int, trials: int) -> float | None:
@@ -317,26 +326,37 @@ def sealed_attempts(run: dict, target: int) -> list[int]:
 MEASURES = "measures.json"     # beside summary.json: the measures computed from the logs
 
 
-def measures(out: str, exp) -> dict:
+def measures(out: str, exp, runs_of=None) -> dict:
     """Per system and goal, per seed: the attempt-weighted training success
     (:func:`attempt_success`), the per-context splits (:func:`context_splits`), the
     practice's correlation with success (:func:`practice_correlation`) and the attempts
-    with the goal's three boxes present (:func:`sealed_attempts`), from the
-    folder's logs; written to measures.json by :func:`write_numbers`, or for a committed
-    folder after ``run_paper.py --regenerate`` by ``python -m harness.claims --measure``."""
-    result = {"trials": exp.trials, "seeds": list(exp.seeds), "split_attempts": SPLIT_ATTEMPTS,
-              "systems": {}}
+    with the goal's three boxes present (:func:`sealed_attempts`), from the folder's logs
+    (``runs_of``: {system: its loaded runs}, else loaded here); written to measures.json by
+    :func:`write_numbers`, or for a committed folder after ``run_paper.py --regenerate`` by
+    ``python -m harness.claims --measure``."""
+    result = measures_of_nothing(exp)
     for system in exp.systems:
-        runs = [load_run(out, system, seed) for seed in exp.seeds]
-        result["systems"][system] = {PAPER_GOAL_NAMES[t]: {
-            "attempt_success_per_seed": [attempt_success(r, t, exp.trials) for r in runs],
-            "attempts_per_seed": [int(((r["target"] == t) & (r["trial"] > exp.trials - max(1, exp.trials // 10))).sum())
-                                  for r in runs],
-            "context_splits_per_seed": [context_splits(r, t) for r in runs],
-            "practice_correlation_per_seed": [practice_correlation(r, t, exp.trials) for r in runs],
-            "sealed_attempts_per_seed": [sealed_attempts(r, t) for r in runs],
-        } for t in range(N_TARGETS)}
+        runs = (runs_of or {}).get(system) or [load_run(out, system, seed) for seed in exp.seeds]
+        result["systems"][system] = system_measures(runs, exp.trials)
     return result
+
+
+def measures_of_nothing(exp) -> dict:
+    """measures.json before any system's part is added."""
+    return {"trials": exp.trials, "seeds": list(exp.seeds), "split_attempts": SPLIT_ATTEMPTS,
+            "systems": {}}
+
+
+def system_measures(runs: list, trials: int) -> dict:
+    """One system's part of :func:`measures`."""
+    last = trials - max(1, trials // 10)
+    return {PAPER_GOAL_NAMES[t]: {
+        "attempt_success_per_seed": [attempt_success(r, t, trials) for r in runs],
+        "attempts_per_seed": [int(((r["target"] == t) & (r["trial"] > last)).sum()) for r in runs],
+        "context_splits_per_seed": [context_splits(r, t) for r in runs],
+        "practice_correlation_per_seed": [practice_correlation(r, t, trials) for r in runs],
+        "sealed_attempts_per_seed": [sealed_attempts(r, t) for r in runs],
+    } for t in range(N_TARGETS)}
 
 
 def discoveries(runs: list, target: int) -> dict:
@@ -851,12 +871,14 @@ def paper_text_name(folder: str) -> str:
 def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
     """summary.json (:func:`summarise`, with the scene's name and ceilings), measures.json
     (:func:`measures`) and comparison.md of a finished folder: (the summary, their paths)."""
-    summary = summarise(out, exp)
+    found = measures_of_nothing(exp)
+    summary = summarise(out, exp, lambda system, runs: found["systems"].__setitem__(
+        system, system_measures(runs, exp.trials)))
     summary["scene"] = exp.scene
     summary["ceilings"] = scene_ceilings(out, exp)
     paths = [os.path.join(out, name) for name in ("summary.json", MEASURES, "comparison.md")]
     ex.write_json(paths[0], summary)
-    ex.write_json(paths[1], measures(out, exp))
+    ex.write_json(paths[1], found)
     ex.save_atomically(paths[2], lambda f: f.write(comparison_markdown(folder_numbers(out)).encode()))
     return summary, paths
 

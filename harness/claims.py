@@ -32,6 +32,8 @@ from scene import N_TARGETS
 MAIN = "sealed"                 # results/<MAIN>: the README's main results
 OPEN = "open"                   # results/<OPEN>: where one path serves every context
 UNSEEN_SUFFIX = "-seeds10-19"   # the same protocol on seeds never used for tuning
+PAPER_TRANSFER_SUFFIX = "-paper-transfer"   # C-Transfer with the paper's transfer (ours off)
+PAPER_TRANSFER_SWITCHES = ("transfer_test", "transfer_noise")
 DOCS = ("README.md", os.path.join("docs", "results.md"), os.path.join("docs", "design.md"))
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) [^>]*-->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)",
                    re.DOTALL)
@@ -44,7 +46,8 @@ def folder(name: str) -> str:
 def folders() -> dict:
     """The results folders the docs' blocks read, by role."""
     return {"main": folder(MAIN), "paper_text": folder(MAIN + an.PAPER_TEXT_SUFFIX),
-            "unseen": folder(MAIN + UNSEEN_SUFFIX), "open": folder(OPEN)}
+            "unseen": folder(MAIN + UNSEEN_SUFFIX),
+            "paper_transfer": folder(MAIN + PAPER_TRANSFER_SUFFIX), "open": folder(OPEN)}
 
 
 def link(path: str, prefix: str) -> str:
@@ -92,6 +95,9 @@ def readme_table(n: dict) -> list[str]:
     if n["paper_text"]:
         row(f"C-GRAIL, {' / '.join(f'`{s}`' for s in an.PAPER_TEXT_SWITCHES)} off "
             f"({link(n['paper_text']['folder'], '')})", n["paper_text"], "c_grail")
+    if n["paper_transfer"]:
+        row(f"C-Transfer, {' / '.join(f'`{s}`' for s in PAPER_TRANSFER_SWITCHES)} off: the paper's "
+            f"transfer ({link(n['paper_transfer']['folder'], '')})", n["paper_transfer"], "c_transfer")
     if n["unseen"]:
         seeds = n["unseen"]["summary"]["seeds"]
         for system in ("bandit", "c_grail"):
@@ -117,6 +123,9 @@ def verdicts_table(n: dict) -> list[str]:
         if other in main["summary"]["systems"]:
             note = " (keeps `transfer_test`, `transfer_noise` on)" if other == "c_transfer" else ""
             rows(SYSTEM_TITLES[other] + note, main, other)
+    if n["paper_transfer"]:
+        rows("C-Transfer with the paper's transfer (`transfer_test`, `transfer_noise` off)", main,
+             "c_transfer", n["paper_transfer"])
     if n["unseen"]:
         seeds = n["unseen"]["summary"]["seeds"]
         rows(f"the Bandit, both on seeds {seeds[0]}-{seeds[-1]}", n["unseen"], "bandit")
