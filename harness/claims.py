@@ -101,7 +101,7 @@ def readme_table(n: dict) -> list[str]:
     if n["unseen"]:
         seeds = n["unseen"]["summary"]["seeds"]
         for system in ("bandit", "c_grail"):
-            row(f"{SYSTEM_TITLES[system]}, seeds {seeds[0]}-{seeds[-1]} "
+            row(f"{SYSTEM_TITLES[system]}, seeds {seeds[0]}-{seeds[-1]}, never used for tuning "
                 f"({link(n['unseen']['folder'], '')})", n["unseen"], system)
     return lines
 
@@ -134,7 +134,7 @@ def verdicts_table(n: dict) -> list[str]:
             **main["summary"]["systems"],
             "paper_text": n["paper_text"]["summary"]["systems"]["c_grail"]}}}
         for other in ("bandit", "smart_c_bandit"):
-            rows(f"*{SYSTEM_TITLES[other]}, C-GRAIL with our three additions off*", merged, other,
+            rows(f"{SYSTEM_TITLES[other]} (*C-GRAIL with our three additions off*)", merged, other,
                  system="paper_text")
     return lines
 
@@ -346,6 +346,12 @@ def main(argv=None) -> int:
             print(f"harness.claims: error: {exc}", file=sys.stderr)
             return 2
         return 0
+    main_folder = folders()["main"]
+    if not os.path.exists(os.path.join(main_folder, "summary.json")):
+        print(f"harness.claims: error: {os.path.relpath(main_folder, ROOT)} holds no summary.json "
+              f"(harness.claims.MAIN = {MAIN!r} names the main results folder: run it there, or "
+              "name a folder that holds one)", file=sys.stderr)
+        return 2
     if args.check:
         found = stale()
         for path in found:

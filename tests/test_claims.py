@@ -184,3 +184,10 @@ def test_the_readme_and_design_quote_the_reading_paths_line_counts():
             assert f"`{name}` ({reading_path.lines_of_code(name)})" in text, (doc, name)
         total = sum(reading_path.lines_of_code(name) for name in reading_path.ALGORITHM)
         assert f"**{total} lines of code**" in text, doc
+
+
+def test_a_main_folder_that_is_not_there_is_named_in_one_line(monkeypatch, capsys):
+    monkeypatch.setattr(claims, "MAIN", "no-such-scene")
+    assert claims.main(["--check"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "results/no-such-scene holds no summary.json" in err
