@@ -161,6 +161,20 @@ def verdict_sentences(n: dict) -> list[str]:
     return lines
 
 
+def unseen_against_tuning(n: dict) -> list[str]:
+    """Each system of the unseen seeds against itself on the tuning seeds (results/<MAIN>)."""
+    if not n["unseen"]:
+        return []
+    seeds = n["unseen"]["summary"]["seeds"]
+    lines = []
+    for system in n["unseen"]["summary"]["systems"]:
+        v = an.goal_verdicts(n["unseen"]["summary"], system, system, n["main"]["summary"])
+        lines.append(f"- {SYSTEM_TITLES[system]} on seeds {seeds[0]}-{seeds[-1]} against seeds "
+                     f"{n['main']['summary']['seeds'][0]}-{n['main']['summary']['seeds'][-1]}: "
+                     + an.verdict_words(v) + ".")
+    return lines
+
+
 def results_table(numbers: dict, ceilings: bool = True) -> list[str]:
     """docs/results.md's table of a folder: held-out [interval]; training (attempts); trials
     after which the mean training curve stays at or above 95%."""
@@ -277,6 +291,7 @@ def blocks(n: dict) -> dict:
                                      n["main"]["variant_name"])}
     if n["unseen"]:
         out["unseen-table"] = results_table(n["unseen"], ceilings=False)
+        out["unseen-vs-tuning"] = unseen_against_tuning(n)
     if n["open"]:
         out["open-table"] = results_table(n["open"])
     return {k: "\n".join(v) + "\n" for k, v in out.items()}
