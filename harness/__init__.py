@@ -4,7 +4,10 @@ apart from the algorithm (``cgrail.py``, ``actor_critic.py``) and the world
 (``compiled/``) beside them can be.
 
 - ``experiment``: a results folder (fingerprint, logs, checkpoints, timing, held-out trials);
-- ``analysis``, ``plots``: ``summary.json``, ``comparison.md`` and the figures;
+- ``analysis``, ``plots``: ``summary.json``, ``measures.json``, ``comparison.md`` and the
+  figures;
+- ``claims``: the docs' claims tables and each reference folder's ``comparison.md``,
+  written from the committed results (``--check`` says what differs);
 - ``reachability``, ``planning``, ``diagnosis``: the scenes' geometry (ceilings, IK and RRT
   checks) and the per-context diagnosis of a run;
 - ``bench``: the speed benchmark and the protocol's accounting;
