@@ -162,6 +162,8 @@ def summarise(out: str, exp, each=None) -> dict:
             full = ~np.isnan([performance_curve(r, t, exp.trials, full_windows_only=True)
                               for r in runs]).any(axis=0)
             tail = max(1, curves.shape[1] // 10)
+            # the first window of 50 at the level: kept in summary.json, read by no claim (a
+            # lucky window meets it; the claims read trials_to_stay on the mean curve)
             reach = {str(th): [trials_to_reach(r, t, th) for r in runs] for th in (0.9, 0.95)}
             goals = [[g for g in r["final"]["goals"] if g["target"] == t] for r in runs]
             per_goal[PAPER_GOAL_NAMES[t]] = {
