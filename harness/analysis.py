@@ -1,9 +1,10 @@
-"""Numbers of the experiment: performance curves, summary.json and the paper comparison.
+"""Numbers of the experiment: performance curves, summary.json, measures.json and the paper
+comparison, each verdict between systems from a bootstrap interval over seeds.
 
-"Performance" is the paper's: the success rate of the attempts at a goal, in consecutive
-windows of trials (a window without attempts keeps the previous value). Goals are reported
-by their sphere (goal 1 = left, 2 = centre, 3 = right, as in the paper), whatever order the
-agent discovered them in.
+"Performance" is as the paper's Fig. 3 plots it, with a window of ours (the paper gives
+none): the success rate of the last 50 attempts at a goal, read at the end of each 1% of
+the run. Goals are reported by their sphere (goal 1 = left, 2 = centre, 3 = right, as in
+the paper), whatever order the agent discovered them in.
 """
 from __future__ import annotations
 
