@@ -1,4 +1,4 @@
-"""The layout screens of docs/experiments.md, sections 8 and 9: the numbers of their tables.
+"""The layout screens of docs/experiments.md, sections 8 and 10: the numbers of their tables.
 
     python docs/layout_screen.py caps                  # table 8a: where each arm enters a midline target
     python docs/layout_screen.py stack -15,25,65       # 8b: three midline targets, reachability
@@ -13,10 +13,10 @@
     python docs/layout_screen.py enclosed -0.26,-0.16,0.16 0.05  # 8e: a side target inside three y-slabs
     python docs/layout_screen.py enclosed -0.22,-0.12,0.24 0.045 0.01  # 8e: ... split at +1 cm
     python docs/layout_screen.py home -1.0,0.4,0.6,1.0   # 8h: each arm from scratch, another start posture
-    python docs/layout_screen.py pair y 0                # 9: two task-related boxes per target, split in y
-    python docs/layout_screen.py pair z 0 -0.005         # 9: ... split in z (the centre target 5 mm low)
-    python docs/layout_screen.py pair y 0.015            # 9: ... with a 1.5 cm gap between the two
-    python docs/layout_screen.py pair y 0 0 floods       # 9: ... and the flood fill's ceilings (2-3 min)
+    python docs/layout_screen.py pair y 0                # 10: two task-related boxes per target, split in y
+    python docs/layout_screen.py pair z 0 -0.005         # 10: ... split in z (the centre target 5 mm low)
+    python docs/layout_screen.py pair y 0.015            # 10: ... with a 1.5 cm gap between the two
+    python docs/layout_screen.py pair y 0 0 floods       # 10: ... and the flood fill's ceilings (2-3 min)
 
 Screening only: it builds candidate ``SceneConfig`` objects and runs the project's own tools
 on them (``reachability.analyse``, ``diagnosis.tested_capacity``, the agent's step loop).
@@ -291,7 +291,7 @@ def home(angles) -> None:
             print(f"target {target + 1}, {kin.ARMS[arm]} arm: " + "; ".join(cells))
 
 
-# Section 9: two task-related boxes per target (the paper's goal 1: "two task-related
+# Section 10: two task-related boxes per target (the paper's goal 1: "two task-related
 # obstacles ... four different contexts"), the third box near the target on no arm's path.
 PAIR_SIDE = (-0.22, -0.19, 0.22)     # the left target: only the left arm reaches it (from behind)
 PAIR_CENTRE = SEALED_TARGETS[1]      # both arms reach its front cap
