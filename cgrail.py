@@ -235,6 +235,43 @@ def competence_improvement(cp_history, pt: int, mean=mean) -> tuple[float, float
     return older, recent, recent - older
 
 
+# The selectors' softmax (the Appendix's softmax equation): the goal selector Pi and the
+# expert selector draw with it (Agent.select_goal, Agent.select_expert).
+
+def softmax(values, tau: float) -> np.ndarray:
+    """The Appendix's softmax (eq:softmax) of values / tau, computed stably for any finite
+    values and any tau > 0: the largest value is subtracted first (at tau = 0.01, exp(Q / tau)
+    overflows), and where values / tau itself overflows (``[1e308, -1e308]``, a tau of
+    1e-320) the difference to the largest is divided instead, which gives the limit: the
+    largest values share the probability. A ValueError names a value that is not a finite
+    real number, an empty list, or a tau that is not a finite number > 0."""
+    v = check.real_array("softmax's values", values, (None,), "the selector's values")
+    if v.size == 0:
+        raise ValueError("softmax's values must hold at least one number, got none")
+    check.number("softmax's tau", tau, 0.0, low_open=True)
+    return stable_softmax(v, tau)
+
+
+def stable_softmax(v: np.ndarray, tau: float) -> np.ndarray:
+    """:func:`softmax` of checked values: ``exp(z - max z) / sum`` for z = v / tau, or, where
+    the largest z overflows, for z = (v - max v) / tau (equal up to rounding where both are
+    finite: the first is kept, so that the runs stay the same bits)."""
+    with np.errstate(over="ignore"):     # an overflow to -inf is exp's 0, to inf handled
+        z = v / tau
+        top = z.max()
+        if not math.isfinite(top):
+            z = (v - v.max()) / tau      # <= 0, the largest at 0: no inf - inf
+            top = 0.0
+        e = np.exp(z - top)
+    return e / e.sum()
+
+
+def softmax_draw(rng: np.random.Generator, values, tau: float) -> int:
+    """An index drawn with the probabilities softmax(values / tau): a selector's choice."""
+    p = softmax(values, tau)
+    return int(rng.choice(len(p), p=p))
+
+
 @dataclass
 class ContextRecord:
     """Everything C-GRAIL keeps for one (g, phi_g): Q, chi's window, CP, the experts."""
@@ -344,20 +381,6 @@ def _bits_to_str(bits: bytes) -> str:
 # The seam: what runs the hot paths
 # ---------------------------------------------------------------------------------------
 
-def softmax(values, tau: float) -> np.ndarray:
-    """The Appendix's softmax (eq:softmax) of values / tau, computed stably: the largest
-    value is subtracted first (at tau = 0.01, exp(Q / tau) overflows)."""
-    z = np.asarray(values, dtype=float) / tau
-    e = np.exp(z - z.max())
-    return e / e.sum()
-
-
-def softmax_draw(rng: np.random.Generator, values, tau: float) -> int:
-    """An index drawn with the probabilities softmax(values / tau): a selector's choice."""
-    p = softmax(values, tau)
-    return int(rng.choice(len(p), p=p))
-
-
 @dataclass(frozen=True)
 class Engine:
     """What runs the agent's hot paths, the one seam between the model and its compiled
@@ -382,14 +405,21 @@ class Agent:
 
     def __init__(self, config: Config | None = None, rng: np.random.Generator | None = None,
                  scene: Scene | None = None, engine: Engine = PLAIN):
+        if config is not None and not isinstance(config, Config):
+            raise TypeError("config must be a cgrail.Config (Config.preset(system, **numbers) "
+                            f"for one of {SYSTEMS}), or None for C-GRAIL's, got {config!r}")
         if not isinstance(rng, np.random.Generator):
-            raise ValueError("rng must be the run's numpy.random.Generator (no global RNG), "
-                             f"got {rng!r}; make it with numpy.random.default_rng(seed)")
+            raise TypeError("rng must be the run's numpy.random.Generator (no global RNG), "
+                            f"got {rng!r}; make it with numpy.random.default_rng(seed)")
+        if scene is not None and not isinstance(scene, Scene):
+            raise TypeError("scene must be a scene.Scene (a named one: "
+                            "Scene(SceneConfig.preset('open'))), or None for the main scene, "
+                            f"got {check.brief(scene)}")
         if not isinstance(engine, Engine):
-            raise ValueError(f"engine must be cgrail.PLAIN or compiled.ENGINE, got {engine!r}")
-        self.config = config or Config()
+            raise TypeError(f"engine must be cgrail.PLAIN or compiled.ENGINE, got {engine!r}")
+        self.config = Config() if config is None else config
         self.rng = rng
-        self.scene = scene or Scene()
+        self.scene = Scene() if scene is None else scene
         self.engine = engine
         self.rbf = [rbf_grid(*kin.joint_limits(arm)) for arm in kin.ARMS]
         self.known_goals: list[Goal] = []                             # Alg.1 L1
@@ -400,9 +430,13 @@ class Agent:
 
     # ---------------------------------------------------------------- Algorithm 1, L6-L35
     def run_trial(self) -> TrialRecord:
-        """One trial of Algorithm 1, its steps in the algorithm's order. Section IV's parts
-        that Algorithm 1 leaves out (exploration before the first goal, the expert selector,
-        goal discovery, transfer) are marked ``not in Alg.1``."""
+        """One trial of Algorithm 1, its steps in the algorithm's order but for the
+        transfer's two lines (tagged ``moved``): L16, the choice of a source, runs after L20
+        (once prior_prob is known, at every trial of low competence, as section IV-B.7 has
+        it), and L17, the copy, after L31 (once the trial has shown whether the source
+        achieves the goal here). Section IV's parts that Algorithm 1 leaves out (exploration
+        before the first goal, the expert selector, goal discovery) are marked
+        ``not in Alg.1``."""
         self.trial += 1                                               # Alg.1 L6
         phi = self.scene.sample_context(self.rng)                     # Alg.1 L7, L10: the boxes
         if not self.known_goals:                                      # not in Alg.1: no goal

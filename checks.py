@@ -19,6 +19,13 @@ def is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
+def brief(value, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters with its length said: what a message
+    echoes of a value that may be huge (a 100,000-digit number, a whole config)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,} characters)"
+
+
 def switch(name: str, value) -> bool:
     """A switch is True or False, never a word or a number that merely reads as one."""
     if not isinstance(value, bool):

@@ -275,6 +275,20 @@ def test_the_compiled_softmax_draw_is_the_plain_one(values, tau, seed):
     assert a.random() == b.random()
 
 
+@pytest.mark.parametrize("tau", [1e-320, 1e-310, 1e-300])
+def test_both_engines_draw_alike_where_values_over_tau_overflow(tau):
+    """--set goal_tau=1e-320: the compiled draw returned an index past the end where the
+    plain one raised numpy's "Probabilities contain NaN". Both now draw the largest value's
+    index (ties uniformly), the random stream at the same place."""
+    for values in ([0.5, 0.2], [0.0, 0.3], [0.2, 0.7, 0.7], [0.0, 0.0]):
+        a, b = np.random.default_rng(0), np.random.default_rng(0)
+        fast = [compiled.ENGINE.softmax_draw(a, values, tau) for _ in range(20)]
+        plain = [PLAIN.softmax_draw(b, values, tau) for _ in range(20)]
+        assert fast == plain and a.random() == b.random()
+        assert {values[i] for i in fast} == {max(values)}
+    assert engine.softmax([0.5, 0.2], tau) == softmax([0.5, 0.2], tau).tolist()
+
+
 @settings(max_examples=100, deadline=None)
 @given(values=st.lists(st.sampled_from([0.0, 0.0, 0.1, 0.25, 1.0]), min_size=2, max_size=6)
        .filter(lambda p: sum(p) > 0), seed=st.integers(0, 2 ** 32 - 1))

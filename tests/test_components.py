@@ -13,6 +13,7 @@ from actor_critic import N_FEATURES, Expert, Transition, features, rbf_grid, td_
 from cgrail import (CM, GM, Agent, Config, chi, competence_improvement, is_new_goal,
                     normalised_event, softmax, softmax_draw)
 from compiled.step_loop import rbf_features
+from scene import SceneConfig
 
 
 def test_rbf_midpoint_between_two_centres_activates_both_at_half():
@@ -103,6 +104,32 @@ def test_softmax_is_stable_at_tau_001_with_large_gaps():
     np.testing.assert_allclose(softmax([0.3, 0.3], 0.01), [0.5, 0.5])
     p = np.array(softmax([0.0, 0.01], 0.01))                 # a gap of tau: odds e
     assert p[1] / p[0] == pytest.approx(np.e)
+
+
+def test_softmax_is_finite_where_values_over_tau_overflow():
+    """[1e308, -1e308] and a tau of 1e-320 gave NaN: the limit now, the largest values
+    sharing the probability."""
+    np.testing.assert_array_equal(softmax([1e308, -1e308], 1.0), [1.0, 0.0])
+    np.testing.assert_array_equal(softmax([1e308, -1e308], 0.01), [1.0, 0.0])
+    np.testing.assert_array_equal(softmax([-1e308, -1e308], 0.01), [0.5, 0.5])
+    np.testing.assert_array_equal(softmax([0.5, 0.2, 0.5], 1e-320), [0.5, 0.0, 0.5])
+    np.testing.assert_array_equal(softmax([0.3, 0.2], 1e-310), [1.0, 0.0])
+
+
+@pytest.mark.parametrize("values, tau, message", [
+    ([np.nan, 1.0], 1.0, r"softmax's values must be finite, got \[nan, 1.0\]"),
+    ([np.inf, 1.0], 1.0, r"softmax's values must be finite, got \[inf, 1.0\]"),
+    ([], 1.0, r"softmax's values must hold at least one number, got none"),
+    (["a", "b"], 1.0, r"softmax's values must be real numbers"),
+    ([1.0, 2.0], 0, r"softmax's tau must be a finite number > 0, got 0"),
+    ([1.0, 2.0], -1, r"softmax's tau must be a finite number > 0, got -1"),
+    ([1.0, 2.0], np.nan, r"softmax's tau must be a finite number > 0, got nan"),
+], ids=["nan", "inf", "empty", "strings", "tau=0", "tau=-1", "tau=nan"])
+def test_softmax_refuses_what_has_no_softmax_by_name(values, tau, message):
+    """NaN came back for NaN, inf and tau = 0, tau = -1 favoured the smaller value, [] gave
+    numpy's error."""
+    with pytest.raises(ValueError, match=message):
+        softmax(values, tau)
 
 
 @given(st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=12),
@@ -272,9 +299,25 @@ def test_a_system_is_its_two_switches_and_inherit_at_split_a_variant_of_any():
 @pytest.mark.parametrize("rng", [0, None, np.random.RandomState(0)], ids=["0", "None", "RandomState"])
 def test_an_agent_refuses_an_rng_that_is_not_a_generator_when_made(rng):
     """Refused by Agent(...), not later by the first trial's draw."""
-    with pytest.raises(ValueError, match=r"rng must be the run's numpy.random.Generator .*got "
+    with pytest.raises(TypeError, match=r"rng must be the run's numpy.random.Generator .*got "
                                          r".*default_rng\(seed\)"):
         Agent(Config.preset("c_grail"), rng, engine=compiled.ENGINE)
+
+
+@pytest.mark.parametrize("args, message", [
+    ((0,), r"config must be a cgrail.Config .*got 0$"),
+    (("",), r"config must be a cgrail.Config .*got ''$"),
+    (({"noise_sd": 1.0},), r"config must be a cgrail.Config .*got \{'noise_sd': 1.0\}"),
+    ((Config(), "sealed"), r"scene must be a scene.Scene .*Scene\(SceneConfig.preset\('open'\)\).*got 'sealed'"),
+    ((Config(), SceneConfig()), r"scene must be a scene.Scene .*got SceneConfig\(.*\.\.\. \(\d+ characters\)"),
+    ((Config(), None, "plain"), r"engine must be cgrail.PLAIN or compiled.ENGINE, got 'plain'"),
+], ids=["config=0", "config=''", "config=dict", "scene='sealed'", "scene=SceneConfig", "engine='plain'"])
+def test_an_agent_refuses_a_wrong_argument_by_name_when_made(args, message):
+    """Agent(0, rng) and Agent('', rng) ran the default Config; a dict, a scene's name or a
+    SceneConfig were accepted and raised AttributeError at the first trial."""
+    config, *rest = args
+    with pytest.raises(TypeError, match=message):
+        Agent(config, np.random.default_rng(0), *rest)
 
 
 def test_a_selector_draws_as_generator_choice_from_the_softmax():
