@@ -187,7 +187,7 @@ def run_steps(expert: Expert, rbf, scene: Scene, phi, q, constants: StepConstant
     for t in range(c.n_steps):                                        # Alg.1 L8, L21
         noise = filtered_noise(noise, rng.standard_normal(4), c.noise_smoothing, c.noise_scale)
         sent = command(o, noise)                                      # Alg.1 L22
-        q = kin.integrate(q, sent, c.max_speed, c.dt, lower, upper)   # Alg.1 L23
+        q = kin.euler_step(q, sent, c.max_speed, c.dt, lower, upper)  # Alg.1 L23
         scoop, before = kin.scoop_point(arm, q), scoop
         touched = scene.first_contact(before, scoop, phi)             # Alg.1 L23: the world
         postures.append(q)

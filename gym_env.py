@@ -107,7 +107,7 @@ class ICubReachEnv(gym.Env):
         command = np.clip(check.real_array("action", action, self.action_space.shape,
                                            "4 commands in [0, 1], 0.5 = rest"), 0.0, 1.0)
         start = self._p_prev.copy()
-        self.q = kin.integrate(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, *self.limits)
+        self.q = kin.euler_step(self.q, command, kin.MAX_JOINT_SPEED, kin.DT, *self.limits)
         scoop = kin.scoop_point(self.arm, self.q)
         hit = self.scene.first_contact(start, scoop, self.context)
         self._p_prev[:] = scoop

@@ -212,11 +212,53 @@ def _rest_points(arm: str, home: tuple) -> np.ndarray:
 
 def command_to_velocity(command, max_speed: float):
     """Actor command in [0, 1] -> joint velocity in [-max_speed, +max_speed] (rad/s):
-    0 -> -max_speed, 0.5 -> 0, 1 -> +max_speed (docs/deviations.md)."""
-    return (2.0 * command - 1.0) * max_speed
+    0 -> -max_speed, 0.5 -> 0, 1 -> +max_speed (docs/deviations.md). ``command`` is one
+    number or a list or array of them, each in [0, 1]; ``max_speed`` a finite number >= 0.
+    Anything else is refused by name (a NaN gave NaN)."""
+    c = check_commands("command", command, np.ndim(command) if _flat(command) else 1)
+    return _velocity(c if c.ndim else float(c), check.number("max_speed", max_speed, 0.0))
 
 
 def integrate(q, command, max_speed: float, dt: float, lower, upper) -> np.ndarray:
     """One Euler step of the joint angles under velocity commands, clipped to the limits:
-    the new angles (Alg.1 L23)."""
-    return np.minimum(np.maximum(q + command_to_velocity(command, max_speed) * dt, lower), upper)
+    the new angles (Alg.1 L23). Checked: ``q``, ``lower`` and ``upper`` finite angles of one
+    shape, ``command`` as many commands in [0, 1] (a list too), ``max_speed`` and ``dt``
+    finite numbers >= 0; anything else refused by name (a NaN command, or dt = inf with
+    max_speed = -1, gave NaN angles). The plain step loop calls :func:`euler_step`, its
+    commands made and clipped there."""
+    q = check.real_array("q", q, (None,), "joint angles in rad")
+    shape = q.shape
+    command = check_commands("command", command, 1, shape)
+    lower = check.real_array("lower", lower, shape, "the joints' lower limits in rad")
+    upper = check.real_array("upper", upper, shape, "the joints' upper limits in rad")
+    return euler_step(q, command, check.number("max_speed", max_speed, 0.0),
+                      check.number("dt", dt, 0.0), lower, upper)
+
+
+def euler_step(q, command, max_speed: float, dt: float, lower, upper) -> np.ndarray:
+    """:func:`integrate` unchecked: for the step loop, whose inputs are made checked."""
+    return np.minimum(np.maximum(q + (2.0 * command - 1.0) * max_speed * dt, lower), upper)
+
+
+def _velocity(command, max_speed: float):
+    return (2.0 * command - 1.0) * max_speed
+
+
+def _flat(value) -> bool:
+    """Whether ``value`` has a shape numpy can tell (a ragged list has none)."""
+    try:
+        np.shape(value)
+        return True
+    except ValueError:
+        return False
+
+
+def check_commands(name: str, command, ndim: int, shape: tuple | None = None) -> np.ndarray:
+    """``command`` as an array of finite commands in [0, 1] of ``shape`` (any, of ``ndim``
+    axes, when None), or a ValueError naming it."""
+    arr = check.real_array(name, command, shape or (None,) * ndim,
+                           "actor commands in [0, 1], 0.5 = rest")
+    if np.count_nonzero((arr >= 0.0) & (arr <= 1.0)) != arr.size:
+        raise ValueError(f"{name} must be actor commands in [0, 1] (0.5 = rest), got "
+                         f"{check.brief(arr.tolist())}")
+    return arr

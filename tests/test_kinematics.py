@@ -145,3 +145,32 @@ def test_the_checked_doors_still_take_what_they_took():
     np.testing.assert_array_equal(kin.scoop_point("left", list(kin.HOME_ANGLES)),
                                   kin.scoop_point("left", kin.HOME_ANGLES))
     assert kin.reduced_q({}).shape == (8,) and kin.both_arms_points(np.int64(1), kin.HOME_ANGLES)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda q, lo, hi: kin.command_to_velocity(float("nan"), 1.0), r"command must be finite, got nan"),
+    (lambda q, lo, hi: kin.command_to_velocity(0.5, -1.0), r"max_speed must be a finite number >= 0, got -1"),
+    (lambda q, lo, hi: kin.command_to_velocity(1.5, 1.0), r"command must be actor commands in \[0, 1\]"),
+    (lambda q, lo, hi: kin.integrate(q, [float("nan")] * 4, 1.0, 0.05, lo, hi), r"command must be finite"),
+    (lambda q, lo, hi: kin.integrate(q, [0.5] * 4, -1.0, float("inf"), lo, hi), r"max_speed must be a finite number >= 0, got -1"),
+    (lambda q, lo, hi: kin.integrate(q, [0.5] * 4, 1.0, float("inf"), lo, hi), r"dt must be a finite number >= 0, got inf"),
+    (lambda q, lo, hi: kin.integrate(q, [0.5] * 3, 1.0, 0.05, lo, hi), r"command must have shape \(4,\)"),
+    (lambda q, lo, hi: kin.integrate(q * np.nan, [0.5] * 4, 1.0, 0.05, lo, hi), r"q must be finite"),
+    (lambda q, lo, hi: kin.integrate(q, "0.5", 1.0, 0.05, lo, hi), r"command must be real numbers"),
+], ids=["velocity-nan", "velocity-speed", "velocity-1.5", "integrate-nan", "integrate-dt-inf-speed-minus-1",
+        "integrate-dt-inf", "integrate-3-commands", "integrate-q-nan", "integrate-string"])
+def test_the_step_of_the_joints_refuses_what_is_not_a_command_by_name(call, message):
+    """command_to_velocity(nan, 1) returned NaN, integrate with a NaN command or with dt =
+    inf and max_speed = -1 gave NaN angles, a list command a TypeError."""
+    lower, upper = kin.joint_limits("left")
+    with pytest.raises(ValueError, match=message):
+        call(0.5 * (lower + upper), lower, upper)
+
+
+def test_the_step_of_the_joints_takes_a_list_command_as_the_loop_takes_an_array():
+    lower, upper = kin.joint_limits("right")
+    q = 0.5 * (lower + upper)
+    command = [0.0, 0.25, 0.5, 1.0]
+    np.testing.assert_array_equal(kin.integrate(q, command, 1.2, 0.05, lower, upper),
+                                  kin.euler_step(q, np.array(command), 1.2, 0.05, lower, upper))
+    np.testing.assert_array_equal(kin.command_to_velocity(command, 2.0), [-2.0, -1.0, 0.0, 2.0])
