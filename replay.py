@@ -558,6 +558,9 @@ def main(argv=None) -> int:
     if not 1 <= args.trials_per_goal <= MAX_TRIALS_PER_GOAL:
         return say(f"error: --trials-per-goal must be 1 to {MAX_TRIALS_PER_GOAL} (each trial "
                    f"adds 0.3-1 MB to the HTML), got {args.trials_per_goal:,}", 2)
+    if args.replay_seed < 0:
+        return say(f"error: --replay-seed must be 0 or more (numpy's seeds are), got "
+                   f"{args.replay_seed}", 2)
     if args.systems is not None or args.at is not None or args.split is not None:
         return scenes_main(args)
     if not os.path.isdir(args.results):

@@ -961,18 +961,73 @@ def say(line: str, code: int | None) -> int | None:
     return code
 
 
+class GuardedStdout:
+    """``sys.stdout`` while :func:`command_line` runs a command: a write or flush that fails
+    (``> /dev/full``, a full disk) is kept, not raised, so that the command goes on and its
+    files are written, and then ends with one line on stderr and exit 2 (``--help`` too,
+    which argparse's own writing left at exit 0 with the help lost). A reader gone away
+    (BrokenPipeError) is still raised: command_line ends quietly on it."""
+
+    def __init__(self, stream):
+        self.stream, self.failure = stream, None
+
+    def _guarded(self, act, *args):
+        if self.failure is None:
+            try:
+                return act(*args)
+            except BrokenPipeError:
+                raise
+            except OSError as exc:
+                self.failure = exc
+                drop_stdout()              # the interpreter's last flush would fail again
+        return None
+
+    def write(self, text: str) -> int:
+        self._guarded(self.stream.write, text)
+        return len(text)
+
+    def flush(self) -> None:
+        self._guarded(self.stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+def drop_stdout() -> None:
+    """Point file descriptor 1 at /dev/null: what is still buffered for it goes nowhere."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+
+
 def command_line(main, argv=None) -> int:
     """Run ``main`` as a command. If its reader goes away (``run_paper.py ... | head -1``),
     it ends quietly, as command-line tools do: no traceback, exit code 128 + SIGPIPE (the
-    results are written before anything is printed)."""
+    results are written before anything is printed). A closed stdout (``>&-``) is refused
+    before anything runs; one that cannot be written (:class:`GuardedStdout`) ends in exit 2."""
+    name = os.path.basename(sys.argv[0] or "run_paper.py")
+    if sys.stdout is None:
+        print(f"{name}: error: stdout is closed (>&-): the command reports there; give it a "
+              "file, or /dev/null to drop the report", file=sys.stderr)
+        return 2
+    guarded = sys.stdout = GuardedStdout(sys.stdout)
     try:
-        code = main(argv)
-        sys.stdout.flush()                  # here, not in the interpreter's exit
-        return code
+        try:
+            code = main(argv)
+        except SystemExit as exit_:               # argparse's --help, and its errors
+            code = exit_.code if isinstance(exit_.code, int) else (exit_.code is not None)
+        guarded.flush()                     # here, not in the interpreter's exit
     except BrokenPipeError:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())     # the interpreter's last flush goes nowhere
+        drop_stdout()
         return 128 + signal.SIGPIPE
+    finally:
+        sys.stdout = guarded.stream
+    if guarded.failure is not None:
+        reason = guarded.failure.strerror or guarded.failure
+        print(f"{name}: error: stdout cannot be written ({reason}): the command's report is "
+              "lost; the files it wrote are kept", file=sys.stderr)
+        return 2
+    return code
 
 
 if __name__ == "__main__":

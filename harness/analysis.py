@@ -508,22 +508,25 @@ def comparison_markdown(summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
+def write_numbers(out: str, exp: Experiment, dest: str | None = None) -> tuple[dict, list[str]]:
     """summary.json (:func:`summarise`, with the scene's name and ceilings) and
-    comparison.md of a finished folder: (the summary, their paths)."""
+    comparison.md of a finished folder ``out``, written into ``dest`` (default ``out``):
+    (the summary, their paths)."""
+    dest = dest or out
     summary = summarise(out, exp)
     summary["scene"] = exp.scene
-    summary["ceilings"] = scene_ceilings(out, exp)
-    paths = [os.path.join(out, "summary.json"), os.path.join(out, "comparison.md")]
+    summary["ceilings"] = scene_ceilings(out, exp, dest)
+    paths = [os.path.join(dest, "summary.json"), os.path.join(dest, "comparison.md")]
     ex.write_json(paths[0], summary)
     ex.save_atomically(paths[1], lambda f: f.write(comparison_markdown(summary).encode()))
     return summary, paths
 
 
-def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
+def scene_ceilings(out: str, exp: Experiment, dest: str | None = None) -> list[dict]:
     """The scene's ceilings, kept in ``reachability.json`` beside the results: that file's
     when it holds this scene, else the committed store's (``reachability.scene_ceilings``),
-    computed only for a scene that nobody has analysed."""
+    computed only for a scene that nobody has analysed (and then kept in ``dest``, default
+    ``out``)."""
     path = os.path.join(out, "reachability.json")
     config = exp.scene_config()
     key = reachability.scene_key(config)
@@ -532,7 +535,7 @@ def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
         if held and held["scene"] == key and held["grid_step"] == reachability.GRID_STEP:
             return held["ceilings"]
     found = reachability.scene_ceilings(config)
-    ex.write_json(path, {"scene": key, "grid_step": reachability.GRID_STEP, "ceilings": found})
+    ex.write_json(os.path.join(dest or out, "reachability.json"), {"scene": key, "grid_step": reachability.GRID_STEP, "ceilings": found})
     return found
 
 

@@ -384,6 +384,39 @@ def goal_targets(parser: argparse.ArgumentParser, goals: str) -> list[int]:
     return [g - 1 for g in numbers]
 
 
+def input_problem(args) -> str | None:
+    """What is wrong with the command's input, checked before anything is computed (None:
+    nothing): a count below 1, a negative seed, an output file whose folder is missing, a
+    folder that is not a finished results folder with its logs (or, for ``figure``, its
+    summary.json), a system it does not hold."""
+    for name in ("seeds", "attempts", "parent_attempts"):
+        value = getattr(args, name, None)
+        if value is not None and value < 1:
+            return f"--{name.replace('_', '-')} must be a positive count, got {value}"
+    if getattr(args, "seed", 0) < 0:
+        return f"--seed must be 0 or more (numpy's seeds are), got {args.seed}"
+    out = getattr(args, "out", None)
+    if out:
+        folder = os.path.dirname(os.path.abspath(out))
+        if os.path.isdir(out) or not os.path.isdir(folder):
+            return (f"--out {out}: " + ("a folder; name a file in it" if os.path.isdir(out)
+                                        else f"the folder {os.path.dirname(out) or '.'} does not exist"))
+    if args.command == "figure":
+        if not os.path.isdir(args.folder):
+            return f"{args.folder} is not a folder (a results folder of run_paper.py)"
+        if not os.path.isfile(os.path.join(args.folder, "summary.json")):
+            return (f"{args.folder} holds no summary.json (a finished results folder has one; "
+                    f"write it with python -m harness.plots results {args.folder})")
+    if args.command == "runs":
+        problem = plots.results_problem(args.folder)
+        if problem:
+            return problem
+        held = Experiment.load(args.folder).systems
+        if args.system not in held:
+            return f"--system {args.system}: {args.folder} holds {', '.join(held)}"
+    return None
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness.diagnosis", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -413,6 +446,10 @@ def main(argv=None) -> int:
     runs.add_argument("--system", default="c_grail")
     runs.add_argument("--out")
     args = p.parse_args(argv)
+    problem = input_problem(args)
+    if problem:
+        print(f"python -m harness.diagnosis {args.command}: error: {problem}", file=sys.stderr)
+        return 2
     lines: list[str] = []
     if args.command == "figure":
         print(contexts_figure(args.folder, args.out))

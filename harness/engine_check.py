@@ -66,6 +66,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error(f"--trials must be a positive integer, got {args.trials}")
+    if args.seed < 0:
+        parser.error(f"--seed must be 0 or more (numpy's seeds are), got {args.seed}")
     tally, holder = Tally(), {}
     agent = Agent(Config.preset(args.system), np.random.default_rng(args.seed),
                   engine=paired_engine(lambda: holder["agent"], tally))

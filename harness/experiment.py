@@ -245,8 +245,14 @@ def write_json(path: str, data) -> None:
 
 
 def read_json(path: str):
+    """The JSON file ``path``; one nested deeper than Python's reader goes (100,000 ``[``) is
+    a ValueError naming it, as junk is, never a RecursionError."""
     with open(path, encoding="utf-8") as f:
-        return json.load(f)
+        try:
+            return json.load(f)
+        except RecursionError:
+            raise ValueError("nested deeper than any JSON file of run_paper.py (Python's "
+                             "reader stops at about 1,000 levels)") from None
 
 
 def log_text(log: list) -> bytes:

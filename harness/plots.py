@@ -109,21 +109,26 @@ SYSTEM_COLOURS = {"bandit": "tab:gray", "c_transfer": "tab:olive", "smart_c_band
                   "c_grail": "tab:brown"}
 
 
-def results_figures(out: str, exp: Experiment, summary: dict) -> list[str]:
-    """All result figures of one experiment folder; returns their paths."""
-    paths = [performance_figure(out, summary), contexts_figure(out, summary),
-             held_out_figure(out, summary)]
+def results_figures(out: str, exp: Experiment, summary: dict, dest: str | None = None) -> list[str]:
+    """All result figures of one experiment folder ``out``, drawn into ``dest`` (default
+    ``out``); returns their paths."""
+    dest = dest or out
+    paths = [performance_figure(dest, summary), contexts_figure(dest, summary),
+             held_out_figure(dest, summary)]
     for system in summary["systems"]:
         run = load_run(out, system, exp.seeds[0])
-        paths.append(goal1_figure(out, system, exp.seeds[0], run, exp.trials))
+        paths.append(goal1_figure(dest, system, exp.seeds[0], run, exp.trials))
     return paths
 
 
-def write_outputs(out: str, exp: Experiment, figures: bool = True) -> list[str]:
-    """summary.json, comparison.md and (``figures``) every figure of a finished folder;
-    their paths."""
-    summary, paths = analysis.write_numbers(out, exp)
-    return paths + (results_figures(out, exp, summary) if figures else [])
+def write_outputs(out: str, exp: Experiment, figures: bool = True,
+                  dest: str | None = None) -> list[str]:
+    """summary.json, comparison.md and (``figures``) every figure of a finished folder
+    ``out``, written into ``dest`` (default ``out``); their paths."""
+    if dest:
+        os.makedirs(dest, exist_ok=True)
+    summary, paths = analysis.write_numbers(out, exp, dest)
+    return paths + (results_figures(out, exp, summary, dest) if figures else [])
 
 
 def _system_panels(summary):
@@ -221,12 +226,18 @@ def held_out_figure(out: str, summary: dict) -> str:
     return _save(held_out_plot(summary), os.path.join(out, "held_out_evaluation.png"), dpi=110)
 
 
-def held_out_caption(evaluation: dict) -> str:
+def held_out_caption(evaluation: dict, trials: int | None = None) -> str:
     """The held-out figure's title: what the dashed lines and the squares are, or that
-    there are none (``--eval-every 0`` said "every 0 trials")."""
+    there are none (``--eval-every 0`` said "every 0 trials", and an interval longer than
+    the run's ``trials`` "every 1,000 trials" with no evaluation drawn)."""
     every, final = evaluation.get("every", 0), evaluation.get("final_attempts_per_goal", 0)
-    parts = [f"dashed: {evaluation.get('attempts_per_goal', '?')} attempts per goal every "
-             f"{every:,} trials" if every else "no periodic evaluation (--eval-every 0)",
+    periodic = (f"dashed: {evaluation.get('attempts_per_goal', '?')} attempts per goal every "
+                f"{every:,} trials")
+    if not every:
+        periodic = "no periodic evaluation (--eval-every 0)"
+    elif trials is not None and every > trials:
+        periodic = f"no periodic evaluation (every {every:,} trials, the run {trials:,})"
+    parts = [periodic,
              f"square: the final agent, {final:,} attempts per goal, with its 95% interval"
              if final else "no final evaluation (--final-eval-trials 0)"]
     return f"Held-out evaluation ({'; '.join(parts)}) over training performance (faint)"
@@ -253,7 +264,7 @@ def held_out_plot(summary: dict):
                             fmt="s", ms=5, color=GOAL_COLOURS[t], capsize=3,
                             label=None if held else name)
     _finish_panels(axes, systems, "success")
-    _suptitle(fig, held_out_caption(summary.get("evaluation", {})), fontsize=9)
+    _suptitle(fig, held_out_caption(summary.get("evaluation", {}), summary["trials"]), fontsize=9)
     return fig
 
 
@@ -333,26 +344,52 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m harness.plots", description=main.__doc__)
     parser.add_argument("what", choices=["scene", "results"])
     parser.add_argument("folder", nargs="?", help="with 'results': a folder of run_paper.py")
-    parser.add_argument("--scene", default=MAIN_SCENE, choices=sorted(SCENES))
-    parser.add_argument("--out", default="docs", help="with 'scene': where the pictures go")
+    parser.add_argument("--scene", choices=sorted(SCENES),
+                        help=f"with 'scene': the scene drawn (default {MAIN_SCENE})")
+    parser.add_argument("--out", help="where the pictures go (with 'scene', default docs; "
+                        "with 'results', default the folder itself)")
     args = parser.parse_args(argv)
+    problem = (out_folder_problem(args.out) if args.out else None) or (
+        results_problem(args.folder) if args.what == "results" else None)
+    if args.what == "results" and not problem and args.scene:
+        held = Experiment.load(args.folder).scene
+        if args.scene != held:
+            problem = (f"--scene {args.scene}: {args.folder} is a run of the {held} scene (its "
+                       "experiment.json); 'results' draws the folder's own scene")
+    if args.what == "scene" and args.folder:
+        problem = f"'scene' takes no folder (got {args.folder}); write --out DIR"
+    if problem:
+        print(f"harness.plots: error: {problem}", file=sys.stderr)
+        return 2
     if args.what == "scene":
-        paths = scene_figures(args.out, Scene(SceneConfig.preset(args.scene)), args.scene)
+        scene = args.scene or MAIN_SCENE
+        paths = scene_figures(args.out or "docs", Scene(SceneConfig.preset(scene)), scene)
     else:
-        problem = results_problem(args.folder)
-        if problem:
-            print(f"harness.plots: error: {problem}", file=sys.stderr)
-            return 2
-        paths = write_outputs(args.folder, Experiment.load(args.folder))
+        paths = write_outputs(args.folder, Experiment.load(args.folder), dest=args.out)
     for path in paths:
         print(path)
     return 0
+
+
+def out_folder_problem(out: str) -> str | None:
+    """Why the pictures cannot go into the folder ``out`` (None if they can: it is one, or
+    can be made)."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        return f"--out {out} is a file, not a folder"
+    parent = os.path.dirname(os.path.abspath(out))
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        return f"--out {out}: {parent} is a file, not a folder"
+    return None
 
 
 def results_problem(folder: str | None) -> str | None:
     """Why ``folder`` cannot be reported on (None if it can)."""
     if not folder:
         return "'results' needs a folder written by run_paper.py"
+    if not os.path.isdir(folder):
+        return f"{folder} is not a folder (a results folder of run_paper.py)"
     if not os.path.exists(ex.experiment_path(folder)):
         return f"{folder} holds no experiment.json"
     try:
