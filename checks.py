@@ -22,7 +22,12 @@ def is_number(value) -> bool:
 def brief(value, limit: int = 80) -> str:
     """``repr(value)``, cut to ``limit`` characters with its length said: what a message
     echoes of a value that may be huge (a 100,000-digit number, a whole config)."""
-    text = repr(value)
+    return cut(repr(value), limit)
+
+
+def cut(text: str, limit: int = 80) -> str:
+    """``text`` as a message echoes it: whole up to ``limit`` characters, else its start and
+    its length."""
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,} characters)"
 
 
@@ -124,3 +129,13 @@ def real_array(name: str, value, shape: tuple, meaning: str) -> np.ndarray:
         raise ValueError(f"{name} must be real numbers of shape {shape_text(shape)} "
                          f"({meaning}), got {words[kind]}: {value!r}")
     return array(name, value, shape, meaning)
+
+
+def numba_threads_problem(environ) -> str | None:
+    """What is wrong with ``NUMBA_NUM_THREADS`` in ``environ`` (None: unset, or a positive
+    integer), said before numba is imported, whose import raises on it with no name."""
+    value = environ.get("NUMBA_NUM_THREADS")
+    if value is None or (value.strip().isdigit() and int(value) > 0):
+        return None
+    return (f"NUMBA_NUM_THREADS={value!r}: numba's thread count must be a positive integer "
+            "(unset it for one per core)")

@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 
+import checks as check
 from cgrail import SYSTEMS, Config
 from harness import analysis
 from harness import experiment as ex
@@ -761,6 +762,7 @@ def parse_override(text: str) -> tuple:
     refuses what it does not allow), a name as written, a tuple as a Python literal."""
     key, sep, value = text.partition("=")
     key, value = key.strip(), value.strip()
+    text = check.cut(text)                 # as the messages echo it (a 100,000-digit value)
     if not sep or not key or not value:
         raise UsageError(f"--set {text!r}: expected FIELD=VALUE")
     owner, _, name = key.rpartition(".")
@@ -772,8 +774,8 @@ def parse_override(text: str) -> tuple:
     if kind is Config and name == "system":
         raise UsageError(f"--set {text!r}: a run's systems are chosen with --systems")
     if name not in defaults:
-        raise UsageError(f"--set {text!r}: no field {name!r} in {kind.__name__}")
-    return key, parse_value(f"--set {key}={value}", name, defaults[name], value)
+        raise UsageError(f"--set {text!r}: no field {check.brief(name)} in {kind.__name__}")
+    return key, parse_value(f"--set {check.cut(f'{key}={value}')}", name, defaults[name], value)
 
 
 def parse_value(where: str, name: str, default, text: str):
@@ -785,7 +787,8 @@ def parse_value(where: str, name: str, default, text: str):
         return SWITCH_WORDS[text.lower()]
     if isinstance(default, (int, float)):
         try:
-            return int(text) if text.lstrip("+-").isdigit() else float(text)
+            # past Python's 4,300 digits an int is refused: read as a float, out of range
+            return int(text) if text.lstrip("+-").isdigit() and len(text) < 4300 else float(text)
         except ValueError:
             raise UsageError(f"{where}: {name} takes a number (such as 3, 0.25, 1e-3, inf "
                              "or nan)") from None
@@ -793,7 +796,7 @@ def parse_value(where: str, name: str, default, text: str):
         return text
     try:
         return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+    except (ValueError, SyntaxError, RecursionError, MemoryError):
         raise UsageError(f"{where}: {name} takes a Python {type(default).__name__} "
                          "literal") from None
 

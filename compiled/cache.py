@@ -18,8 +18,13 @@ import os
 import pickle
 import sys
 
-import numba
-from numba.core import caching
+import checks
+
+if checks.numba_threads_problem(os.environ):     # numba's own import raises on it, unnamed
+    raise ImportError(checks.numba_threads_problem(os.environ))
+
+import numba  # noqa: E402  (after the check)
+from numba.core import caching  # noqa: E402
 
 PACKAGE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(PACKAGE)

@@ -39,11 +39,43 @@ def check_inputs(root: Path = ROOT) -> None:
         raise SystemExit(2)
 
 
+ENGINES = ("compiled", "plain")
+
+
+def environment_problem(environ=os.environ) -> str | None:
+    """What is wrong with the tutorial's environment variables (None: nothing):
+    TUTORIAL_ENGINE, one of the two engines; TUTORIAL_FIGURES, a folder (or one to make);
+    NUMBA_NUM_THREADS, a positive integer."""
+    engine = environ.get("TUTORIAL_ENGINE")
+    if engine is not None and engine not in ENGINES:
+        return f"TUTORIAL_ENGINE={engine!r}: the engine is one of {', '.join(ENGINES)}"
+    figures = environ.get("TUTORIAL_FIGURES")
+    if figures:
+        path = Path(figures)
+        while not path.exists() and path != path.parent:
+            path = path.parent
+        if not path.is_dir():
+            return (f"TUTORIAL_FIGURES={figures!r}: {path} is a file, not a folder (the "
+                    "figures' folder, made if it is missing)")
+    import checks                 # the repository's: no numba, nothing else imported
+    return checks.numba_threads_problem(environ)
+
+
+def check_environment() -> None:
+    """Stop with one line on stderr and exit status 2 if an environment variable the
+    tutorial reads cannot be used."""
+    problem = environment_problem()
+    if problem:
+        print(f"docs/tutorial.py: {problem}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 check_inputs()                   # before anything is computed or written
+sys.path.insert(0, str(ROOT))
+check_environment()
 
 import matplotlib  # noqa: E402  (after the check)
 
-sys.path.insert(0, str(ROOT))
 matplotlib.use("Agg")            # figures are files first; the notebook shows the saved file
 
 import matplotlib.pyplot as plt  # noqa: E402  (after choosing the backend)

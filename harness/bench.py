@@ -502,8 +502,27 @@ def main(argv=None) -> int:
         measured_wall = account(args.account, per_step)
         print_parts(f"\n== measured: {args.account} ({measured_wall['runs']} runs on "
                     f"{measured_wall['cores']} cores, from its timing.json files)", measured_wall)
-        print(f"projection / measured: {projected['wall_s'] / measured_wall['wall_s']:.3f}")
+        differs = protocol_difference(args.account)
+        if differs:
+            print(f"projection / measured: none: {args.account} is not a protocol run "
+                  f"({differs}); the protocol's projection compares only with its own time")
+        else:
+            print(f"projection / measured: {projected['wall_s'] / measured_wall['wall_s']:.3f}")
     return 0
+
+
+def protocol_difference(folder: str) -> str | None:
+    """How the experiment of ``folder`` differs from the paper's protocol, in words (None:
+    it is the protocol), the projection's only match: "300 trials, not 50,000; ..."."""
+    exp = ex.Experiment.load(folder)
+    p = PAPER_PROTOCOL
+    held = {"systems": tuple(exp.systems), "seeds": len(exp.seeds), "trials": exp.trials,
+            "eval_every": exp.eval_every, "eval_trials": exp.eval_trials,
+            "final_eval_trials": exp.final_eval_trials}
+    words = [f"{name.replace('_', ' ')} {value if name != 'systems' else ','.join(value)}, "
+             f"not {p[name] if name != 'systems' else ','.join(p[name])}"
+             for name, value in held.items() if value != p[name]]
+    return "; ".join(words) or None
 
 
 if __name__ == "__main__":

@@ -505,10 +505,15 @@ def verify_checkpoint(out: str, exp: Experiment, system: str, seed: int, final: 
     otherwise (CheckpointError for a checkpoint that is no run's state)."""
     state = load_checkpoint(out, system, seed)
     agent = state["agent"]
-    held = {"trial": agent.trial, "log_sha256": hashlib.sha256(log_text(state["log"])).hexdigest(),
+    if agent.trial != exp.trials:             # the number is experiment.json's, not final.json's
+        raise ResultsError(f"{run_name(out, system, seed)}: checkpoint.pkl's agent is at trial "
+                           f"{agent.trial:,}, where experiment.json's runs end at trial "
+                           f"{exp.trials:,}: experiment.json was edited since the run (restore "
+                           "it), or the checkpoint is another run's (delete it and rebuild it "
+                           f"with python run_paper.py --regenerate {out})")
+    held = {"log_sha256": hashlib.sha256(log_text(state["log"])).hexdigest(),
             "goals": goal_summaries(agent)}
-    wanted = {"trial": exp.trials, "log_sha256": final.get("log_sha256"),
-              "goals": final.get("goals")}
+    wanted = {"log_sha256": final.get("log_sha256"), "goals": final.get("goals")}
     found = first_difference(held, wanted)
     if found:
         raise ResultsError(f"{run_name(out, system, seed)}: checkpoint.pkl is not the final "
@@ -713,9 +718,7 @@ def prepare(out: str, exp: Experiment) -> None:
             changed = sorted(k for k in set(held) | set(wanted) if held.get(k) != wanted.get(k))
             raise ResultsError(f"{out} holds a different experiment (differs in: "
                                f"{', '.join(changed)}); choose another --out"
-                               + ("" if "code" not in changed else
-                                  f" (to rebuild its logs and checkpoints, each checked against its "
-                                  f"final.json: run_paper.py --regenerate {out})"))
+                               + ("" if "code" not in changed else code_differs_advice(out, held)))
         _check_writable(out)
         return
     if os.path.isdir(out) and os.listdir(out):
@@ -730,6 +733,23 @@ def prepare(out: str, exp: Experiment) -> None:
     except OSError as exc:
         raise ResultsError(f"cannot create {out}: {exc.strerror or exc}") from None
     write_json(path, wanted)
+
+
+def code_differs_advice(out: str, held: dict) -> str:
+    """What to do with a folder computed by other code: --regenerate rebuilds finished runs
+    (each checked against its final.json); an unfinished run only the code that started it
+    can finish (--regenerate refuses it)."""
+    try:
+        exp = Experiment.load(out)
+        unfinished = [f"{s} seed {k}" for s, k in exp.runs() if not run_finished(out, s, k)]
+    except (OSError, ValueError, KeyError, TypeError):
+        unfinished = []
+    if unfinished:
+        return (f" (its unfinished runs, {', '.join(unfinished[:4])}"
+                f"{', ...' if len(unfinished) > 4 else ''}, can be finished only by the code "
+                f"that started them, hash {held.get('code')}: --regenerate reruns finished runs only)")
+    return (f" (to rebuild its logs and checkpoints, each checked against its final.json: "
+            f"run_paper.py --regenerate {out})")
 
 
 def broken_link(path: str) -> str | None:
