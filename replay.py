@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import os
 import signal
 import sys
@@ -32,7 +33,7 @@ from harness import reachability
 from harness import replay_scenes as rs
 from harness.replay_scenes import ReplayedTrial
 from harness.experiment import CheckpointError, ResultsError, held_out_trials, load_agent
-from scene import N_OBSTACLES, N_TARGETS, Scene
+from scene import FIRST_OBSTACLE_ID, N_OBSTACLES, N_TARGETS, NO_CONTACT, Scene
 
 FPS = int(round(1 / kin.DT))
 PAUSE_FRAMES = 10          # still frames after each trial
@@ -40,10 +41,25 @@ STRIDE = 1                 # key every step: between keys the viewer interpolate
                            # placement on its own, and every second step left them up to 7 mm
                            # off the chain (issue 35); the resting arm is keyed once per trial
 CAMERA_OFFSET = (0.32, 0.0, 0.62)   # from the targets' centre, m: behind the head, above it
-COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46, "chain": 0x202020,
-           "scoop": 0xF0C814}
+COLOURS = {"target": 0xD22828, "on": 0x28BE3C, "obstacle": 0x966E46, "hit": 0xC828B4,
+           "chain": 0x202020, "scoop": 0xF0C814}
+TIMEOUT_SPEED = 5          # a time-out (700 steps, 35 s at 20 frames/s) plays this much faster
+COLOUR_KEY = ("red: the targets; green: the target touched; brown: the boxes present; "
+              "magenta: the box hit")
 HIDDEN_PARTS = ("head_0",)  # the robot's head, in front of the camera once drawn upright
 LINK_RADIUS = 0.007        # m: the reaching arm's chain, drawn over the robot's meshes
+
+
+def shown(trial: ReplayedTrial) -> ReplayedTrial:
+    """The trial as the replay plays it: a time-out (no contact) every
+    :data:`TIMEOUT_SPEED`-th step (its last included), and said so; any other as it is."""
+    q = trial.q_trajectory
+    if trial.touched != NO_CONTACT or len(q) <= 2 * TIMEOUT_SPEED:
+        return trial
+    faster = np.concatenate([q[:-1:TIMEOUT_SPEED], q[-1:]])
+    note = f"time-out of {len(q) - 1} steps, played {TIMEOUT_SPEED}x faster"
+    return dataclasses.replace(trial, q_trajectory=faster,
+                               note="; ".join(p for p in (trial.note, note) if p))
 
 
 def replay_trials(agent, rng: np.random.Generator, trials_per_goal: int) -> list[ReplayedTrial]:
@@ -211,6 +227,11 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
                 node = group[f"obstacle_{k}"]
                 node.set_object(g.Box(scene.box_hi[k] - scene.box_lo[k]), material["obstacle"])
                 node.set_transform(tf.translation_matrix(0.5 * (scene.box_lo[k] + scene.box_hi[k])))
+        if trial.touched >= FIRST_OBSTACLE_ID:       # the box hit, over it from the hit on
+            k = trial.touched - FIRST_OBSTACLE_ID
+            hit = group["hit"]
+            hit.set_object(g.Box((scene.box_hi[k] - scene.box_lo[k]) * 1.04), material["hit"])
+            hit.set_transform(tf.translation_matrix(0.5 * (scene.box_lo[k] + scene.box_hi[k])))
         starts.append(frame)
         frame += len(trial.q_trajectory) + PAUSE_FRAMES
     total = frame
@@ -223,10 +244,12 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
         for f, visible in ((0, i == 0), (starts[i], True), (min(end, total - 1), i == len(trials) - 1)):
             with anim.at_frame(group, f) as fr:
                 fr.set_property("visible", "boolean", bool(visible))
-        if 0 <= trial.touched < N_TARGETS:
+        marker = ("switched_on" if 0 <= trial.touched < N_TARGETS else
+                  "hit" if trial.touched >= FIRST_OBSTACLE_ID else None)
+        if marker:
             touch = starts[i] + len(trial.q_trajectory) - 1
             for f, visible in ((0, False), (touch, True)):
-                with anim.at_frame(group["switched_on"], f) as fr:
+                with anim.at_frame(group[marker], f) as fr:
                     fr.set_property("visible", "boolean", visible)
         _key_trial(anim, viewer, viz, trial, starts[i], at_rest, scene)
     viz.display(kin.full_configuration(at_rest))
@@ -288,6 +311,7 @@ def replay_html(trials: list[ReplayedTrial], scene: Scene, header=(),
 
     import meshcat
     from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
+    trials = [shown(t) for t in trials]
     window = RecordingWindow()
     viewer = meshcat.Visualizer(window=window)
     with numbered_meshcat_ids():
@@ -307,15 +331,18 @@ def replay_html(trials: list[ReplayedTrial], scene: Scene, header=(),
                      + (f" <i>({html.escape(trial.note)})</i>" if trial.note else "") + "</li>")
         captions.append("\n".join(p for p in (trial.caption(), trial.note, trial.detail) if p))
         t += length
-    heading = "".join(f"<div>{html.escape(line)}</div>" for line in header)
+    heading = "".join(f"<div>{html.escape(line)}</div>" for line in (*header, COLOUR_KEY))
+    # The caption above the view and the legend below it, never over it: the scene stays
+    # clear at any window size (1280x720 and 960x540 were covered when they overlaid it).
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>body {{margin: 0; overflow: hidden}} #meshcat-pane {{width: 100vw; height: 100vh; overflow: hidden}}
-#legend {{position: absolute; left: 8px; bottom: 8px; right: 8px; background: rgba(255,255,255,.85);
-font: 15px sans-serif; padding: 4px 8px; max-height: 30vh; overflow: auto}}
+<style>body {{margin: 0; overflow: hidden; height: 100vh; display: flex; flex-direction: column}}
+#meshcat-pane {{flex: 1 1 auto; min-height: 0; position: relative; overflow: hidden}}
+#legend {{flex: 0 0 auto; position: relative; background: #f4f4f4; border-top: 1px solid #ccc;
+font: clamp(11px, 2.1vh, 15px) sans-serif; padding: 2px 8px; max-height: 24vh; overflow: auto}}
 #legend ol {{margin: 2px 0; padding-left: 2.2em}} #legend li.now {{background: #ffe680; font-weight: bold}}
-#caption {{position: absolute; left: 8px; top: 8px; right: 260px; font: bold 22px sans-serif;
-background: rgba(255,255,255,.85); padding: 4px 10px; white-space: pre-line}}</style></head>
+#caption {{flex: 0 0 auto; order: -1; font: bold clamp(13px, 3vh, 22px) sans-serif; background: #fff;
+border-bottom: 1px solid #ccc; padding: 3px 10px; white-space: pre-line; min-height: 2.4em}}</style></head>
 <body><div id="meshcat-pane"></div>
 <div id="caption"></div>
 <div id="legend" data-frames="{total}" data-now="-1" data-frame="-1"><b>{html.escape(title)} ({len(trials)} trials, {FPS} frames/s)</b>{heading}
@@ -336,11 +363,15 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
   // A trial's line, clicked, plays from that trial; #trial=N in the address opens there.
   // Each node's clip plays once and holds its last key, so the time is the latest clip's
   // (as meshcat's own time slider reads it), and a seek restarts every clip there.
+  // The player's clock is restarted too: once the clips have ended it is stopped, and a
+  // seek that only set the time froze the view on the last trial under the new caption.
+  var last = -1;
   function seek(i) {{
+    viewer.animator.play();
     viewer.animator.actions.forEach(function (a) {{
       a.reset(); a.play(); a.time = Math.min(starts[i] / fps, a.getClip().duration); }});
     viewer.animator.mixer.update(0);
-    viewer.animator.playing = true;
+    last = -1;
   }}
   items.forEach(function (li, i) {{ li.style.cursor = "pointer"; li.onclick = function () {{ seek(i); }}; }});
   var asked = /trial=(\\d+)/.exec(window.location.hash), pending = -1;
@@ -350,6 +381,11 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
     if (pending >= 0 && actions.length) {{ seek(pending); pending = -1; }}
     var time = actions.reduce(function (t, a) {{ return Math.max(t, a.time); }}, 0);
     var frame = Math.floor(time * fps + 1e-6), now = 0;
+    // At the end meshcat's player stops and sets every clip's time to 0, the view left on
+    // the last frame: the mark stays on the last frame seen, not trial 0.
+    var ended = actions.length > 0 && !viewer.animator.playing && time === 0 && last > 0;
+    if (ended) frame = last; else last = frame;
+    legend.dataset.ended = ended ? "1" : "0";
     while (now + 1 < starts.length && starts[now + 1] <= frame) now++;
     legend.dataset.frame = frame;
     if (now !== shown) {{
@@ -409,10 +445,17 @@ def verified_agent(folder: str, system: str, seed: int):
     return load_agent(folder, system, seed)
 
 
-# How every replay of this file begins: what --overwrite may replace.
-REPLAY_MARK = b'<title>C-GRAIL replay</title>'
-# Each trial adds 0.3-1 MB to the HTML (its frames' poses); 20 per goal is a file of up to
-# 60 MB that a browser still plays. 10^9 grew to 7.3 GB in 10 minutes, silently.
+# What every replay of this tool holds, whatever its title (the system's, a comparison's,
+# the stages'): its first bytes, and its legend within its first REPLAY_HEAD_BYTES. Only
+# such a file is ever replaced (--overwrite).
+REPLAY_MARKS = (b'<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>',
+                b'<div id="legend" data-frames="')
+REPLAY_HEAD_BYTES = 4096
+# Each frame adds about KB_PER_FRAME kB to the HTML (its poses; measured 0.727 from the
+# sizes of 3 and 12 trials' replays): a trial one frame a step and PAUSE_FRAMES more, 20-70
+# kB for a reach of 20-90 steps, about 110 kB for a time-out played faster, at most 0.5 MB
+# (a contact at the last step). 10^9 trials per goal grew to 7.3 GB in 10 minutes, silently.
+KB_PER_FRAME = 0.73
 MAX_TRIALS_PER_GOAL = 20
 LIVE_LIMIT = 10.0          # s for the live viewer's meshcat server to answer
 
@@ -425,7 +468,7 @@ def replay_problem(path: str, held: bytes | None) -> str | None:
         return "it is a symlink; give the file itself"
     if held is None:
         return "it is not a regular file"
-    if REPLAY_MARK not in held[:200]:
+    if not held.startswith(REPLAY_MARKS[0]) or REPLAY_MARKS[1] not in held[:REPLAY_HEAD_BYTES]:
         return "its content is not this tool's HTML"
     return None
 
@@ -442,7 +485,7 @@ def out_problem(out: str) -> str | None:
         held = None
         if os.path.isfile(out) and not os.path.islink(out):
             with open(out, "rb") as f:
-                held = f.read(200)
+                held = f.read(REPLAY_HEAD_BYTES)
         problem = replay_problem(out, held)
         if problem:
             return f"{out} is not a replay of replay.py ({problem}): not replaced, even with --overwrite"
@@ -502,7 +545,7 @@ def live(agent, trials: list, limit: float = LIVE_LIMIT) -> int:
             viewer = run_paper.within(limit, lambda: live_viewer(limit), "--live",
                                       "the meshcat server it starts on 127.0.0.1 (is the "
                                       "loopback network up?) did not answer")
-            build_scene(viewer, agent.scene, trials)
+            build_scene(viewer, agent.scene, [shown(t) for t in trials])
         except run_paper.Stopped as stop:
             return say(f"stopped by {signal.Signals(stop.signum).name} before the viewer was "
                        "ready", 128 + stop.signum)
@@ -557,7 +600,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if not 1 <= args.trials_per_goal <= MAX_TRIALS_PER_GOAL:
         return say(f"error: --trials-per-goal must be 1 to {MAX_TRIALS_PER_GOAL} (each trial "
-                   f"adds 0.3-1 MB to the HTML), got {args.trials_per_goal:,}", 2)
+                   f"adds {KB_PER_FRAME} kB a frame to the HTML, 20-70 kB for a reach, at most 0.5 MB), got "
+                   f"{args.trials_per_goal:,}", 2)
     if args.replay_seed < 0:
         return say(f"error: --replay-seed must be 0 or more (numpy's seeds are), got "
                    f"{args.replay_seed}", 2)
@@ -590,8 +634,13 @@ def main(argv=None) -> int:
             return live(agent, trials)
         except run_paper.UsageError as exc:
             return say(f"error: {exc}", 2)
+    name = rs.system_name(args.system)
+    title = f"{name} seed {args.seed}: the final agent"
+    header = [f"{name}: the final agent of seed {args.seed}, {args.trials_per_goal} held-out "
+              "trials per goal (learning off, contexts drawn at random)"]
     try:
-        done = write_replay(out, replay_html(trials, agent.scene), overwrite=args.overwrite)
+        done = write_replay(out, replay_html(trials, agent.scene, header, title),
+                            overwrite=args.overwrite)
     except ResultsError as exc:
         return say(f"error: {exc}", 2)
     print(f"{out}: {len(trials)} trials, {os.path.getsize(out) / 1e6:.1f} MB, {done}")

@@ -507,7 +507,8 @@ def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_repl
     assert [stage for stage, _ in labels][-2:] == ["C-GRAIL; after 102 trials", "C-GRAIL; after 150 trials"]
     assert "(before the split at trial 103: the parent context&#x27;s expert" in text
     assert "(after the split at trial 103: the new context&#x27;s expert" in text
-    committed = replay.REPLAY_MARK.decode() + " an older replay someone committed"
+    committed = (replay.REPLAY_MARKS[0].decode() + "an older replay someone committed</title>"
+                 + replay.REPLAY_MARKS[1].decode())
     default.write_text(committed)
     assert replay.main([str(folder), "--at", "60,150", "--split", "1", "--trials-per-goal", "1"]) == 2
     assert "exists and this replay differs" in capsys.readouterr().err
