@@ -382,9 +382,9 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
     var time = actions.reduce(function (t, a) {{ return Math.max(t, a.time); }}, 0);
     var frame = Math.floor(time * fps + 1e-6), now = 0;
     // At the end meshcat's player stops and sets every clip's time to 0, the view left on
-    // the last frame: the mark stays on the last frame seen, not trial 0.
+    // the last frame: the mark stays there, on the last trial, not trial 0.
     var ended = actions.length > 0 && !viewer.animator.playing && time === 0 && last > 0;
-    if (ended) frame = last; else last = frame;
+    if (ended) frame = +legend.dataset.frames - 1; else last = frame;
     legend.dataset.ended = ended ? "1" : "0";
     while (now + 1 < starts.length && starts[now + 1] <= frame) now++;
     legend.dataset.frame = frame;

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import replay
+from scene import FIRST_OBSTACLE_ID, Scene
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -55,7 +56,7 @@ def test_html_is_self_contained_with_one_track_per_trial_and_all_frames(replay_f
     trial_tracks = [a for a in clips if re.search(r"/trials/trial_\d+$", a["path"])
                     and any(t["name"] == ".visible" for t in a["clip"]["tracks"])]
     assert len(trial_tracks) == len(trials)
-    frames = sum(len(t.q_trajectory) + replay.PAUSE_FRAMES for t in trials)
+    frames = sum(len(replay.shown(t).q_trajectory) + replay.PAUSE_FRAMES for t in trials)
     assert f'data-frames="{frames}"' in text
     last_key = max(k["time"] for a in clips for t in a["clip"]["tracks"] for k in t["keys"])
     assert last_key == frames - 1
@@ -190,7 +191,8 @@ def test_the_replay_is_the_same_bytes_and_the_default_file_is_replaced_only_if_a
     assert default.read_bytes() == html.read_bytes()
     assert replay.main([str(folder)]) == 0
     assert "identical to the file there, left as it was" in capsys.readouterr().out
-    older = '<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>C-GRAIL replay</title>...'
+    older = ('<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>C-GRAIL replay</title>...'
+             '<div id="legend" data-frames="250" data-now="-1">...')
     default.write_text(older)                                   # an older replay
     assert replay.main([str(folder)]) == 2
     err = capsys.readouterr().err
@@ -371,6 +373,7 @@ def test_the_reaching_arms_meshes_sit_where_the_kinematics_puts_its_links(replay
 
     import kinematics as kin
     html, trials = replay_file
+    trials = [replay.shown(t) for t in trials]           # as played: a time-out faster
     total = sum(len(t.q_trajectory) + replay.PAUSE_FRAMES for t in trials)
     frames = sorted(set(np.linspace(0, total - 1, 23).astype(int).tolist()) | {1, 3, 5})
     sent = _sent_placements(html.read_text(), frames)
@@ -589,3 +592,97 @@ def test_chromium_plays_each_committed_replay_and_marks_the_trial_playing(kind, 
     assert red.sum() > 300 and blue.sum() > 300           # the targets and the robot drawn
     rows = np.nonzero(red)[0]
     assert rows.mean() < 0.5 * image.shape[0]             # the targets in front, up in view
+
+
+# -- the replay on a projector (issue 42 item 6) ------------------------------------------
+def _trial(touched, steps, arm=1):
+    from harness.replay_scenes import ReplayedTrial
+    home = np.array(Scene().home)
+    q = np.repeat(home[None], steps + 1, axis=0)
+    q[:, 0] += np.linspace(0.0, 0.3, steps + 1)
+    return ReplayedTrial(1, np.zeros(9, dtype=np.uint8), arm, "x", touched, q)
+
+
+def test_a_time_out_plays_faster_and_says_so():
+    """The stages replay spent 35.5 s of its 70.9 s on one time-out at 20 frames/s."""
+    from scene import NO_CONTACT
+    slow = _trial(NO_CONTACT, 700)
+    fast = replay.shown(slow)
+    assert len(fast.q_trajectory) == 700 // replay.TIMEOUT_SPEED + 1
+    np.testing.assert_array_equal(fast.q_trajectory[-1], slow.q_trajectory[-1])
+    assert fast.note == f"time-out of 700 steps, played {replay.TIMEOUT_SPEED}x faster"
+    reach = _trial(FIRST_OBSTACLE_ID, 700)
+    assert replay.shown(reach) is reach                    # a contact is shown step by step
+
+
+def test_the_box_an_arm_hits_turns_magenta_from_the_hit_on():
+    """At goal 2 the only cue of a hit was the green sphere's absence."""
+    trial = _trial(FIRST_OBSTACLE_ID + 4, 30)
+    trial.phi[4] = 1
+    text = replay.replay_html([trial], Scene())
+    cmds = commands(text)
+    hit = [c for c in cmds if c["type"] == "set_object" and c["path"].endswith("/trial_0/hit")]
+    assert len(hit) == 1 and hit[0]["object"]["materials"][0]["color"] == replay.COLOURS["hit"]
+    tracks = [a for c in cmds if c["type"] == "set_animation" for a in c["animations"]
+              if a["path"].endswith("/trial_0/hit")]
+    keys = tracks[0]["clip"]["tracks"][0]["keys"]
+    assert [(k["time"], k["value"]) for k in keys] == [(0, False), (30, True)]
+    assert "magenta: the box hit" in text
+
+
+def test_the_final_agents_replay_is_titled_and_headed_by_its_system(replay_file, tmp_path):
+    """A Bandit replay was titled "C-GRAIL replay" and its legend never named the system."""
+    out = tmp_path / "r.html"
+    assert replay.main([str(replay_file[0].parent), "--trials-per-goal", "1", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "<title>C-GRAIL seed 0: the final agent</title>" in text
+    assert "C-GRAIL: the final agent of seed 0, 1 held-out trials per goal" in text
+    assert replay.out_problem(str(out)) is None
+
+
+@pytest.mark.parametrize("kind", sorted(COMMITTED))
+def test_a_committed_scene_replay_is_one_its_command_may_replace(kind):
+    """docs/replay.md's commands were refused in a fresh clone ("is not a replay of
+    replay.py"): the check expected the title "C-GRAIL replay"."""
+    assert replay.out_problem(COMMITTED[kind]) is None
+
+
+@pytest.mark.long(12)
+def test_the_scene_is_clear_the_end_stays_marked_and_a_click_after_it_plays(replay_file, tmp_path):
+    """At 960x540 the caption lies above the view and the legend below it; when the clips
+    end the last trial stays marked (meshcat's player had set their time to 0: trial 0);
+    a click on a legend line then plays that trial (the player's clock was left stopped)."""
+    import json
+    html, trials = replay_file
+    text = html.read_text()
+    times = _trial_times(text)
+    probe = """<script>
+function layout() { return JSON.stringify(["caption", "meshcat-pane", "legend"].map(function (id) {
+  var r = document.getElementById(id).getBoundingClientRect(); return [r.top, r.bottom]; })); }
+var legend = document.getElementById("legend"), moved = false, probe = setInterval(function () {
+  var actions = viewer.animator.actions;
+  if (!moved && actions.length && +legend.dataset.now === LAST) {
+    moved = true;                   // on to the clips' last frame: meshcat's own end follows
+    actions.forEach(function (a) { a.time = Math.max(a.time, a.getClip().duration - 0.01); });
+  }
+  if (legend.dataset.ended !== "1") return;
+  clearInterval(probe);
+  document.body.dataset.end = legend.dataset.now + "," + legend.dataset.frame;
+  document.body.dataset.layout = layout();
+  document.querySelectorAll("#legend li")[0].click();
+  var after = setInterval(function () {       // the player's clock, advanced as its frames do
+    viewer.animator.update();
+    var time = viewer.animator.actions.reduce(function (t, a) { return Math.max(t, a.time); }, 0);
+    document.body.dataset.after = viewer.animator.playing + "," + time;
+    if (time > 0) clearInterval(after); }, 100); }, 100);
+</script></body>""".replace("LAST", str(len(times) - 1))
+    page = tmp_path / "probe.html"
+    page.write_text(text.replace("</body>", probe))
+    dom = _chromium(f"{page}#trial={len(times) - 1}", 20000, size="960,540")
+    body = dict(re.findall(r'data-(\w+)="([^"]*)"', re.search(r"<body([^>]*)>", dom).group(1)))
+    now, frame = map(int, body["end"].split(","))           # when the player had ended
+    assert now == len(times) - 1 and frame == round(times[-1][1] * replay.FPS) - 1
+    (caption, pane, legend) = json.loads(body["layout"].replace("&quot;", '"'))
+    assert caption[1] <= pane[0] + 0.5 and pane[1] <= legend[0] + 0.5 and pane[1] - pane[0] > 200
+    playing, time = body["after"].split(",")                 # trial 0 plays from the click
+    assert playing == "true" and 0 < float(time) < times[0][1], body
