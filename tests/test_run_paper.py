@@ -1,5 +1,6 @@
 """The experiment harness: bad input, outputs, checkpoints, kill-and-resume, dask."""
 import dataclasses
+import functools
 import glob
 import gzip
 import json
@@ -961,3 +962,189 @@ def test_ctrl_c_of_a_run_computed_by_the_main_itself_in_its_final_evaluation(tmp
                           "its final evaluation at ") and err.count("\n") == 1, err
     assert "held-out attempts (0 of 1 runs finished)" in err and "Fatal Python error" not in err
     assert experiment.load_checkpoint(out, "c_grail", 0)["agent"].trial == 40
+
+
+# --------------------------------------------------------------------------- doors of issue 42
+ONE_RUN = ["--systems", "c_grail", "--seeds", "1", "--trials", "40", "--checkpoint-every", "40",
+           "--eval-every", "0", "--final-eval-trials", "2", "--jobs", "1", "--no-progress",
+           "--no-figures"]
+
+
+@pytest.mark.parametrize("script", ["run_paper.py", "replay.py"])
+def test_help_to_an_unwritable_or_closed_stdout_exits_2_naming_it(script):
+    """--help > /dev/full exited 0 with the help lost; with stdout closed (>&-) the results
+    were written, then AttributeError: 'NoneType' object has no attribute 'flush'."""
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([sys.executable, os.path.join(ROOT, script), "--help"], cwd=ROOT,
+                              stdout=full, stderr=subprocess.PIPE, text=True, timeout=120)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert done.stderr.strip() == (f"{script}: error: stdout cannot be written (No space left on "
+                                   "device): the command's report is lost; the files it wrote are kept")
+    done = subprocess.run([sys.executable, os.path.join(ROOT, script), "--help"], cwd=ROOT,
+                          stderr=subprocess.PIPE, text=True, timeout=120,
+                          preexec_fn=lambda: os.close(1))
+    assert done.returncode == 2 and done.stderr.startswith(f"{script}: error: stdout is closed (>&-)")
+
+
+@pytest.mark.long(5)
+def test_a_run_whose_stdout_is_full_writes_its_results_then_exits_2(tmp_path):
+    """> /dev/full: results written, then OSError: [Errno 28] from the last print."""
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([sys.executable, os.path.join(ROOT, "run_paper.py"), *ONE_RUN,
+                               "--out", str(tmp_path / "res")], cwd=ROOT, stdout=full,
+                              stderr=subprocess.PIPE, text=True, timeout=600)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert "stdout cannot be written (No space left on device)" in done.stderr
+    assert experiment.run_finished(str(tmp_path / "res"), "c_grail", 0)
+
+
+@pytest.mark.parametrize("name", ["final.json", "experiment.json"])
+def test_a_json_file_nested_past_pythons_reader_is_named_not_a_recursion_error(
+        finished_folder, tmp_path, capsys, name):
+    """100,000 nested [ gave RecursionError in replay.py, run_paper.py --out and --regenerate."""
+    import replay
+    out = copy_of_folder(finished_folder, tmp_path / "res")
+    path = (experiment.final_path(out, "c_grail", 0) if name == "final.json"
+            else experiment.experiment_path(out))
+    with open(path, "w") as f:
+        f.write("[" * 100_000)
+    for call in (lambda: replay.main([out, "--out", str(tmp_path / "r.html")]),
+                 lambda: run_paper.main([*FINISHED, "--out", out]),
+                 lambda: run_paper.main(["--regenerate", out, "--no-progress"])):
+        assert call() == 2
+        err = capsys.readouterr().err
+        assert "nested deeper than any JSON file of run_paper.py" in err and path in err, err
+
+
+def test_negative_seeds_are_refused_by_name(finished_folder, tmp_path, capsys):
+    """replay.py --replay-seed -1, harness.diagnosis paths --seed -1 and harness.engine_check
+    --seed -1 gave numpy's "expected non-negative integer"."""
+    import replay
+    from harness import diagnosis, engine_check
+    assert replay.main([finished_folder, "--replay-seed", "-1", "--out", str(tmp_path / "r.html")]) == 2
+    assert "--replay-seed must be 0 or more (numpy's seeds are), got -1" in capsys.readouterr().err
+    assert diagnosis.main(["paths", "--seed", "-1", "--out", str(tmp_path / "p.png")]) == 2
+    assert "--seed must be 0 or more (numpy's seeds are), got -1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        engine_check.main(["--seed", "-1", "--trials", "1"])
+    assert stop.value.code == 2
+    assert "--seed must be 0 or more (numpy's seeds are), got -1" in capsys.readouterr().err
+
+
+def _unfinished(folder, to):
+    out = copy_of_folder(folder, to)
+    os.remove(experiment.final_path(out, "c_grail", 1))
+    return out
+
+
+@pytest.mark.parametrize("args, says", [
+    (["runs", "/nonexistent"], "/nonexistent is not a folder (a results folder of run_paper.py)"),
+    (["runs", os.path.join(ROOT, "results", "sealed")], "rebuild them with python run_paper.py --regenerate"),
+    (["runs", "@U"], "unfinished runs in @U: c_grail-seed1; run the same run_paper.py command again"),
+    (["runs", "@F", "--system", "nonsense"], "--system nonsense: @F holds c_grail"),
+    (["figure", "/nonexistent", "--out", "@T/x.png"], "/nonexistent is not a folder"),
+    (["figure", "@F", "--out", "@T/x.png"], "@F holds no summary.json (a finished results "
+                                                    "folder has one; write it with python -m harness.plots results @F)"),
+    (["figure", "@F", "--out", "/nonexistent/dir/x.png"], "--out /nonexistent/dir/x.png: the folder /nonexistent/dir does not exist"),
+    (["capacity", "--attempts", "-3"], "--attempts must be a positive count, got -3"),
+    (["capacity", "--attempts", "0"], "--attempts must be a positive count, got 0"),
+    (["capacity", "--seeds", "0"], "--seeds must be a positive count, got 0"),
+], ids=["runs-missing", "runs-committed-without-logs", "runs-unfinished", "runs-system", "figure-missing",
+        "figure-no-summary", "figure-out-folder-missing", "attempts=-3", "attempts=0", "seeds=0"])
+def test_diagnosis_names_what_is_wrong_before_computing(finished_folder, tmp_path, capsys, args, says):
+    """Each gave a traceback, computed first and failed at the write (figure --out), or
+    printed nan% or an empty table with exit 0."""
+    from harness import diagnosis
+    names = {"@F": finished_folder, "@T": str(tmp_path)}
+    if "@U" in args:
+        names["@U"] = _unfinished(finished_folder, tmp_path / "u")
+    fill = lambda text: functools.reduce(lambda t, kv: t.replace(*kv), names.items(), text)  # noqa: E731
+    assert diagnosis.main([fill(a) for a in args]) == 2
+    err = capsys.readouterr().err
+    line, = err.strip().splitlines()
+    assert line.startswith(f"python -m harness.diagnosis {args[0]}: error: ") and fill(says) in line, line
+
+
+@pytest.mark.long(6)
+def test_plots_honour_out_and_refuse_what_they_cannot_honour(finished_folder, tmp_path, capsys):
+    """results F --out DIR rewrote the figures inside F and left DIR empty; --scene open was
+    ignored; scene --out FILE gave FileExistsError."""
+    import hashlib
+
+    from harness import plots
+    out = copy_of_folder(finished_folder, tmp_path / "res")
+
+    def digest():
+        return {p: hashlib.sha256(open(p, "rb").read()).hexdigest()
+                for p in glob.glob(os.path.join(out, "**"), recursive=True) if os.path.isfile(p)}
+    before = digest()
+    assert plots.main(["results", out, "--out", str(tmp_path / "figures")]) == 0
+    made = sorted(os.listdir(tmp_path / "figures"))
+    assert {"summary.json", "comparison.md", "fig3_performance.png", "held_out_evaluation.png"} <= set(made)
+    assert digest() == before                                  # the folder read, unchanged
+    capsys.readouterr()
+    assert plots.main(["results", out, "--scene", "open"]) == 2
+    assert f"--scene open: {out} is a run of the sealed scene" in capsys.readouterr().err
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    assert plots.main(["scene", "--out", str(a_file)]) == 2
+    assert f"--out {a_file} is a file, not a folder" in capsys.readouterr().err
+    assert digest() == before and a_file.read_text() == "x"
+
+
+def test_the_held_out_caption_says_no_evaluation_fell_within_a_short_run():
+    """--trials 300 --eval-every 1000: "20 attempts per goal every 1,000 trials", none drawn."""
+    from harness import plots
+    evaluation = {"every": 1000, "attempts_per_goal": 20, "final_attempts_per_goal": 20}
+    assert plots.held_out_caption(evaluation, 300).startswith(
+        "Held-out evaluation (no periodic evaluation (every 1,000 trials, the run 300); square:")
+    assert "20 attempts per goal every 1,000 trials" in plots.held_out_caption(evaluation, 5000)
+
+
+def test_bench_account_of_a_run_that_is_not_the_protocol_says_so(finished_folder):
+    """--account on a 300-trial folder printed "projection / measured: 352.773", the
+    protocol's projection over a tiny run's time."""
+    from harness import bench
+    differs = bench.protocol_difference(finished_folder)
+    assert "seeds 2, not 10" in differs and "trials 40, not 50000" in differs
+    assert bench.protocol_difference(os.path.join(ROOT, "results", "sealed")) is None
+
+
+def test_a_code_change_refusal_of_an_unfinished_run_does_not_offer_regenerate(finished_folder, tmp_path):
+    """The "code differs" refusal of an unfinished run suggested --regenerate, which refuses
+    unfinished runs."""
+    out = _unfinished(finished_folder, tmp_path / "res")
+    held = json.load(open(experiment.experiment_path(out)))
+    held["code"] = "0123456789abcdef"
+    json.dump(held, open(experiment.experiment_path(out), "w"))
+    _, exp = run_paper.experiment_from_args(run_paper.build_parser().parse_args(FINISHED))
+    with pytest.raises(experiment.ResultsError) as refused:
+        experiment.prepare(out, exp)
+    message = str(refused.value)
+    assert "its unfinished runs, c_grail seed 1, can be finished only by the code that started " \
+           "them, hash 0123456789abcdef" in message and f"--regenerate {out}" not in message
+
+
+def test_an_edited_experiment_json_trial_count_is_named_as_its_own(finished_folder, tmp_path):
+    """After experiment.json's trials were edited, the message said "trial: 40 (checkpoint) vs
+    80 (final.json)": final.json holds no trial count."""
+    out = copy_of_folder(finished_folder, tmp_path / "res")
+    held = json.load(open(experiment.experiment_path(out)))
+    held["trials"] = 80
+    json.dump(held, open(experiment.experiment_path(out), "w"))
+    with pytest.raises(experiment.ResultsError) as refused:
+        experiment.verify_finished_run(out, experiment.Experiment.load(out), "c_grail", 0)
+    message = str(refused.value)
+    assert "checkpoint.pkl's agent is at trial 40, where experiment.json's runs end at trial 80" \
+           in message and "(final.json)" not in message
+
+
+def test_a_huge_set_value_is_cut_in_the_message():
+    """A 100,000-digit --set value was echoed back whole."""
+    for text in ("transfer=" + "y" * 100_000, "scene.boxes=" + "(" * 100_000,
+                 "c_grail.x" + "y" * 100_000 + "=1"):
+        with pytest.raises(run_paper.UsageError) as refused:
+            run_paper.parse_override(text)
+        assert len(str(refused.value)) < 400 and "characters)" in str(refused.value)
+    with pytest.raises(ValueError, match="goal_tau must be a finite number > 0, got inf"):
+        Config(goal_tau=run_paper.parse_override("goal_tau=" + "1" * 100_000)[1])

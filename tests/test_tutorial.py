@@ -105,3 +105,21 @@ def test_a_missing_committed_file_is_named_in_one_line_before_anything_runs(tmp_
     first_code = next(line for line in (DOCS / "tutorial.py").read_text().splitlines()
                       if line and not line.startswith("#"))
     assert first_code.startswith("import tutorial_helpers"), first_code
+
+
+@pytest.mark.parametrize("env, says", [
+    ({"TUTORIAL_ENGINE": "bogus"}, "TUTORIAL_ENGINE='bogus': the engine is one of compiled, plain"),
+    ({"TUTORIAL_FIGURES": "A_FILE"}, "is a file, not a folder (the figures' folder"),
+    ({"NUMBA_NUM_THREADS": "0"}, "NUMBA_NUM_THREADS='0': numba's thread count must be a positive integer"),
+], ids=["engine=bogus", "figures=a-file", "numba-threads=0"])
+def test_the_tutorials_environment_is_checked_by_name_before_anything_runs(tmp_path, env, says):
+    """TUTORIAL_ENGINE=bogus ran the compiled engine with no word, TUTORIAL_FIGURES=<a file>
+    gave FileExistsError, NUMBA_NUM_THREADS=0 numba's error at import."""
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    env = {k: v.replace("A_FILE", str(a_file)) for k, v in env.items()}
+    done = helpers_in_a_subprocess("print('ran')", tmp_path, **env)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    line, = done.stderr.strip().splitlines()
+    assert line.startswith("docs/tutorial.py: ") and says in line, line
+    assert a_file.read_text() == "x"
