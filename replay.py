@@ -359,6 +359,9 @@ viewer.set_property(["Background"], "bottom_color", [0.85, 0.88, 0.92]);
 (function () {{
   var starts = {json.dumps(starts)}, captions = {json.dumps(captions)}, fps = {FPS};
   var legend = document.getElementById("legend"), caption = document.getElementById("caption");
+  // meshcat's controls, put at the page's top right, covered the caption: into the view's corner
+  var controls = document.querySelector("body > .dg.main");
+  if (controls) document.getElementById("meshcat-pane").appendChild(controls);
   var items = legend.querySelectorAll("li"), shown = -1;
   // A trial's line, clicked, plays from that trial; #trial=N in the address opens there.
   // Each node's clip plays once and holds its last key, so the time is the latest clip's
