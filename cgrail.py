@@ -406,17 +406,17 @@ class Agent:
     def __init__(self, config: Config | None = None, rng: np.random.Generator | None = None,
                  scene: Scene | None = None, engine: Engine = PLAIN):
         if config is not None and not isinstance(config, Config):
-            raise TypeError("config must be a cgrail.Config (Config.preset(system, **numbers) "
+            raise check.KindError("config must be a cgrail.Config (Config.preset(system, **numbers) "
                             f"for one of {SYSTEMS}), or None for C-GRAIL's, got {config!r}")
         if not isinstance(rng, np.random.Generator):
-            raise TypeError("rng must be the run's numpy.random.Generator (no global RNG), "
+            raise check.KindError("rng must be the run's numpy.random.Generator (no global RNG), "
                             f"got {rng!r}; make it with numpy.random.default_rng(seed)")
         if scene is not None and not isinstance(scene, Scene):
-            raise TypeError("scene must be a scene.Scene (a named one: "
+            raise check.KindError("scene must be a scene.Scene (a named one: "
                             "Scene(SceneConfig.preset('open'))), or None for the main scene, "
                             f"got {check.brief(scene)}")
         if not isinstance(engine, Engine):
-            raise TypeError(f"engine must be cgrail.PLAIN or compiled.ENGINE, got {engine!r}")
+            raise check.KindError(f"engine must be cgrail.PLAIN or compiled.ENGINE, got {engine!r}")
         self.config = Config() if config is None else config
         self.rng = rng
         self.scene = Scene() if scene is None else scene

@@ -14,6 +14,11 @@ import numbers
 import numpy as np
 
 
+class KindError(TypeError, ValueError):
+    """An argument of the wrong kind (a dict for a Config): a TypeError, and a ValueError as
+    every other refusal of bad input is, so that a caller catching those catches it too."""
+
+
 def is_number(value) -> bool:
     """A real number (int, float or numpy's), not a bool."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
