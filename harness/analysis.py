@@ -744,13 +744,14 @@ def short_run_note(summary: dict, out: str, results: str = os.path.join(ROOT, "r
             f"Bandit's on every goal only from trial {lead:,}; this run stopped at {summary['trials']:,}."]
 
 
-def folder_numbers(out: str) -> dict:
+def folder_numbers(out: str, runs_in: str | None = None) -> dict:
     """What a folder's reports are made of, read from its files: its summary.json, its
-    measures.json (or None) and, where ``<out>-paper-text`` holds C-GRAIL's run with our
-    three additions off, that folder's summary and measures (else None)."""
+    measures.json (or None) and, where ``<runs_in>-paper-text`` (``runs_in``: the folder of
+    the runs, default ``out``) holds C-GRAIL's run with our three additions off, that
+    folder's summary and measures (else None)."""
     def read(path):
         return ex.read_json(path) if os.path.exists(path) else None
-    variant = os.path.normpath(out) + PAPER_TEXT_SUFFIX
+    variant = os.path.normpath(runs_in or out) + PAPER_TEXT_SUFFIX
     return {"summary": ex.read_json(os.path.join(out, "summary.json")),
             "measures": read(os.path.join(out, MEASURES)),
             "variant": read(os.path.join(variant, "summary.json")),
@@ -871,26 +872,29 @@ def paper_text_name(folder: str) -> str:
             "of |Delta C| (`motivation_signal`), two more departures of docs/deviations.md")
 
 
-def write_numbers(out: str, exp: Experiment) -> tuple[dict, list[str]]:
+def write_numbers(out: str, exp: Experiment, dest: str | None = None) -> tuple[dict, list[str]]:
     """summary.json (:func:`summarise`, with the scene's name and ceilings), measures.json
-    (:func:`measures`) and comparison.md of a finished folder: (the summary, their paths)."""
+    (:func:`measures`) and comparison.md of a finished folder ``out``, written into ``dest``
+    (default ``out``): (the summary, their paths)."""
+    dest = dest or out
     found = measures_of_nothing(exp)
     summary = summarise(out, exp, lambda system, runs: found["systems"].__setitem__(
         system, system_measures(runs, exp.trials)))
     summary["scene"] = exp.scene
-    summary["ceilings"] = scene_ceilings(out, exp)
-    paths = [os.path.join(out, name) for name in ("summary.json", MEASURES, "comparison.md")]
+    summary["ceilings"] = scene_ceilings(out, exp, dest)
+    paths = [os.path.join(dest, name) for name in ("summary.json", MEASURES, "comparison.md")]
     ex.write_json(paths[0], summary)
     ex.write_json(paths[1], found)
-    ex.save_atomically(paths[2], lambda f: f.write(comparison_markdown(folder_numbers(out)).encode()))
+    ex.save_atomically(paths[2], lambda f: f.write(comparison_markdown(folder_numbers(dest, out)).encode()))
     return summary, paths
 
 
 
-def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
+def scene_ceilings(out: str, exp: Experiment, dest: str | None = None) -> list[dict]:
     """The scene's ceilings, kept in ``reachability.json`` beside the results: that file's
     when it holds this scene, else the committed store's (``reachability.scene_ceilings``),
-    computed only for a scene that nobody has analysed."""
+    computed only for a scene that nobody has analysed (and then kept in ``dest``, default
+    ``out``)."""
     path = os.path.join(out, "reachability.json")
     config = exp.scene_config()
     key = reachability.scene_key(config)
@@ -899,7 +903,7 @@ def scene_ceilings(out: str, exp: Experiment) -> list[dict]:
         if held and held["scene"] == key and held["grid_step"] == reachability.GRID_STEP:
             return held["ceilings"]
     found = reachability.scene_ceilings(config)
-    ex.write_json(path, {"scene": key, "grid_step": reachability.GRID_STEP, "ceilings": found})
+    ex.write_json(os.path.join(dest or out, "reachability.json"), {"scene": key, "grid_step": reachability.GRID_STEP, "ceilings": found})
     return found
 
 
