@@ -5,7 +5,8 @@ and ``<!-- end: NAME -->`` in README.md and docs/results.md, and the comparison.
 folder below, from their summary.json and measures.json alone; ``--check`` writes nothing
 and exits 1 naming each file that differs from what the folders give (a test runs it);
 ``--measure DIR`` writes DIR/measures.json from DIR's logs (a committed folder's after
-``run_paper.py --regenerate DIR``).
+``run_paper.py --regenerate DIR``). The run times the docs quote are blocks too, each a
+record of docs/timings.json that :mod:`harness.timing` wrote when it measured it.
 
 The main results are named once, by :data:`MAIN`: ``results/<MAIN>`` (the four systems,
 seeds 0-9), ``results/<MAIN>-paper-text`` (C-GRAIL with our three additions off) and
@@ -27,6 +28,7 @@ from harness import ROOT
 from harness import analysis as an
 from harness import experiment as ex
 from harness import reading_path as rp
+from harness import timing
 from scene import N_TARGETS
 
 MAIN = "sealed"                 # results/<MAIN>: the README's main results
@@ -294,6 +296,7 @@ def blocks(n: dict) -> dict:
         out["unseen-vs-tuning"] = unseen_against_tuning(n)
     if n["open"]:
         out["open-table"] = results_table(n["open"])
+    out.update({f"timing-{name}": [f"- {timing.quote(name)}"] for name in timing.read()})
     return {k: "\n".join(v) + "\n" for k, v in out.items()}
 
 

@@ -191,3 +191,40 @@ def test_a_main_folder_that_is_not_there_is_named_in_one_line(monkeypatch, capsy
     assert claims.main(["--check"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "results/no-such-scene holds no summary.json" in err
+
+
+def test_a_run_time_is_quoted_from_the_record_its_measurement_wrote(tmp_path, monkeypatch, capsys):
+    """Run times in the docs are blocks generated from docs/timings.json, each record written by
+    `python -m harness.timing record` as it measured the command; a failing command keeps none."""
+    import sys
+    from harness import timing
+    path = tmp_path / "timings.json"
+    monkeypatch.setattr(timing, "TIMINGS", str(path))
+    burn = "import time; t = time.process_time() + 0.3\nwhile time.process_time() < t: pass"
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "f").write_bytes(b"x" * 2_000_000)
+    assert timing.main(["record", "burn", "--note", "a test", "--cwd", str(tmp_path), "--size", "out",
+                        "--", sys.executable, "-c", burn]) == 0
+    record = timing.read(str(path))["burn"]
+    assert record["cpu_s"] >= 0.25 and record["wall_s"] >= record["cpu_s"] - 0.1, record
+    assert record["cores"] == os.cpu_count() and record["note"] == "a test"
+    said = timing.quote("burn", str(path))
+    assert said.startswith(f"{record['wall_s']:.0f} s wall, {record['cpu_s']:.0f} s of CPU") and "a test" in said
+    assert record["size_mb"] == 2.0 and "writing 2 MB" in said
+    assert timing.main(["record", "fails", "--", sys.executable, "-c", "raise SystemExit(3)"]) == 2
+    assert "exited 3; nothing kept" in capsys.readouterr().err
+    assert set(timing.read(str(path))) == {"burn"}
+    with pytest.raises(SystemExit, match="holds no record 'other'"):
+        timing.quote("other", str(path))
+
+
+def test_every_run_time_block_of_the_docs_has_its_record():
+    """A doc's timing-NAME block with no record in docs/timings.json is an unknown block
+    (harness.claims names it), so that a quoted time cannot outlive its measurement."""
+    from harness import timing
+    names = set()
+    for doc in claims.DOCS:
+        with open(os.path.join(ROOT, doc)) as f:
+            names |= {m.group("name") for m in claims.BLOCK.finditer(f.read())}
+    quoted = {n[len("timing-"):] for n in names if n.startswith("timing-")}
+    assert quoted and quoted <= set(timing.read())
