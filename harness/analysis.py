@@ -12,7 +12,6 @@ import os
 import sys
 
 import numpy as np
-from scipy import stats
 
 from cgrail import SYSTEM_TITLES
 from harness import ROOT
@@ -86,6 +85,7 @@ LEVEL_INTERVAL = 0.95      # its coverage
 def _interval(samples: tuple, statistic) -> tuple[float, float]:
     """The 95% percentile bootstrap interval of ``statistic`` over ``samples`` (each
     resampled on its own, 10,000 times, from one seeded Generator)."""
+    from scipy import stats      # here, not at import: 0.5 s that every run_paper.py process paid
     res = stats.bootstrap(samples, statistic, n_resamples=RESAMPLES,
                           confidence_level=LEVEL_INTERVAL, method="percentile",
                           vectorized=True, random_state=np.random.default_rng(0))

@@ -120,3 +120,17 @@ def test_the_import_check_sees_a_forbidden_import(tmp_path, monkeypatch):
         monkeypatch.setitem(MODULES, "bad", str(bad))
         assert third_party_imports("bad") - MODEL_THIRD_PARTY or \
             project_imports("bad", top_level_only=False) - set(MODEL), line
+
+
+def test_a_run_imports_neither_the_figures_nor_the_verdicts_libraries():
+    """run_paper.py and every run worker import it: pyplot (the figures) and scipy.stats (the
+    verdicts' bootstrap) are imported where they are first used, not at import (together
+    about 0.8 s that every subprocess of a run and of the suite paid; numba's own import
+    takes scipy's package, a few ms)."""
+    import subprocess
+    import sys
+    probe = ("import sys, run_paper; "
+             "print(sorted(m for m in ('matplotlib.pyplot', 'scipy.stats') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), check=True)
+    assert done.stdout.strip() == "[]", done.stdout
