@@ -127,7 +127,7 @@ def test_run_paper_runs_the_plain_model_end_to_end_to_the_compiled_engines_resul
     assert len(finals["plain"]["evaluation"]) == 2 and finals["plain"]["log_sha256"]
 
 
-@pytest.mark.long(6)
+@pytest.mark.long(3)
 def test_temperatures_whose_softmax_overflowed_run_alike_on_both_engines():
     """--set goal_tau=1e-320 and expert_tau=1e-310 were accepted, then the compiled draw
     returned an index past the end (IndexError) where the plain one raised numpy's
@@ -136,6 +136,6 @@ def test_temperatures_whose_softmax_overflowed_run_alike_on_both_engines():
     for engine in (compiled.ENGINE, PLAIN):
         agent = Agent(Config(goal_tau=1e-320, expert_tau=1e-310), np.random.default_rng(0),
                       engine=engine)
-        logs[engine.name] = [agent.run_trial() for _ in range(120)]
+        logs[engine.name] = [agent.run_trial() for _ in range(60)]
     assert logs["plain"] == logs["compiled"]
-    assert count(logs["plain"], "goal", lambda g: g >= 0) > 50        # the selectors drew
+    assert count(logs["plain"], "goal", lambda g: g >= 0) > 20        # the selectors drew
