@@ -297,7 +297,20 @@ def blocks(n: dict) -> dict:
     if n["open"]:
         out["open-table"] = results_table(n["open"])
     out.update({f"timing-{name}": [f"- {timing.quote(name)}"] for name in timing.read()})
+    for name in quoted_timings():      # a doc's block before its first measurement says so
+        out.setdefault(f"timing-{name}", [f"- {name}: not measured on this code yet "
+                                          f"(`python -m harness.timing record {name} -- COMMAND`)"])
     return {k: "\n".join(v) + "\n" for k, v in out.items()}
+
+
+def quoted_timings() -> list[str]:
+    """The names of the run-time blocks (``timing-NAME``) the docs hold."""
+    names = []
+    for doc in DOCS:
+        with open(os.path.join(ROOT, doc)) as f:
+            names += [m.group("name")[len("timing-"):] for m in BLOCK.finditer(f.read())
+                      if m.group("name").startswith("timing-")]
+    return names
 
 
 def rewritten(text: str, made: dict, path: str) -> str:

@@ -57,9 +57,10 @@ def measure(command: list[str], cwd: str | None = None) -> tuple[int, dict]:
                   "date": datetime.date.today().isoformat()}
 
 
-def read(path: str = TIMINGS) -> dict:
+def read(path: str | None = None) -> dict:
     """The records by name ({} where the file is not there); a ValueError naming a record
     that lacks a field."""
+    path = path or TIMINGS
     if not os.path.exists(path):
         return {}
     held = ex.read_json(path)
@@ -87,8 +88,9 @@ def minutes(seconds: float) -> str:
     return f"{int(seconds // 60)}:{int(round(seconds % 60)):02d}" if seconds >= 60 else f"{seconds:.0f} s"
 
 
-def quote(name: str, path: str = TIMINGS) -> str:
+def quote(name: str, path: str | None = None) -> str:
     """A record as the docs quote it: the time, where and when it was measured, and its note."""
+    path = path or TIMINGS
     records = read(path)
     if name not in records:
         raise SystemExit(f"harness.timing: error: {path} holds no record {name!r} (it holds: "
@@ -111,14 +113,14 @@ def main(argv=None) -> int:
     rec.add_argument("--note", default="", help="what the figure is of (a fresh clone, a cache emptied, ...)")
     rec.add_argument("--cwd", help="the folder COMMAND runs in (default: this one)")
     rec.add_argument("--size", metavar="DIR", help="also keep how much DIR holds after it (relative to --cwd)")
-    rec.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND [ARG ...]")
     sub.add_parser("show", help="print every record as the docs quote it")
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = argv[argv.index("--") + 1:] if "--" in argv else []     # -- COMMAND [ARG ...]
+    args = parser.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
     if args.what == "show":
         for name in read():
             print(f"{name}: {quote(name)}")
         return 0
-    command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:
         parser.error("record needs a command after --")
     if args.cwd and not os.path.isdir(args.cwd):
@@ -141,7 +143,7 @@ def main(argv=None) -> int:
             return 2
         size = folder_mb(where)
     records[args.name] = {**record, "note": args.note, "size_mb": size}
-    ex.write_json(TIMINGS, records)
+    ex.write_json(TIMINGS, records)     # the module's, read when it is called (a test sets it)
     print(f"{args.name}: {quote(args.name)}")
     return 0
 

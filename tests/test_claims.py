@@ -219,12 +219,14 @@ def test_a_run_time_is_quoted_from_the_record_its_measurement_wrote(tmp_path, mo
 
 
 def test_every_run_time_block_of_the_docs_has_its_record():
-    """A doc's timing-NAME block with no record in docs/timings.json is an unknown block
-    (harness.claims names it), so that a quoted time cannot outlive its measurement."""
+    """A doc's timing-NAME block quotes its record of docs/timings.json, or says it is not
+    measured yet: a quoted time cannot outlive its measurement, nor be typed."""
     from harness import timing
-    names = set()
-    for doc in claims.DOCS:
-        with open(os.path.join(ROOT, doc)) as f:
-            names |= {m.group("name") for m in claims.BLOCK.finditer(f.read())}
-    quoted = {n[len("timing-"):] for n in names if n.startswith("timing-")}
-    assert quoted and quoted <= set(timing.read())
+    quoted = set(claims.quoted_timings())
+    assert quoted >= {"suite", "quick", "protocol"}
+    made = claims.blocks(claims.numbers())
+    records = timing.read()
+    for name in quoted:
+        said = made[f"timing-{name}"]
+        assert said == (f"- {timing.quote(name)}\n" if name in records else
+                        f"- {name}: not measured on this code yet (`python -m harness.timing record {name} -- COMMAND`)\n")
