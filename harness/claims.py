@@ -267,7 +267,7 @@ def reading_path_text() -> list[str]:
     files = lambda counts: " and ".join(f"`{k}` ({v})" for k, v in counts.items())  # noqa: E731
     return [f"Algorithm 1 and its expert are **{sum(algo.values())} lines of code** in two files,",
             f"{files(algo)}, docstrings and comments apart; the world they act",
-            f"in, {files(world)}, another {sum(world.values())}",
+            f"in, {files(world)}, another {sum(world.values())} lines of code",
             "(`python -m harness.reading_path` counts them)."]
 
 
@@ -284,7 +284,7 @@ def numbers() -> dict:
 
 def blocks(n: dict) -> dict:
     """Every generated block's markdown, by name."""
-    out = {"reading-path": reading_path_text(), "readme-table": readme_table(n), "readme-verdicts": verdicts_table(n),
+    out = {"reading-path": reading_path_text(), "readme-table": readme_table(n),
            "main-table": results_table(n["main"]), "main-verdicts": verdicts_table(n),
            "main-summary": verdict_sentences(n),
            "ablation": ablation_table(n), "ceiling": ceiling_table(n),
