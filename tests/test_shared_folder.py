@@ -237,6 +237,8 @@ def test_every_project_file_a_run_imports_is_hashed_or_said_why_not(tmp_path):
         f"root = {root!r}\n"
         "files = {os.path.relpath(m.__file__, root) for m in list(sys.modules.values())\n"
         "         if getattr(m, '__file__', None) and os.path.abspath(m.__file__).startswith(root + os.sep)}\n"
+        # CI keeps its venv inside the clone: an installed library is not a project file
+        "files = {f for f in files if 'site-packages' not in f.split(os.sep)}\n"
         "print(json.dumps(sorted(files)))\n")
     done = subprocess.run([sys.executable, "-c", program], cwd=root, capture_output=True,
                           text=True, timeout=300, env={**os.environ, "PYTHONPATH": root})
