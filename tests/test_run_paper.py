@@ -7,6 +7,7 @@ import json
 import math
 import os
 import pickle
+import shutil
 import signal
 import socket
 import subprocess
@@ -1063,7 +1064,7 @@ def _unfinished(folder, to):
 
 @pytest.mark.parametrize("args, says", [
     (["runs", "/nonexistent"], "/nonexistent is not a folder (a results folder of run_paper.py)"),
-    (["runs", os.path.join(ROOT, "results", "sealed")], "rebuild them with python run_paper.py --regenerate"),
+    (["runs", "@C"], "rebuild them with python run_paper.py --regenerate"),
     (["runs", "@U"], "unfinished runs in @U: c_grail-seed1; run the same run_paper.py command again"),
     (["runs", "@F", "--system", "nonsense"], "--system nonsense: @F holds c_grail"),
     (["figure", "/nonexistent", "--out", "@T/x.png"], "/nonexistent is not a folder"),
@@ -1082,6 +1083,9 @@ def test_diagnosis_names_what_is_wrong_before_computing(finished_folder, tmp_pat
     names = {"@F": finished_folder, "@T": str(tmp_path)}
     if "@U" in args:
         names["@U"] = _unfinished(finished_folder, tmp_path / "u")
+    if "@C" in args:   # results/sealed as a clone has it: a regenerated one keeps its logs
+        names["@C"] = str(shutil.copytree(os.path.join(ROOT, "results", "sealed"), tmp_path / "c",
+                                          ignore=shutil.ignore_patterns("log.csv.gz", "checkpoint.npz")))
     fill = lambda text: functools.reduce(lambda t, kv: t.replace(*kv), names.items(), text)  # noqa: E731
     assert diagnosis.main([fill(a) for a in args]) == 2
     err = capsys.readouterr().err
