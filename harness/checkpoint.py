@@ -53,7 +53,9 @@ class _Writer:
         key = (a.dtype.str, a.shape)
         group = self.groups.setdefault(key, [])
         group.append(a)
-        return {"array": [list(self.groups).index(key), len(group) - 1]}
+        # Its memory order too: numba compiles a kernel afresh for an F array read back as C.
+        order = ["F"] if a.ndim > 1 and a.flags.f_contiguous and not a.flags.c_contiguous else []
+        return {"array": [list(self.groups).index(key), len(group) - 1, *order]}
 
     def entries(self) -> dict[str, np.ndarray]:
         return {f"a{i}": np.stack(group) for i, group in enumerate(self.groups.values())}
@@ -112,8 +114,10 @@ def decode(value, arrays: dict, engines: dict):
     if tag == "dict":
         return {decode(k, arrays, engines): decode(v, arrays, engines) for k, v in held}
     if tag == "array":
-        group, index = held
-        return np.array(arrays[f"a{int(group)}"][int(index)])     # its own, writable copy
+        group, index, *order = held
+        if order not in ([], ["F"]):
+            raise FormatError(f"an array of memory order {order}")
+        return np.array(arrays[f"a{int(group)}"][int(index)], order=(order or ["C"])[0])  # its own copy
     if tag == "scalar":
         dtype, number = held
         kind = np.dtype(dtype)

@@ -121,6 +121,9 @@ def test_a_checkpoint_read_back_continues_as_the_run_would():
     assert again.keys() == state.keys() and again["log"] == state["log"]
     assert again["evaluation"] == state["evaluation"]
     assert again["agent"].engine is state["agent"].engine
+    # Every array in its memory order: numba compiled the step loop afresh (about 8 s a
+    # process) for the RBF centres, Fortran-ordered, read back as C.
+    assert layouts(again["agent"]) == layouts(state["agent"]) and "F" in layouts(state["agent"]).values()
     for run in (state, again):
         for _ in range(150):
             run["log"].append(experiment.log_row(run["agent"].run_trial()))
@@ -130,6 +133,19 @@ def test_a_checkpoint_read_back_continues_as_the_run_would():
     text = checkpoint.LogText()                                   # encoded as it grows
     assert text(state["log"][:100]) + text(state["log"]) == \
         checkpoint.LogText()(state["log"][:100]) + checkpoint.LogText()(state["log"])
+
+
+def layouts(value, path="", seen=None) -> dict[str, str]:
+    """The memory order ('C' or 'F') of each array held in ``value``, by path."""
+    seen = set() if seen is None else seen
+    if id(value) in seen or isinstance(value, (str, bytes, int, float, type(None))):
+        return {}
+    seen.add(id(value))
+    if isinstance(value, np.ndarray):
+        return {path: "F" if value.flags.f_contiguous and not value.flags.c_contiguous else "C"}
+    parts = value.items() if isinstance(value, dict) else enumerate(value) \
+        if isinstance(value, (list, tuple)) else vars(value).items() if hasattr(value, "__dict__") else ()
+    return {p: o for k, v in parts for p, o in layouts(v, f"{path}/{k}", seen).items()}
 
 
 def crafted(structure: dict) -> io.BytesIO:
