@@ -169,7 +169,7 @@ def rerun(folder: str, system: str, seed: int, until: int, split_target: int | N
             while before.trial < agent.trial - 1:
                 before.run_trial()
             split = {"trial": agent.trial, "feature": record.feature_added,
-                     "phi": np.array([int(c) for c in record.context]), "before": before,
+                     "phi": np.array([int(c) for c in record.context], np.uint8), "before": before,
                      "hit_px": record.hit_px}
     if split_target is not None and split is None:
         raise ReplayInputError(f"--split {split_target + 1}: {goal_name(split_target)} never "

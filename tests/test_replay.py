@@ -487,8 +487,12 @@ def test_stages_say_whether_the_rerun_was_checked_and_a_default_file_is_not_repl
     from harness import replay_scenes
     folder = tmp_path / "res"
     shutil.copytree(replay_file[0].parent, folder, ignore=shutil.ignore_patterns("*.html", ".lock"))
-    early = replay_scenes.rerun(str(folder), "c_grail", 0, 100, keep=(60, 100))
+    early = replay_scenes.rerun(str(folder), "c_grail", 0, 100, split_target=0, keep=(60, 100))
     assert not early["checked"] and sorted(early["agents"]) == [60, 100]
+    # The split's boxes as a trial's (uint8): as int64 they made numba compile the step loop
+    # afresh for every replay of a split (13 s in a fresh clone).
+    assert early["split"]["trial"] == 103 and early["split"]["phi"].dtype == \
+        early["agents"][60].scene.sample_context(np.random.default_rng(0)).dtype
     trials, header = replay_scenes.stages(early, "c_grail", [60, 100], 0, 1)
     assert "before the run's end (150): not checked against final.json" in header[-1]
     assert {t.stage for t in trials} == {"after 60 trials", "after 100 trials"}
