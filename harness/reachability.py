@@ -23,7 +23,7 @@ problem is a property of its geometry, computed here before any learning:
   when, as the analysis also checks, those never block the target.
 
 ``python -m harness.reachability --scene pie`` prints the tables and writes them to
-``docs/reachability-<scene>.md``, and stores the scene's ceilings in ``results/ceilings.json``,
+``docs/reachability-<scene>.md``, and stores the scene's ceilings in ``harness/ceilings.json``,
 keyed by the scene's settings and the grid step, where every later run of that scene reads
 them (:func:`scene_ceilings`; a scene nobody has analysed is computed then). :func:`check_against_planner` compares the flood fill's
 verdicts with the RRT of ``harness/planning.py`` (an independent search in continuous joint space).
@@ -52,7 +52,7 @@ from scene import (FIRST_OBSTACLE_ID, MAIN_SCENE, N_OBSTACLES, N_TARGETS, NO_CON
 
 GRID_STEP = 0.05        # rad, the flood fill's joint-space resolution (the agent's full-speed step)
 # The ceilings of every analysed scene, committed: a run of a named scene reads them there.
-KNOWN_CEILINGS = os.path.join(ROOT, "results", "ceilings.json")
+KNOWN_CEILINGS = os.path.join(ROOT, "harness", "ceilings.json")   # in the wheel too
 
 
 # --------------------------------------------------------------------------- the flood fill
@@ -329,7 +329,7 @@ def read_known_ceilings(path: str = KNOWN_CEILINGS) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
             return json.load(f)
-    except FileNotFoundError:          # an installed wheel carries no store: compute
+    except FileNotFoundError:          # a copy without the store: compute
         return {}
 
 

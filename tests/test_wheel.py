@@ -36,6 +36,13 @@ def project_modules() -> list[str]:
     return modules
 
 
+def package_data() -> list[str]:
+    """The data files pyproject.toml puts in the wheel, relative to the checkout."""
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as f:
+        listed = tomllib.load(f)["tool"]["setuptools"]["package-data"]
+    return [os.path.join(package, name) for package, names in listed.items() for name in names]
+
+
 def module_file(name: str) -> str:
     """A module's file relative to the checkout (or to site-packages)."""
     return os.path.join(name, "__init__.py") if name in PACKAGES else \
@@ -69,7 +76,7 @@ def install(tmp):
     source.mkdir()
     for package in PACKAGES:
         (source / package).mkdir()
-    for name in ["pyproject.toml", "README.md"] + [module_file(m) for m in project_modules()]:
+    for name in ["pyproject.toml", "README.md", *package_data()] + [module_file(m) for m in project_modules()]:
         shutil.copy(os.path.join(ROOT, name), source / name)
     run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
         "-w", str(tmp / "dist"), str(source), cwd=tmp)
@@ -106,17 +113,20 @@ def test_every_module_imports_from_the_installed_wheel(installed):
         assert path == os.path.join(site_packages, module_file(name)), f"{name} came from {path}"
 
 
-@pytest.mark.long(20)
+@pytest.mark.long(12)
 def test_the_installed_run_paper_helps_and_runs_from_another_folder(installed):
-    python, elsewhere, _ = installed
+    python, elsewhere, site_packages = installed
     assert "--set FIELD=VALUE" in run(python, "-m", "run_paper", "--help", cwd=elsewhere)
-    # The open scene: a wheel carries no results/ceilings.json, and its ceilings are the
-    # quickest to compute (0.1 s; the main scene's 15 s would be what this test waits for).
+    # The main scene's ceilings come with the wheel (harness/ceilings.json): without them
+    # the installed run computed them, compiling the flood fill first (10 s of this test).
     # The plain engine: the installed package has no numba cache yet, and compiling the step
     # loop there took 25 s (the compiled engine is held equal to it by tests/test_engines.py).
+    assert os.path.isfile(os.path.join(site_packages, "harness", "ceilings.json"))
     run(python, "-m", "run_paper", "--systems", "bandit", "--seeds", "1", "--trials", "20",
         "--eval-every", "0", "--final-eval-trials", "2", "--jobs", "1", "--no-progress",
-        "--scene", "open", "--engine", "plain", "--out", "res", cwd=elsewhere)
+        "--engine", "plain", "--out", "res", cwd=elsewhere)
     for name in ("experiment.json", "summary.json", "comparison.md", "fig3_performance.png",
                  os.path.join("runs", "bandit-seed0", "log.csv.gz")):
         assert (elsewhere / "res" / name).exists(), name
+    assert not glob.glob(os.path.join(site_packages, "__pycache__", "numba-*", "*", "reachability.*")), \
+        "the installed run computed the ceilings the wheel carries"
