@@ -60,15 +60,25 @@ def pytest_collection_modifyitems(items):
     items.sort(key=seconds, reverse=True)       # stable: the short ones keep their order
 
 
+COMPILING: list[subprocess.Popen] = []     # tests/compile_kernels.py, while it runs
+
+
 def pytest_configure(config):
-    """Before pytest-xdist starts its workers, numba's kernels compiled once, in two
-    processes side by side (tests/compile_kernels.py): in a fresh clone, whose cache is
-    empty, every worker and every run's subprocess compiled the same kernels at once. A
+    """Before pytest-xdist hands out a test, numba's kernels compiled once, in two processes
+    side by side (tests/compile_kernels.py): in a fresh clone, whose cache is empty, every
+    worker and every run's subprocess compiled the same kernels at once. They start here and
+    the workers start and collect meanwhile; the first collection's end waits for them. A
     failure here is left to the tests, which compile what they need themselves."""
     if hasattr(config, "workerinput") or not config.getoption("numprocesses", None) \
             or os.environ.get("NUMBA_DISABLE_JIT") == "1":
         return
     script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "compile_kernels.py")
-    for part in [subprocess.Popen([sys.executable, script, part], stdout=subprocess.DEVNULL)
-                 for part in ("trial", "world")]:
-        part.wait()
+    COMPILING.extend(subprocess.Popen([sys.executable, script, part], stdout=subprocess.DEVNULL)
+                     for part in ("trial", "world"))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_node_collection_finished(node, ids):
+    """No test is handed out before the kernels are compiled (the controller waits here)."""
+    while COMPILING:
+        COMPILING.pop().wait()
