@@ -4,7 +4,7 @@ A checkpoint is a results folder's file, and results folders are shared; a pickl
 whatever its ``__reduce__`` names as it is read, before any check. This file is instead a
 numpy ``.npz`` read with ``allow_pickle=False``: one entry holds the state's structure as
 JSON (:data:`STRUCTURE`), one the log's rows (JSON too), the others its arrays, stacked
-by dtype and shape. The JSON
+by dtype and shape (each read back in its own memory order). The JSON
 holds only plain values and a closed set of tagged ones (:func:`encode`); reading it makes
 only this project's classes of :data:`CLASSES` (their fields set as data, no method
 called but the dataclasses' own checks), numpy arrays, a ``Generator`` of a named bit
