@@ -239,7 +239,7 @@ def competence_improvement(cp_history, pt: int, mean=mean) -> tuple[float, float
 # expert selector draw with it (Agent.select_goal, Agent.select_expert).
 
 def softmax(values, tau: float) -> np.ndarray:
-    """The Appendix's softmax (eq:softmax) of values / tau, computed stably for any finite
+    """The Appendix's softmax (7) of values / tau, computed stably for any finite
     values and any tau > 0: the largest value is subtracted first (at tau = 0.01, exp(Q / tau)
     overflows), and where values / tau itself overflows (``[1e308, -1e308]``, a tau of
     1e-320) the difference to the largest is divided instead, which gives the limit: the
@@ -409,14 +409,14 @@ class Agent:
                  scene: Scene | None = None, engine: Engine = PLAIN):
         if config is not None and not isinstance(config, Config):
             raise check.KindError("config must be a cgrail.Config (Config.preset(system, **numbers) "
-                            f"for one of {SYSTEMS}), or None for C-GRAIL's, got {config!r}")
+                                  f"for one of {SYSTEMS}), or None for C-GRAIL's, got {config!r}")
         if not isinstance(rng, np.random.Generator):
             raise check.KindError("rng must be the run's numpy.random.Generator (no global RNG), "
-                            f"got {rng!r}; make it with numpy.random.default_rng(seed)")
+                                  f"got {rng!r}; make it with numpy.random.default_rng(seed)")
         if scene is not None and not isinstance(scene, Scene):
             raise check.KindError("scene must be a scene.Scene (a named one: "
-                            "Scene(SceneConfig.preset('open'))), or None for the main scene, "
-                            f"got {check.brief(scene)}")
+                                  "Scene(SceneConfig.preset('open'))), or None for the main scene, "
+                                  f"got {check.brief(scene)}")
         if not isinstance(engine, Engine):
             raise check.KindError(f"engine must be cgrail.PLAIN or compiled.ENGINE, got {engine!r}")
         self.config = Config() if config is None else config

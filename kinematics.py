@@ -237,7 +237,7 @@ def integrate(q, command, max_speed: float, dt: float, lower, upper) -> np.ndarr
 
 def euler_step(q, command, max_speed: float, dt: float, lower, upper) -> np.ndarray:
     """:func:`integrate` unchecked: for the step loop, whose inputs are made checked."""
-    return np.minimum(np.maximum(q + (2.0 * command - 1.0) * max_speed * dt, lower), upper)
+    return np.minimum(np.maximum(q + _velocity(command, max_speed) * dt, lower), upper)
 
 
 def _velocity(command, max_speed: float):

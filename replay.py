@@ -223,16 +223,14 @@ def build_scene(viewer, scene: Scene, trials: list[ReplayedTrial]):
             on = group["switched_on"]
             on.set_object(g.Sphere(scene.target_radius * 1.02), material["on"])
             on.set_transform(tf.translation_matrix(scene.target_centres[trial.touched]))
+        def box(node, k, colour, grow=1.0):
+            node.set_object(g.Box((scene.box_hi[k] - scene.box_lo[k]) * grow), material[colour])
+            node.set_transform(tf.translation_matrix(0.5 * (scene.box_lo[k] + scene.box_hi[k])))
         for k in range(N_OBSTACLES):
             if trial.phi[k]:
-                node = group[f"obstacle_{k}"]
-                node.set_object(g.Box(scene.box_hi[k] - scene.box_lo[k]), material["obstacle"])
-                node.set_transform(tf.translation_matrix(0.5 * (scene.box_lo[k] + scene.box_hi[k])))
+                box(group[f"obstacle_{k}"], k, "obstacle")
         if trial.touched >= FIRST_OBSTACLE_ID:       # the box hit, over it from the hit on
-            k = trial.touched - FIRST_OBSTACLE_ID
-            hit = group["hit"]
-            hit.set_object(g.Box((scene.box_hi[k] - scene.box_lo[k]) * 1.04), material["hit"])
-            hit.set_transform(tf.translation_matrix(0.5 * (scene.box_lo[k] + scene.box_hi[k])))
+            box(group["hit"], trial.touched - FIRST_OBSTACLE_ID, "hit", grow=1.04)
         starts.append(frame)
         frame += len(trial.q_trajectory) + PAUSE_FRAMES
     total = frame

@@ -385,30 +385,21 @@ def start_resource_trackers() -> None:
         signal.signal(signal.SIGHUP, previous)
 
 
-# The form of a cluster's address for each backend: its scheme and its other words.
-ADDRESS_FORMS = {"dask": ("tcp", ())}
-
-
 def scheduler_address(backend: str, address: str | None) -> str | None:
-    """``--scheduler`` checked against the backend's form (:data:`ADDRESS_FORMS`):
-    tcp://HOST:PORT or HOST:PORT for dask (the scheduler's address, not its dashboard's
-    http:// one); None when not given (a local cluster)."""
+    """``--scheduler`` checked: a dask scheduler's address, tcp://HOST:PORT or HOST:PORT (not
+    its dashboard's http:// one); None when not given (a local cluster)."""
     if address is None:
         return None
-    if backend not in ADDRESS_FORMS:
+    if backend != "dask":
         raise UsageError(f"--scheduler {address}: a scheduler needs --backend dask "
                          f"(--backend {backend} runs on this machine)")
-    scheme, words = ADDRESS_FORMS[backend]
-    if address in words:
-        return address
-    forms = " or ".join([f"{scheme}://HOST:PORT", "HOST:PORT", *words])
     given, sep, rest = address.rpartition("://")        # rest: all of it without a scheme
     host, colon, port = rest.rpartition(":")
-    if (sep and given != scheme) or not colon or not host or not port.isdigit() \
+    if (sep and given != "tcp") or not colon or not host or not port.isdigit() \
             or not 0 < int(port) < 65536:
         hint = " (http:// is the dashboard's address; the scheduler's is usually port 8786)" \
             if given in ("http", "https") else ""
-        raise UsageError(f"--scheduler {address}: expected {forms}{hint}")
+        raise UsageError(f"--scheduler {address}: expected tcp://HOST:PORT or HOST:PORT{hint}")
     return address
 
 

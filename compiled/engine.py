@@ -68,16 +68,18 @@ def td_update(expert, step: Transition, reward: float, v_next: float, gamma: flo
 def softmax(values, tau: float) -> list[float]:
     """``cgrail.stable_softmax`` in Python floats: ``e = exp(z - max z); e / sum e`` for
     ``z = values / tau`` (``(values - max) / tau`` where that overflows). Unchecked: the
-    agent's values are finite and its temperatures checked by Config. math.exp (the C library's) differs from numpy's vectorised
-    exponential in the last bit of about one value in twenty; these numbers are only compared
-    with a uniform draw and none is logged, so a draw changes only if the uniform falls within
-    about 1e-16 of a boundary (tests/test_engines.py: no log differs)."""
+    agent's values are finite and its temperatures checked by Config. math.exp (the C
+    library's) differs from numpy's vectorised exponential in the last bit of about one value
+    in twenty; these numbers are only compared with a uniform draw and none is logged, so a
+    draw changes only if the uniform falls within about 1e-16 of a boundary
+    (tests/test_engines.py: no log differs)."""
     if isinstance(values, np.ndarray):
         values = values.tolist()        # Python floats: numpy's scalars divide slower
     z = [v / tau for v in values]
     top = max(z)
     if math.isinf(top):                  # v / tau overflowed: cgrail.stable_softmax's limit
-        top, z = 0.0, [(v - max(values)) / tau for v in values]
+        largest = max(values)
+        top, z = 0.0, [(v - largest) / tau for v in values]
     e = [math.exp(x - top) for x in z]
     total = 0.0
     for x in e:                          # left to right, as numpy sums fewer than 8 values

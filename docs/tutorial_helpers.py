@@ -1,8 +1,8 @@
 """The tutorial's helpers (docs/tutorial.py), kept out of what a student reads.
 
 Importing this module first checks that the committed files the tutorial reads are there
-(results/sealed/summary.json, results/sealed-paper-text's summary and measures: one line naming what is missing and how to
-get it, before anything is computed or written), puts the repository's own modules first on
+(the summary.json and measures.json of results/sealed and results/sealed-paper-text: one
+line naming what is missing and how to get it, before anything is computed or written), puts the repository's own modules first on
 the path (whether the tutorial runs as a script, as a notebook in docs/ or in the tests: an
 installed copy of the package elsewhere must not be picked up instead), makes matplotlib
 draw into files, and names the figures' folder: the one the environment variable

@@ -607,7 +607,7 @@ def verify_checkpoint(out: str, exp: Experiment, system: str, seed: int, final: 
     state = load_checkpoint(out, system, seed)
     agent = state["agent"]
     if agent.trial != exp.trials:             # the number is experiment.json's, not final.json's
-        raise ResultsError(f"{run_name(out, system, seed)}: checkpoint.pkl's agent is at trial "
+        raise ResultsError(f"{run_name(out, system, seed)}: {CHECKPOINT}'s agent is at trial "
                            f"{agent.trial:,}, where experiment.json's runs end at trial "
                            f"{exp.trials:,}: experiment.json was edited since the run (restore "
                            "it), or the checkpoint is another run's (delete it and rebuild it "

@@ -1163,7 +1163,7 @@ def test_an_edited_experiment_json_trial_count_is_named_as_its_own(finished_fold
     with pytest.raises(experiment.ResultsError) as refused:
         experiment.verify_finished_run(out, experiment.Experiment.load(out), "c_grail", 0)
     message = str(refused.value)
-    assert "checkpoint.pkl's agent is at trial 40, where experiment.json's runs end at trial 80" \
+    assert "checkpoint.npz's agent is at trial 40, where experiment.json's runs end at trial 80" \
            in message and "(final.json)" not in message
 
 
