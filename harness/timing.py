@@ -85,7 +85,10 @@ def folder_mb(path: str) -> float:
 
 
 def minutes(seconds: float) -> str:
-    return f"{int(seconds // 60)}:{int(round(seconds % 60)):02d}" if seconds >= 60 else f"{seconds:.0f} s"
+    """A wall time as the docs quote it, rounded to the second: "2:59", or "42 s" under a
+    minute (119.6 s is 2:00, not 1:60)."""
+    s = round(seconds)
+    return f"{s // 60}:{s % 60:02d}" if s >= 60 else f"{s} s"
 
 
 def quote(name: str, path: str | None = None) -> str:

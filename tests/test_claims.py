@@ -218,6 +218,13 @@ def test_a_run_time_is_quoted_from_the_record_its_measurement_wrote(tmp_path, mo
         timing.quote("other", str(path))
 
 
+def test_a_wall_time_is_rounded_before_it_is_split_into_minutes():
+    """119.6 s was quoted "1:60" and 59.6 s "60 s"."""
+    from harness import timing
+    assert [timing.minutes(s) for s in (41.8, 59.6, 60.0, 119.6, 178.8)] == \
+        ["42 s", "1:00", "1:00", "2:00", "2:59"]
+
+
 def test_every_run_time_block_of_the_docs_has_its_record():
     """A doc's timing-NAME block quotes its record of docs/timings.json, or says it is not
     measured yet: a quoted time cannot outlive its measurement, nor be typed."""
