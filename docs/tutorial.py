@@ -1117,7 +1117,7 @@ for mine, label in (("c_grail", "as committed"), ("paper_text", "our additions o
 # goals its training performance is below Smart C-Bandit's and the Bandit's, and its
 # held-out success is level with Smart C-Bandit's on the side goals (the "our additions
 # off" lines above). Its split contexts drop below their parents (section 7's last lines),
-# where the parent copy keeps them level. docs/results.md, "Ablations", says what each
+# where the parent copy keeps them at or above their parents' level. docs/results.md, "Ablations", says what each
 # addition is worth.
 
 # %% [markdown]
