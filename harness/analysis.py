@@ -3,17 +3,18 @@ comparison, each verdict between systems from a bootstrap interval over seeds.
 
 "Performance" is as the paper's Fig. 3 plots it, with a window of ours (the paper gives
 none): the success rate of the last 50 attempts at a goal, read at the end of each 1% of
-the run. Goals are reported by their sphere (goal 1 = left, 2 = centre, 3 = right, as in
+the run (each 10 trials in a run under 1,000: :func:`window_size`). Goals are reported by their sphere (goal 1 = left, 2 = centre, 3 = right, as in
 the paper), whatever order the agent discovered them in.
 """
 from __future__ import annotations
 
+import itertools
 import os
 import sys
 
 import numpy as np
 
-from cgrail import SYSTEM_TITLES
+from cgrail import SYSTEM_TITLES, phi_to_str
 from harness import ROOT
 from harness import experiment as ex
 from harness import reachability
@@ -119,11 +120,15 @@ def compare(a, b) -> dict:
     return {"word": word, "diff": diff, "low": lo, "high": hi}
 
 
+def interval_points(c: dict, unit: str = "") -> str:
+    """A :func:`compare` verdict's difference and interval in points: "+4.6 [+1.0, +9.9]"."""
+    return f"{c['diff'] * 100:+.1f}{unit} [{c['low'] * 100:+.1f}, {c['high'] * 100:+.1f}]"
+
+
 def compared(a, b) -> str:
     """:func:`compare` in words: "above (+4.6 points [+1.0, +9.9])"."""
     c = compare(a, b)
-    return (f"{c['word']} ({c['diff'] * 100:+.1f} points [{c['low'] * 100:+.1f}, "
-            f"{c['high'] * 100:+.1f}])")
+    return f"{c['word']} ({interval_points(c, ' points')})"
 
 
 def trials_to_stay(curve, trials: int, level: float):
@@ -269,29 +274,29 @@ def context_splits(run: dict, target: int, n: int = SPLIT_ATTEMPTS) -> list[dict
             if k in bits:
                 continue
             for side in (0, 1):
-                before = first_n((gm[j] for j in range(i, since - 1, -1)
-                                  if phis[j] == bits and box[j][k] == str(side)), n)
+                before = list(itertools.islice((gm[j] for j in range(i, since - 1, -1)
+                                                if phis[j] == bits and box[j][k] == str(side)), n))
                 child = {**bits, k: side}
-                after = first_n((gm[j] for j in range(i + 1, gm.size)
-                                 if all(phis[j].get(f) == b for f, b in child.items())), n)
+                after = list(itertools.islice((gm[j] for j in range(i + 1, gm.size)
+                                               if all(phis[j].get(f) == b for f, b in child.items())), n))
                 if len(before) == n and len(after) == n:
                     out.append({"trial": int(run["trial"][sel][i]), "feature": k,
-                                "parent": ",".join(f"{f}:{b}" for f, b in parent),
+                                "parent": phi_to_str(parent),
                                 "box_present": side, "before": float(np.mean(before)),
                                 "after": float(np.mean(after))})
         since = i + 1
     return out
 
 
-def first_n(values, n: int) -> list:
-    """The first ``n`` of an iterator (fewer if it ends), without reading the rest."""
-    return [v for _, v in zip(range(n), values)]
+def last_tenth_start(trials: int) -> int:
+    """The trial after which the run's last 10% begins (the attempts measures.json counts)."""
+    return trials - max(1, trials // 10)
 
 
 def attempt_success(run: dict, target: int, trials: int) -> float | None:
     """The share of the goal's attempts in the run's last 10% of trials that achieved it:
     every attempt counted once (the windowed reading weighs them unequally)."""
-    sel = (run["target"] == target) & (run["trial"] > trials - max(1, trials // 10))
+    sel = (run["target"] == target) & (run["trial"] > last_tenth_start(trials))
     return float(run["gm"][sel].mean()) if sel.any() else None
 
 
@@ -303,7 +308,7 @@ def practice_correlation(run: dict, target: int, trials: int) -> float | None:
     how many attempts at the goal a stretch holds and their success. Negative: the goal is
     practised more where it fails (Q follows |Delta C|), so a reading of its last 50
     attempts spans fewer trials there, and fewer readings see those attempts."""
-    start = trials - max(1, trials // 10)
+    start = last_tenth_start(trials)
     sel = (run["target"] == target) & (run["trial"] > start)
     if not sel.any():
         return None
@@ -329,17 +334,17 @@ def sealed_attempts(run: dict, target: int) -> list[int]:
 MEASURES = "measures.json"     # beside summary.json: the measures computed from the logs
 
 
-def measures(out: str, exp, runs_of=None) -> dict:
+def measures(out: str, exp) -> dict:
     """Per system and goal, per seed: the attempt-weighted training success
     (:func:`attempt_success`), the per-context splits (:func:`context_splits`), the
     practice's correlation with success (:func:`practice_correlation`) and the attempts
-    with the goal's three boxes present (:func:`sealed_attempts`), from the folder's logs
-    (``runs_of``: {system: its loaded runs}, else loaded here); written to measures.json by
+    with the goal's three boxes present (:func:`sealed_attempts`), from the folder's logs;
+    written to measures.json by
     :func:`write_numbers`, or for a committed folder after ``run_paper.py --regenerate`` by
     ``python -m harness.claims --measure``."""
     result = measures_of_nothing(exp)
     for system in exp.systems:
-        runs = (runs_of or {}).get(system) or [load_run(out, system, seed) for seed in exp.seeds]
+        runs = [load_run(out, system, seed) for seed in exp.seeds]
         result["systems"][system] = system_measures(runs, exp.trials)
     return result
 
@@ -352,7 +357,7 @@ def measures_of_nothing(exp) -> dict:
 
 def system_measures(runs: list, trials: int) -> dict:
     """One system's part of :func:`measures`."""
-    last = trials - max(1, trials // 10)
+    last = last_tenth_start(trials)
     return {PAPER_GOAL_NAMES[t]: {
         "attempt_success_per_seed": [attempt_success(r, t, trials) for r in runs],
         "attempts_per_seed": [int(((r["target"] == t) & (r["trial"] > last)).sum()) for r in runs],
@@ -486,8 +491,8 @@ def goal_verdicts(summary: dict, system: str, other: str, other_summary: dict | 
 def verdict_words(verdicts: dict) -> str:
     """"training: goal 1 level (+0.9 points [-2.9, +4.6]), ...; held-out: ..."."""
     return "; ".join(f"{m}: " + ", ".join(
-        f"goal {t + 1} {c['word']} ({c['diff'] * 100:+.1f} [{c['low'] * 100:+.1f}, "
-        f"{c['high'] * 100:+.1f}])" for t, c in enumerate(cs)) for m, cs in verdicts.items())
+        f"goal {t + 1} {c['word']} ({interval_points(c)})" for t, c in enumerate(cs))
+        for m, cs in verdicts.items())
 
 
 def all_above(verdicts: dict) -> bool:
@@ -511,7 +516,7 @@ def split_verdict(measures: dict | None, system: str, t: int) -> dict | None:
     """The per-context "no drop" of ``system`` on goal ``t`` (:func:`context_splits`, from
     measures.json): per child side (new box absent, present) the mean success before and
     after over all pairs, and the interval of the per-seed mean change (after - before) of
-    all pairs; None without measures or pairs."""
+    all pairs; None without measures, or with pairs in fewer than two seeds (no interval)."""
     if not measures or system not in measures["systems"]:
         return None
     seeds = measures["systems"][system][PAPER_GOAL_NAMES[t]]["context_splits_per_seed"]
@@ -661,8 +666,8 @@ def comparison_rows(summary: dict, measures: dict | None = None) -> list[tuple]:
         rows.append(("Ranking: C-GRAIL > C-Transfer > Smart C-Bandit > Bandit", ours,
                      f"{'matches' if ok else 'differs'} (each against the next, mean of the goals, "
                      + "; ".join(f"{m}: " + ", ".join(
-                         f"{SYSTEM_TITLES[a]} {c['word']} {SYSTEM_TITLES[b]} ({c['diff'] * 100:+.1f} "
-                         f"[{c['low'] * 100:+.1f}, {c['high'] * 100:+.1f}])" for a, b, c in ws)
+                         f"{SYSTEM_TITLES[a]} {c['word']} {SYSTEM_TITLES[b]} ({interval_points(c)})"
+                         for a, b, c in ws)
                          for m, ws in words.items()) + ")"))
     rows.append(("(protocol) 50,000 trials, 10 seeds", f"{summary['trials']:,} trials, {len(summary['seeds'])} seeds",
                  "matches" if summary["trials"] == 50000 and len(summary["seeds"]) == 10
@@ -808,7 +813,9 @@ def systems_table(summary: dict, measures: dict | None = None) -> list[str]:
 
 
 def attempt_share(measures: dict | None, system: str, goal_name: str) -> float | None:
-    """The mean over seeds of :func:`attempt_success`, from measures.json (None without)."""
+    """The mean over seeds of :func:`attempt_success`, from measures.json (None without); a
+    seed with no attempt at the goal in its last 10% scores 0, as a goal never discovered
+    does in the held-out evaluation."""
     if not measures or system not in measures["systems"]:
         return None
     values = measures["systems"][system][goal_name]["attempt_success_per_seed"]

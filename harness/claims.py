@@ -27,6 +27,7 @@ from cgrail import SYSTEM_TITLES
 from harness import ROOT
 from harness import analysis as an
 from harness import experiment as ex
+from harness import plots
 from harness import reading_path as rp
 from harness import timing
 from scene import N_TARGETS
@@ -118,8 +119,7 @@ def verdicts_table(n: dict) -> list[str]:
         v = an.goal_verdicts(s, system, other, other_numbers["summary"] if other_numbers else None)
         for measure, cs in v.items():
             lines.append(f"| {label} | {measure} | " + " | ".join(
-                f"{c['word']} ({c['diff'] * 100:+.1f} [{c['low'] * 100:+.1f}, {c['high'] * 100:+.1f}])"
-                for c in cs) + " |")
+                f"{c['word']} ({an.interval_points(c)})" for c in cs) + " |")
     main = n["main"]
     for other in ("bandit", "smart_c_bandit", "c_transfer"):
         if other in main["summary"]["systems"]:
@@ -352,9 +352,9 @@ def stale() -> list[str]:
 
 
 def measure(out: str) -> str:
-    """Write ``out``/measures.json from its logs; its path."""
+    """Write ``out``/measures.json from its logs (a folder plots.results_problem passes);
+    its path."""
     exp = ex.Experiment.load(out)
-    ex.check_logs_present(out, exp)
     path = os.path.join(out, an.MEASURES)
     ex.write_json(path, an.measures(out, exp))
     return path
@@ -368,14 +368,11 @@ def main(argv=None) -> int:
                         help="write DIR/measures.json from DIR's logs (run_paper.py --regenerate DIR first)")
     args = parser.parse_args(argv)
     if args.measure:
-        if not os.path.exists(ex.experiment_path(args.measure)):
-            print(f"harness.claims: error: {args.measure} holds no experiment.json", file=sys.stderr)
+        problem = plots.results_problem(args.measure)      # its experiment, runs and logs
+        if problem:
+            print(f"harness.claims: error: {problem}", file=sys.stderr)
             return 2
-        try:
-            print(measure(args.measure))
-        except ex.ResultsError as exc:
-            print(f"harness.claims: error: {exc}", file=sys.stderr)
-            return 2
+        print(measure(args.measure))
         return 0
     main_folder = folders()["main"]
     if not os.path.exists(os.path.join(main_folder, "summary.json")):
