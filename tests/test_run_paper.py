@@ -853,7 +853,7 @@ def test_a_resume_removes_a_killed_mains_leftovers_caps_the_workers_and_recomput
         open(path, "wb").close()
     cache = os.path.join(out, "reachability.json")
     open(cache, "w").write("{junk")
-    assert run_paper.main([*FINISHED, "--jobs", "1000", "--out", out]) == 0
+    assert run_paper.main([*FINISHED, "--jobs", "1000", "--no-figures", "--out", out]) == 0
     err = capsys.readouterr().err
     assert "run_paper.py: note: --jobs 1000: 1 worker, as many as the runs to compute" in err
     assert f"note: {cache} is not a cache of the scene's ceilings" in err and "Traceback" not in err
@@ -883,7 +883,8 @@ def test_a_closed_stdout_ends_the_command_quietly(finished_folder, tmp_path):
     """run_paper.py ... | head -1 gave BrokenPipeError, exit 1."""
     out = copy_of_folder(finished_folder, tmp_path / "res")
     proc = subprocess.Popen([sys.executable, os.path.join(ROOT, "run_paper.py"), *FINISHED,
-                             "--out", out], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                             "--no-figures", "--out", out], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
     proc.stdout.close()                                  # the reader has gone
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=300) == 128 + signal.SIGPIPE and err == "", err
